@@ -1,0 +1,268 @@
+"""Frozen, validated parameter sets: the vehicle (`QuadParams`) and the controller (`MPCConfig`).
+
+Every field is checked in ``__post_init__``; a bad value raises ``ValueError`` naming the field
+and the value. Nothing here knows about CasADi.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Literal
+
+import numpy as np
+
+N_STATES = 12
+N_INPUTS = 4
+
+ControlCost = Literal["absolute", "hover_deviation"]
+EulerRates = Literal["full", "small_angle"]
+BoxForm = Literal["seed", "sdf"]
+
+
+def _check_finite(owner: str, name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+
+
+def _check_positive(owner: str, name: str, value: float) -> None:
+    _check_finite(owner, name, value)
+    if not value > 0:
+        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
+
+
+def _as_vector(owner: str, name: str, value, length: int) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{owner}.{name} must be a sequence of numbers, got {value!r}") from exc
+    if arr.shape != (length,):
+        raise ValueError(f"{owner}.{name} must have length {length}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class QuadParams:
+    """Physical parameters of the quadcopter (seed defaults).
+
+    Parameters
+    ----------
+    m : float
+        Mass [kg], > 0. Seed: 0.5.
+    g : float
+        Gravitational acceleration [m/s^2], > 0. Seed: 9.81.
+    Ix, Iy, Iz : float
+        Principal moments of inertia [kg m^2], > 0. Seed: 2.32e-3, 2.32e-3, 4.00e-3.
+    arm : float
+        Arm length L from the centre to each rotor [m], > 0. Seed: 0.25.
+    c_yaw : float
+        Yaw (drag-torque) coefficient [N m / N], > 0. The seed's parameter table and code say
+        0.01; its README text says Kd = 0.008. We follow the code and the table.
+    thrust_min, thrust_max : float
+        Bounds on each rotor's thrust [N], 0 <= thrust_min < thrust_max. Seed: [0, 15].
+    """
+
+    m: float = 0.5
+    g: float = 9.81
+    Ix: float = 2.32e-3
+    Iy: float = 2.32e-3
+    Iz: float = 4.00e-3
+    arm: float = 0.25
+    c_yaw: float = 0.01
+    thrust_min: float = 0.0
+    thrust_max: float = 15.0
+
+    def __post_init__(self) -> None:
+        for name in ("m", "g", "Ix", "Iy", "Iz", "arm", "c_yaw"):
+            _check_positive("QuadParams", name, getattr(self, name))
+        _check_finite("QuadParams", "thrust_min", self.thrust_min)
+        _check_finite("QuadParams", "thrust_max", self.thrust_max)
+        if self.thrust_min < 0:
+            raise ValueError(f"QuadParams.thrust_min must be >= 0, got {self.thrust_min!r}")
+        if not self.thrust_min < self.thrust_max:
+            raise ValueError(
+                "QuadParams needs thrust_min < thrust_max, got "
+                f"{self.thrust_min!r} >= {self.thrust_max!r}"
+            )
+
+    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> QuadParams:
+        """A copy with mass and all inertias multiplied by the given factors (model mismatch)."""
+        return replace(
+            self,
+            m=self.m * mass,
+            Ix=self.Ix * inertia,
+            Iy=self.Iy * inertia,
+            Iz=self.Iz * inertia,
+        )
+
+
+_PI = math.pi
+# Seed code's state bounds: x, y in [-15, 15]; z in [0, 6]; phi, theta in [-pi/4, pi/4];
+# psi in [-pi, pi]; world velocities in [-2, 2] m/s; body rates in [-3 pi, 3 pi] rad/s.
+SEED_STATE_UPPER = (15.0, 15.0, 6.0, _PI / 4, _PI / 4, _PI, 2.0, 2.0, 2.0, 3 * _PI, 3 * _PI, 3 * _PI)
+SEED_STATE_LOWER = (-15.0, -15.0, 0.0, -_PI / 4, -_PI / 4, -_PI, -2.0, -2.0, -2.0) + (-3 * _PI,) * 3
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Structure and tuning of the NMPC.
+
+    Fields that change the NLP's structure (``N``, ``dt``, bounds, obstacle smoothing,
+    ``box_form``, ``soft``, ``bound_s0``, ``euler_rates``) need a new solver. The weights, the
+    control-cost mode, the soft penalty and the target are NLP parameters and never do.
+
+    Parameters
+    ----------
+    N : int
+        Horizon length [steps], >= 1. Seed: 20.
+    dt : float
+        NMPC sampling time and RK4 step of the prediction model [s], > 0. Seed: 0.1.
+    dt_plant : float
+        Plant integration step of the closed-loop simulation [s], > 0, with ``dt`` a whole
+        multiple of it. Seed: 0.01.
+    q_diag : tuple of 12 float
+        Diagonal of the stage state weight Q, >= 0. Seed code:
+        (50, 50, 10, 40, 40, 40, 10, 10, 20, 1, 1, 1). (The seed README's table says 20 I.)
+    r_diag : tuple of 4 float
+        Diagonal of the control weight R [1/N^2], > 0. Seed code: 0.3 each (README: 3).
+    qf_diag : tuple of 12 float
+        Diagonal of the terminal weight Qf, >= 0. Seed code:
+        (1000, 1000, 1000, 2000, 2000, 2000, 20, 20, 20, 5, 5, 5). The seed README gives only the
+        first four entries (100, 200, 2, 0.5); the code's set is complete and weights the terminal
+        position and attitude far above the stage cost, which makes the finite horizon act like a
+        longer one.
+    control_cost : {"hover_deviation", "absolute"}
+        ``"absolute"`` is the seed's a' R a; ``"hover_deviation"`` weights (a - a_hover)' R
+        (a - a_hover) and removes the steady-state offset that a' R a causes (notebook 02).
+        Default ``"hover_deviation"``, so that closed-loop flights settle on their target.
+    state_lower, state_upper : tuple of 12 float
+        State bounds, applied to s_1..s_N (seed values, see ``SEED_STATE_LOWER``/``UPPER``).
+    thrust_min, thrust_max : float
+        Per-rotor thrust bounds of the controller [N]. Seed: [0, 15].
+    cyl_steepness : float
+        Steepness k of the cylinders' sigmoid height switches [1/m], > 0. Seed: 100.
+    box_form : {"seed", "sdf"}
+        ``"seed"``: 1 - M prod(sigmoids); ``"sdf"``: a log-sum-exp smooth signed distance.
+    box_beta : float
+        Steepness of the seed box's face sigmoids [1/m], > 0. Seed: 10.
+    box_M : float
+        Scale M of the seed box's product [-], > 1. Seed: 2000.
+    sdf_sharpness : float
+        Sharpness of the log-sum-exp smooth maximum in the ``"sdf"`` box [1/m], > 0. The zero
+        level set lies at most ln(6)/sharpness inside the buffered box: 1.8 cm at 100.
+    buffer_xy, buffer_z : float
+        Safety buffers added to every obstacle horizontally and vertically [m], >= 0.
+        Seed: 0.08 and 0.05.
+    bound_s0 : bool
+        Apply the state bounds to the measured s_0 too, as the seed did. False by default: a
+        plant that crosses a bound slightly would otherwise make the NLP infeasible.
+    soft : bool
+        Soften obstacle and state constraints with slack variables and an exact L1 penalty.
+    soft_penalty : float
+        Weight of the L1 penalty on the slacks, > 0.
+    euler_rates : {"full", "small_angle"}
+        Euler-rate kinematics of the prediction model.
+    """
+
+    N: int = 20
+    dt: float = 0.1
+    dt_plant: float = 0.01
+    q_diag: tuple = (50.0, 50.0, 10.0, 40.0, 40.0, 40.0, 10.0, 10.0, 20.0, 1.0, 1.0, 1.0)
+    r_diag: tuple = (0.3, 0.3, 0.3, 0.3)
+    qf_diag: tuple = (1000.0, 1000.0, 1000.0, 2000.0, 2000.0, 2000.0) + (20.0,) * 3 + (5.0,) * 3
+    control_cost: ControlCost = "hover_deviation"
+    state_lower: tuple = SEED_STATE_LOWER
+    state_upper: tuple = SEED_STATE_UPPER
+    thrust_min: float = 0.0
+    thrust_max: float = 15.0
+    cyl_steepness: float = 100.0
+    box_form: BoxForm = "seed"
+    box_beta: float = 10.0
+    box_M: float = 2000.0
+    sdf_sharpness: float = 100.0
+    buffer_xy: float = 0.08
+    buffer_z: float = 0.05
+    bound_s0: bool = False
+    soft: bool = False
+    soft_penalty: float = 1000.0
+    euler_rates: EulerRates = "full"
+
+    def __post_init__(self) -> None:
+        owner = "MPCConfig"
+        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)):
+            raise ValueError(f"MPCConfig.N must be an integer, got {self.N!r}")
+        if self.N < 1:
+            raise ValueError(f"MPCConfig.N must be >= 1, got {self.N!r}")
+        _check_positive(owner, "dt", self.dt)
+        _check_positive(owner, "dt_plant", self.dt_plant)
+        ratio = self.dt / self.dt_plant
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+            raise ValueError(
+                f"MPCConfig.dt = {self.dt!r} must be a whole multiple of "
+                f"MPCConfig.dt_plant = {self.dt_plant!r}"
+            )
+        for name, length in (("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)):
+            vec = _as_vector(owner, name, getattr(self, name), length)
+            bad = [v for v in vec if v < 0]
+            if bad:
+                raise ValueError(f"MPCConfig.{name} must be >= 0, got {bad[0]!r} in {vec}")
+            object.__setattr__(self, name, vec)
+        if min(self.r_diag) <= 0:
+            raise ValueError(f"MPCConfig.r_diag must be > 0, got {self.r_diag}")
+        if self.control_cost not in ("absolute", "hover_deviation"):
+            raise ValueError(
+                "MPCConfig.control_cost must be 'absolute' or 'hover_deviation', "
+                f"got {self.control_cost!r}"
+            )
+        lower = _as_vector(owner, "state_lower", self.state_lower, 12)
+        upper = _as_vector(owner, "state_upper", self.state_upper, 12)
+        for i, (lo, hi) in enumerate(zip(lower, upper, strict=True)):
+            if not lo < hi:
+                raise ValueError(
+                    f"MPCConfig.state_lower[{i}] = {lo!r} must be < state_upper[{i}] = {hi!r}"
+                )
+        object.__setattr__(self, "state_lower", lower)
+        object.__setattr__(self, "state_upper", upper)
+        _check_finite(owner, "thrust_min", self.thrust_min)
+        _check_finite(owner, "thrust_max", self.thrust_max)
+        if not self.thrust_min < self.thrust_max:
+            raise ValueError(
+                f"MPCConfig needs thrust_min < thrust_max, got {self.thrust_min!r} >= "
+                f"{self.thrust_max!r}"
+            )
+        for name in ("cyl_steepness", "box_beta", "sdf_sharpness", "soft_penalty"):
+            _check_positive(owner, name, getattr(self, name))
+        _check_finite(owner, "box_M", self.box_M)
+        if not self.box_M > 1:
+            raise ValueError(f"MPCConfig.box_M must be > 1, got {self.box_M!r}")
+        for name in ("buffer_xy", "buffer_z"):
+            _check_finite(owner, name, getattr(self, name))
+            if getattr(self, name) < 0:
+                raise ValueError(f"MPCConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.box_form not in ("seed", "sdf"):
+            raise ValueError(f"MPCConfig.box_form must be 'seed' or 'sdf', got {self.box_form!r}")
+        if self.euler_rates not in ("full", "small_angle"):
+            raise ValueError(
+                f"MPCConfig.euler_rates must be 'full' or 'small_angle', got {self.euler_rates!r}"
+            )
+        for name in ("bound_s0", "soft"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"MPCConfig.{name} must be a bool, got {getattr(self, name)!r}")
+
+    @property
+    def plant_steps(self) -> int:
+        """Plant steps per NMPC sample, dt / dt_plant."""
+        return round(self.dt / self.dt_plant)
+
+    def structure_key(self) -> tuple:
+        """The fields that fix the NLP's structure (weights excluded): a cache key for solvers."""
+        tuning = {"q_diag", "r_diag", "qf_diag", "control_cost", "soft_penalty", "dt_plant"}
+        return tuple(getattr(self, f.name) for f in fields(self) if f.name not in tuning)
+
+    def with_(self, **changes) -> MPCConfig:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
