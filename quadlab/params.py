@@ -103,7 +103,7 @@ class QuadParams:
 _PI = math.pi
 # Seed code's state bounds: x, y in [-15, 15]; z in [0, 6]; phi, theta in [-pi/4, pi/4];
 # psi in [-pi, pi]; world velocities in [-2, 2] m/s; body rates in [-3 pi, 3 pi] rad/s.
-SEED_STATE_UPPER = (15.0, 15.0, 6.0, _PI / 4, _PI / 4, _PI, 2.0, 2.0, 2.0, 3 * _PI, 3 * _PI, 3 * _PI)
+SEED_STATE_UPPER = (15.0, 15.0, 6.0, _PI / 4, _PI / 4, _PI, 2.0, 2.0, 2.0) + (3 * _PI,) * 3
 SEED_STATE_LOWER = (-15.0, -15.0, 0.0, -_PI / 4, -_PI / 4, -_PI, -2.0, -2.0, -2.0) + (-3 * _PI,) * 3
 
 
