@@ -107,6 +107,14 @@ SEED_STATE_UPPER = (15.0, 15.0, 6.0, _PI / 4, _PI / 4, _PI, 2.0, 2.0, 2.0) + (3 
 SEED_STATE_LOWER = (-15.0, -15.0, 0.0, -_PI / 4, -_PI / 4, -_PI, -2.0, -2.0, -2.0) + (-3 * _PI,) * 3
 
 
+# The seed code's (more aggressive) weights, for comparison: MPCConfig(**SEED_CODE_WEIGHTS).
+SEED_CODE_WEIGHTS = {
+    "q_diag": (50.0, 50.0, 10.0, 40.0, 40.0, 40.0, 10.0, 10.0, 20.0, 1.0, 1.0, 1.0),
+    "r_diag": (0.3,) * 4,
+    "qf_diag": (1000.0, 1000.0, 1000.0, 2000.0, 2000.0, 2000.0) + (20.0,) * 3 + (5.0,) * 3,
+}
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Structure and tuning of the NMPC.
@@ -125,16 +133,18 @@ class MPCConfig:
         Plant integration step of the closed-loop simulation [s], > 0, with ``dt`` a whole
         multiple of it. Seed: 0.01.
     q_diag : tuple of 12 float
-        Diagonal of the stage state weight Q, >= 0. Seed code:
-        (50, 50, 10, 40, 40, 40, 10, 10, 20, 1, 1, 1). (The seed README's table says 20 I.)
+        Diagonal of the stage state weight Q, >= 0. Default: the seed README's 20 I. (The seed
+        code used (50, 50, 10, 40, 40, 40, 10, 10, 20, 1, 1, 1); see ``SEED_CODE_WEIGHTS``.)
     r_diag : tuple of 4 float
-        Diagonal of the control weight R [1/N^2], > 0. Seed code: 0.3 each (README: 3).
+        Diagonal of the control weight R [1/N^2], > 0. Default: the seed README's 3 I. The seed
+        code's 0.3 I flies far more aggressively: in closed loop its plant tilts past the
+        pi/4 bound between samples and 1 % of the solves end infeasible.
     qf_diag : tuple of 12 float
-        Diagonal of the terminal weight Qf, >= 0. Seed code:
-        (1000, 1000, 1000, 2000, 2000, 2000, 20, 20, 20, 5, 5, 5). The seed README gives only the
-        first four entries (100, 200, 2, 0.5); the code's set is complete and weights the terminal
-        position and attitude far above the stage cost, which makes the finite horizon act like a
-        longer one.
+        Diagonal of the terminal weight Qf, >= 0. The seed README gives only four entries
+        (100, 200, 2, 0.5, ...), weighting x and y differently and z below the stage weight,
+        which a symmetric vehicle gives no reason for. Default: 10x the stage weight on the
+        terminal position (200) and the stage weight (20) on the rest, so that the horizon's
+        end is pulled to the target without making the last node dominate.
     control_cost : {"hover_deviation", "absolute"}
         ``"absolute"`` is the seed's a' R a; ``"hover_deviation"`` weights (a - a_hover)' R
         (a - a_hover) and removes the steady-state offset that a' R a causes (notebook 02).
@@ -171,9 +181,9 @@ class MPCConfig:
     N: int = 20
     dt: float = 0.1
     dt_plant: float = 0.01
-    q_diag: tuple = (50.0, 50.0, 10.0, 40.0, 40.0, 40.0, 10.0, 10.0, 20.0, 1.0, 1.0, 1.0)
-    r_diag: tuple = (0.3, 0.3, 0.3, 0.3)
-    qf_diag: tuple = (1000.0, 1000.0, 1000.0, 2000.0, 2000.0, 2000.0) + (20.0,) * 3 + (5.0,) * 3
+    q_diag: tuple = (20.0,) * 12
+    r_diag: tuple = (3.0,) * 4
+    qf_diag: tuple = (200.0,) * 3 + (20.0,) * 9
     control_cost: ControlCost = "hover_deviation"
     state_lower: tuple = SEED_STATE_LOWER
     state_upper: tuple = SEED_STATE_UPPER

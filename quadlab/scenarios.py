@@ -154,10 +154,13 @@ def _build() -> dict[str, Scenario]:
                 "crossing-walls",
                 (Box(3.75, 4.25, 2.0, 5.0, 1.4, 4.0), Box(2.0, 5.0, 3.75, 4.25, 1.4, 4.0)),
                 _ORIGIN,
-                hover_state(6.0, 6.0, 3.0),
+                hover_state(6.0, 6.0, 4.6),
                 12.0,
                 seed_number=4,
-                description="Seed scenario 4: two floating walls that cross at right angles.",
+                description=(
+                    "Seed scenario 4: two floating walls that cross at right angles; the "
+                    "target lies above their top, in the quadrant they close off."
+                ),
             ),
             Scenario(
                 "forest",
