@@ -6,6 +6,8 @@ numbers. Nothing here knows about the quadcopter.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable
 
 import casadi as ca
@@ -30,15 +32,17 @@ def euler_step(f: Callable, s, a, dt: float):
 def _make_stepper(step: Callable, name: str, f: ca.Function, dt: float, substeps: int):
     if not isinstance(f, ca.Function):
         raise ValueError(f"f must be a casadi.Function, got {type(f).__name__}")
-    if not dt > 0:
-        raise ValueError(f"dt must be > 0, got {dt!r}")
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (
+        math.isfinite(dt) and dt > 0
+    ):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     s = ca.SX.sym("s", f.size1_in(0))
     a = ca.SX.sym("a", f.size1_in(1))
     h = dt / substeps
     s_next = s
-    for _ in range(substeps):
+    for _ in range(int(substeps)):
         s_next = step(f, s_next, a, h)
     return ca.Function(name, [s, a], [s_next], ["s", "a"], ["s_next"])
 

@@ -58,7 +58,9 @@ class QuadParams:
     Ix, Iy, Iz : float
         Principal moments of inertia [kg m^2], > 0. Seed: 2.32e-3, 2.32e-3, 4.00e-3.
     arm : float
-        Arm length L from the centre to each rotor [m], > 0. Seed: 0.25.
+        Moment arm L [m], > 0. Seed: 0.25. In the force-moment map every rotor acts on both
+        roll and pitch with lever L: an X frame with rotors at (+-L, +-L), each sqrt(2) L from
+        the centre.
     c_yaw : float
         Yaw (drag-torque) coefficient [N m / N], > 0. The seed's parameter table and code say
         0.01; its README text says Kd = 0.008. We follow the code and the table.
@@ -90,7 +92,12 @@ class QuadParams:
             )
 
     def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> QuadParams:
-        """A copy with mass and all inertias multiplied by the given factors (model mismatch)."""
+        """A copy with mass and all inertias multiplied by the given factors (model mismatch).
+
+        Both factors must be finite and > 0.
+        """
+        for name, factor in (("mass", mass), ("inertia", inertia)):
+            _check_positive("QuadParams.scaled", name, factor)
         return replace(
             self,
             m=self.m * mass,
@@ -274,5 +281,11 @@ class MPCConfig:
         return tuple(getattr(self, f.name) for f in fields(self) if f.name not in tuning)
 
     def with_(self, **changes) -> MPCConfig:
-        """A validated copy with some fields changed."""
+        """A validated copy with some fields changed; an unknown field raises ``ValueError``."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(
+                f"MPCConfig has no field {unknown[0]!r}; the fields are {', '.join(sorted(known))}"
+            )
         return replace(self, **changes)

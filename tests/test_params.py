@@ -1,0 +1,234 @@
+"""Tests of quadlab.params: defaults, and the checks at the door that name the bad field."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadlab.params import SEED_STATE_LOWER, SEED_STATE_UPPER, MPCConfig, QuadParams
+
+NAN = float("nan")
+
+
+# ---------------------------------------------------------------------------------------------
+# QuadParams
+# ---------------------------------------------------------------------------------------------
+
+
+def test_quad_params_defaults_are_the_seed_values():
+    p = QuadParams()
+    assert (p.m, p.g, p.Ix, p.Iy, p.Iz) == (0.5, 9.81, 2.32e-3, 2.32e-3, 4.00e-3)
+    assert (p.arm, p.c_yaw, p.thrust_min, p.thrust_max) == (0.25, 0.01, 0.0, 15.0)
+
+
+def test_quad_params_are_frozen():
+    p = QuadParams()
+    with pytest.raises(AttributeError):
+        p.m = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("name", ["m", "g", "Ix", "Iy", "Iz", "arm", "c_yaw"])
+@pytest.mark.parametrize("value", [0.0, -1.0, NAN, math.inf, "1.0", True])
+def test_quad_params_reject_non_positive_or_non_numbers(name, value):
+    with pytest.raises(ValueError, match=rf"QuadParams\.{name}\b"):
+        QuadParams(**{name: value})
+
+
+@pytest.mark.parametrize(("lo", "hi"), [(5.0, 5.0), (10.0, 2.0)])
+def test_quad_params_reject_inverted_thrust_bounds(lo, hi):
+    with pytest.raises(ValueError, match="thrust_min"):
+        QuadParams(thrust_min=lo, thrust_max=hi)
+
+
+def test_quad_params_reject_negative_thrust_min():
+    with pytest.raises(ValueError, match=r"QuadParams\.thrust_min"):
+        QuadParams(thrust_min=-0.1)
+
+
+@pytest.mark.parametrize("name", ["thrust_min", "thrust_max"])
+def test_quad_params_reject_nan_thrust_bounds(name):
+    with pytest.raises(ValueError, match=rf"QuadParams\.{name}"):
+        QuadParams(**{name: NAN})
+
+
+def test_quad_params_accept_numpy_scalars():
+    p = QuadParams(m=np.float64(0.7), Ix=np.float32(3e-3))
+    assert math.isclose(p.m, 0.7)
+
+
+def test_scaled_multiplies_mass_and_every_inertia():
+    p = QuadParams()
+    s = p.scaled(mass=1.2, inertia=0.5)
+    assert math.isclose(s.m, 1.2 * p.m)
+    for name in ("Ix", "Iy", "Iz"):
+        assert math.isclose(getattr(s, name), 0.5 * getattr(p, name))
+    assert (s.g, s.arm, s.c_yaw) == (p.g, p.arm, p.c_yaw)
+
+
+def test_scaled_is_validated():
+    with pytest.raises(ValueError, match=r"QuadParams\.m\b"):
+        QuadParams().scaled(mass=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# MPCConfig
+# ---------------------------------------------------------------------------------------------
+
+
+def test_mpc_config_defaults_are_the_seed_structure():
+    c = MPCConfig()
+    assert (c.N, c.dt, c.dt_plant, c.plant_steps) == (20, 0.1, 0.01, 10)
+    assert (c.thrust_min, c.thrust_max) == (0.0, 15.0)
+    assert c.state_lower == SEED_STATE_LOWER and c.state_upper == SEED_STATE_UPPER
+    assert all(lo < hi for lo, hi in zip(c.state_lower, c.state_upper, strict=True))
+
+
+def test_mpc_config_default_weights_are_valid_diagonals():
+    # The weights are tuning, so only their shape and signs are fixed here.
+    c = MPCConfig()
+    assert len(c.q_diag) == len(c.qf_diag) == 12 and len(c.r_diag) == 4
+    assert min(c.q_diag) >= 0 and min(c.qf_diag) >= 0 and min(c.r_diag) > 0
+
+
+def test_seed_state_bounds_match_the_seed_code():
+    pi = math.pi
+    assert SEED_STATE_UPPER == (15, 15, 6, pi / 4, pi / 4, pi, 2, 2, 2, 3 * pi, 3 * pi, 3 * pi)
+    # Symmetric bounds, except that z stays above the ground.
+    expected_lower = [-v for v in SEED_STATE_UPPER]
+    expected_lower[2] = 0.0
+    assert expected_lower == list(SEED_STATE_LOWER)
+
+
+@pytest.mark.parametrize("n", [0, -3, 2.5, True, "20"])
+def test_mpc_config_rejects_bad_horizon(n):
+    with pytest.raises(ValueError, match=r"MPCConfig\.N\b"):
+        MPCConfig(N=n)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.1, NAN])
+def test_mpc_config_rejects_non_positive_dt(dt):
+    with pytest.raises(ValueError, match=r"MPCConfig\.dt\b"):
+        MPCConfig(dt=dt)
+
+
+@pytest.mark.parametrize("dt_plant", [0.0, -0.01])
+def test_mpc_config_rejects_non_positive_dt_plant(dt_plant):
+    with pytest.raises(ValueError, match=r"MPCConfig\.dt_plant\b"):
+        MPCConfig(dt_plant=dt_plant)
+
+
+@pytest.mark.parametrize(("dt", "dt_plant"), [(0.105, 0.01), (0.1, 0.03), (0.005, 0.01)])
+def test_mpc_config_rejects_dt_not_a_multiple_of_dt_plant(dt, dt_plant):
+    with pytest.raises(ValueError, match=r"MPCConfig\.dt\b.*multiple.*dt_plant"):
+        MPCConfig(dt=dt, dt_plant=dt_plant)
+
+
+@pytest.mark.parametrize(
+    ("dt", "dt_plant", "steps"), [(0.1, 0.01, 10), (0.3, 0.1, 3), (0.05, 0.05, 1)]
+)
+def test_mpc_config_accepts_whole_multiples_despite_rounding(dt, dt_plant, steps):
+    assert MPCConfig(dt=dt, dt_plant=dt_plant).plant_steps == steps
+
+
+@pytest.mark.parametrize(("name", "length"), [("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)])
+def test_mpc_config_rejects_negative_weight(name, length):
+    weights = [1.0] * length
+    weights[length - 1] = -1.0
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}"):
+        MPCConfig(**{name: tuple(weights)})
+
+
+@pytest.mark.parametrize(("name", "length"), [("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)])
+@pytest.mark.parametrize("delta", [-1, 1])
+def test_mpc_config_rejects_wrong_length_weights(name, length, delta):
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}.*length"):
+        MPCConfig(**{name: (1.0,) * (length + delta)})
+
+
+@pytest.mark.parametrize("name", ["q_diag", "r_diag", "qf_diag", "state_lower", "state_upper"])
+def test_mpc_config_rejects_non_numeric_or_nan_vectors(name):
+    length = 4 if name == "r_diag" else 12
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}"):
+        MPCConfig(**{name: ("a",) * length})
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}"):
+        MPCConfig(**{name: (NAN,) * length})
+
+
+def test_mpc_config_rejects_zero_control_weight():
+    # R must be positive definite, or the thrusts are free in the cost.
+    with pytest.raises(ValueError, match=r"MPCConfig\.r_diag"):
+        MPCConfig(r_diag=(0.3, 0.3, 0.0, 0.3))
+
+
+def test_mpc_config_stores_weights_as_float_tuples():
+    c = MPCConfig(q_diag=np.arange(12), r_diag=[1, 2, 3, 4])
+    assert isinstance(c.q_diag, tuple) and all(isinstance(v, float) for v in c.q_diag)
+    assert c.r_diag == (1.0, 2.0, 3.0, 4.0)
+    hash(c.structure_key())  # usable as a solver-cache key
+
+
+def test_mpc_config_rejects_inverted_state_bounds():
+    upper = list(SEED_STATE_UPPER)
+    upper[2] = SEED_STATE_LOWER[2]  # z in [0, 0]: empty
+    with pytest.raises(ValueError, match=r"state_lower\[2\].*state_upper\[2\]"):
+        MPCConfig(state_upper=tuple(upper))
+
+
+@pytest.mark.parametrize("name", ["state_lower", "state_upper"])
+def test_mpc_config_rejects_wrong_length_state_bounds(name):
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}.*length"):
+        MPCConfig(**{name: (0.0,) * 11})
+
+
+@pytest.mark.parametrize("cost", ["quadratic", "", None, "Absolute"])
+def test_mpc_config_rejects_unknown_control_cost(cost):
+    with pytest.raises(ValueError, match=r"MPCConfig\.control_cost"):
+        MPCConfig(control_cost=cost)
+
+
+@pytest.mark.parametrize("cost", ["absolute", "hover_deviation"])
+def test_mpc_config_accepts_known_control_costs(cost):
+    assert MPCConfig(control_cost=cost).control_cost == cost
+
+
+def test_mpc_config_rejects_inverted_thrust_bounds():
+    with pytest.raises(ValueError, match="thrust_min"):
+        MPCConfig(thrust_min=15.0, thrust_max=0.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("cyl_steepness", 0.0),
+        ("box_beta", -1.0),
+        ("sdf_sharpness", NAN),
+        ("soft_penalty", 0.0),
+        ("box_M", 1.0),
+        ("buffer_xy", -0.01),
+        ("buffer_z", NAN),
+        ("box_form", "round"),
+        ("euler_rates", "small"),
+        ("bound_s0", 1),
+        ("soft", "yes"),
+    ],
+)
+def test_mpc_config_rejects_other_bad_fields(name, value):
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}\b"):
+        MPCConfig(**{name: value})
+
+
+def test_with_changes_a_copy_and_validates():
+    c = MPCConfig()
+    d = c.with_(N=25)
+    assert d.N == 25 and c.N == 20
+    with pytest.raises(ValueError, match=r"MPCConfig\.N\b"):
+        c.with_(N=0)
+
+
+def test_structure_key_ignores_tuning_but_not_structure():
+    c = MPCConfig()
+    assert c.structure_key() == c.with_(q_diag=(1.0,) * 12, control_cost="absolute").structure_key()
+    assert c.structure_key() != c.with_(N=25).structure_key()
+    assert c.structure_key() != c.with_(euler_rates="small_angle").structure_key()
