@@ -480,6 +480,8 @@ class NMPC:
         s0 = check_state(s0, "s0")
         s_ref = check_state(s_ref, "s_ref")
         nlp = self.nlp
+        if warm_start is not None:
+            _check_warm_start(warm_start, nlp)
         args = {
             "x0": self.initial_guess(s0) if warm_start is None else warm_start.W,
             "p": self.parameters(s0, s_ref),
@@ -528,6 +530,20 @@ class NMPC:
         if self.warm_start_mode == "previous":
             return WarmStart(solution.W)
         return solution.shifted()
+
+
+def _check_warm_start(warm_start: WarmStart, nlp: NLP) -> None:
+    if not isinstance(warm_start, WarmStart):
+        raise ValueError(f"warm_start must be a WarmStart or None, got {type(warm_start).__name__}")
+    for name, n in (("W", nlp.n_w), ("lam_x", nlp.n_w), ("lam_g", nlp.n_g)):
+        value = getattr(warm_start, name)
+        if value is None:
+            continue
+        arr = np.asarray(value, dtype=float).ravel()
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise ValueError(
+                f"warm_start.{name} must hold {n} finite numbers, got shape {arr.shape}"
+            )
 
 
 _TUNING_FIELDS = {"q_diag", "r_diag", "qf_diag", "control_cost", "soft_penalty", "dt_plant"}

@@ -1,9 +1,66 @@
 """Self-checks for the notebooks' exercises.
 
-Each ``check_...(answer)`` prints "Right." (and returns True) or a hint (and returns False). It
-never prints the answer. One module per notebook; all checks are re-exported here.
+Each ``check_...(answer)`` returns a ``Feedback`` that displays itself as "Right." or as a hint,
+and is truthy only when the answer is right. It never shows the answer. One module per
+notebook; all checks are re-exported here.
 """
 
 from ._feedback import Feedback
+from .model import (
+    FORCE_MOMENT_THRUSTS,
+    check_force_moments,
+    check_hover_thrust,
+    check_rk4_order,
+)
+from .nmpc import (
+    FLIGHT_START,
+    FLIGHT_TARGET,
+    check_active_constraint,
+    check_hover_control_cost,
+    check_problem_size,
+)
+from .obstacles import (
+    EXERCISE_CYLINDER,
+    EXERCISE_FLOATING,
+    check_beta_for_margin,
+    check_rim_radius,
+    check_sdf_corner_excess,
+    check_seed_box_margin,
+    check_switch_height,
+    check_switch_width,
+)
+from .simulation import (
+    check_plant_steps_per_solve,
+    check_shift_index,
+    check_solves_per_flight,
+    check_substep_error_ratio,
+)
+from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 
-__all__ = ["Feedback"]
+__all__ = [
+    "EXERCISE_CYLINDER",
+    "EXERCISE_FLOATING",
+    "FLIGHT_START",
+    "FLIGHT_TARGET",
+    "FORCE_MOMENT_THRUSTS",
+    "FOREST_MARGIN",
+    "FOREST_T_LIMIT",
+    "Feedback",
+    "check_active_constraint",
+    "check_beta_for_margin",
+    "check_force_moments",
+    "check_forest_weights",
+    "check_hover_control_cost",
+    "check_hover_thrust",
+    "check_plant_steps_per_solve",
+    "check_problem_size",
+    "check_rim_radius",
+    "check_rk4_order",
+    "check_sdf_corner_excess",
+    "check_seed_box_margin",
+    "check_shift_index",
+    "check_solves_per_flight",
+    "check_substep_error_ratio",
+    "check_switch_height",
+    "check_switch_width",
+]
