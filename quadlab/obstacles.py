@@ -27,6 +27,7 @@ __all__ = [
     "box_seed_constraint",
     "clearance",
     "constraint",
+    "constraint_field",
     "cylinder_constraint",
     "grown",
     "min_clearance",
@@ -279,3 +280,32 @@ def grown(obstacle: Obstacle, buffer_xy: float, buffer_z: float) -> Obstacle:
             obstacle.z_max + buffer_z,
         )
     raise ValueError(f"obstacle must be a Cylinder or a Box, got {type(obstacle).__name__}")
+
+
+def constraint_field(obstacle: Obstacle, config: MPCConfig):
+    """The smooth constraint h of one obstacle as a numpy function on grids.
+
+    Parameters
+    ----------
+    obstacle : Cylinder or Box
+    config : MPCConfig
+        Steepness, buffers and box form.
+
+    Returns
+    -------
+    callable
+        ``h(px, py, pz) -> ndarray``: px, py, pz broadcast together [m]; the result has their
+        broadcast shape (``h >= 0`` is allowed).
+    """
+    x, y, z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")
+    f = ca.Function("h", [x, y, z], [constraint(obstacle, x, y, z, config)])
+
+    def h(px, py, pz) -> np.ndarray:
+        px, py, pz = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (px, py, pz)))
+        if px.size == 0:
+            return np.zeros(px.shape)
+        # One mapped call evaluates the whole grid in a compiled loop.
+        rows = (v.ravel()[None, :] for v in (px, py, pz))
+        return np.asarray(f.map(px.size)(*rows)).reshape(px.shape)
+
+    return h

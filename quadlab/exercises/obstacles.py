@@ -207,6 +207,9 @@ def check_rim_radius(
     cfg = _config(config)
     grown_r = cylinder.r + cfg.buffer_xy
     s = _sigmoid(0.0)  # the top switch, at its own height
+    if cylinder.floating:
+        height = cylinder.z_max - cylinder.z_min + 2 * cfg.buffer_z
+        s *= _sigmoid(cfg.cyl_steepness * height)  # the bottom switch, far below: about 1
     right = grown_r * math.sqrt(s)
     traps = [
         (grown_r, "At this height the switch is not fully on: S < 1 shrinks the circle."),

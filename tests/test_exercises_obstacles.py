@@ -1,0 +1,351 @@
+"""Tests of quadlab.exercises.obstacles: right answers pass; wrong ones get a hint, never the
+answer. The right answers are computed here independently, from the constraint expressions."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadlab import exercises
+from quadlab.exercises import (
+    EXERCISE_CYLINDER,
+    EXERCISE_FLOATING,
+    Feedback,
+    check_beta_for_margin,
+    check_rim_radius,
+    check_sdf_corner_excess,
+    check_seed_box_margin,
+    check_switch_height,
+    check_switch_width,
+)
+from quadlab.obstacles import Box, box_sdf_constraint, box_seed_constraint, cylinder_constraint
+from quadlab.params import MPCConfig
+
+CONFIG = MPCConfig()
+_x, _y, _z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")
+
+
+def field(builder, obstacle, config=CONFIG) -> ca.Function:
+    return ca.Function("h", [_x, _y, _z], [builder(obstacle, _x, _y, _z, config)])
+
+
+def bisect(f, lo: float, hi: float) -> float:
+    """The root of a scalar function with f(lo) and f(hi) of opposite signs."""
+    flo = f(lo)
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if (f(mid) < 0) == (flo < 0):
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def renderings(value: float) -> set[str]:
+    """The ways a student or a careless message might write a number."""
+    out = {repr(value), str(value), f"{value:g}", f"{value:e}"}
+    out |= {f"{value:.{k}f}" for k in range(1, 6)} | {f"{value:.{k}g}" for k in range(2, 6)}
+    return {s for s in out if s.strip("0.-") not in ("", "1")}  # "0.0" or "1" would be noise
+
+
+def assert_hides(feedback: Feedback, *values: float) -> None:
+    text = feedback.message + feedback._repr_html_()
+    for value in values:
+        for s in renderings(value):
+            assert s not in text, f"{s!r} leaks in {feedback.message!r}"
+
+
+def assert_right(feedback: Feedback) -> None:
+    assert isinstance(feedback, Feedback) and feedback.ok and bool(feedback)
+    assert feedback.message == "Right."
+
+
+def assert_hint(feedback: Feedback, right: float, keyword: str = "") -> None:
+    assert isinstance(feedback, Feedback) and not feedback.ok and not bool(feedback)
+    assert feedback.message.startswith("Not yet. Hint:")
+    assert keyword.lower() in feedback.message.lower()
+    assert_hides(feedback, right)
+
+
+# Independent right answers ------------------------------------------------------------------
+
+
+def switch_height(cyl, edge: str) -> float:
+    """Where the constraint's switch is one half: found on the axis from h itself."""
+    h = field(cylinder_constraint, cyl)
+    grown_r2 = (cyl.r + CONFIG.buffer_xy) ** 2
+
+    # On the axis h = -S(z) (r + b)^2, so S = 1/2 where h = -(r + b)^2 / 2.
+    def g(z):
+        return float(h(cyl.cx, cyl.cy, z)) + grown_r2 / 2
+
+    if edge == "top":
+        return bisect(g, cyl.z_max - 0.5, cyl.z_max + 0.5)
+    return bisect(g, cyl.z_min - 0.5, cyl.z_min + 0.5)
+
+
+TOP = switch_height(EXERCISE_CYLINDER, "top")
+BOTTOM = switch_height(EXERCISE_FLOATING, "bottom")
+WIDTH = 2 * math.log(9) / CONFIG.cyl_steepness
+
+
+def rim_radius(cyl=EXERCISE_CYLINDER) -> float:
+    h = field(cylinder_constraint, cyl)
+    top = switch_height(cyl, "top")
+    return bisect(lambda d: float(h(cyl.cx + d, cyl.cy, top)), 0.0, 1.0)
+
+
+RIM = rim_radius()
+
+
+def seed_margin(config=CONFIG) -> float:
+    big = Box(-3.0, 3.0, -3.0, 3.0, 0.0, 6.0)
+    h = field(box_seed_constraint, big, config)
+    face = big.x_max + config.buffer_xy
+    return bisect(lambda x: float(h(x, 0.0, 3.0)), 0.0, 6.0) - face
+
+
+MARGIN = seed_margin()
+BETA_5CM = math.log(CONFIG.box_M - 1) / 0.05
+
+
+def corner_excess() -> float:
+    box = Box(0.0, 1.0, 0.0, 1.0, 1.0, 2.0)
+    h = field(box_sdf_constraint, box)
+    return float(h(1.0 + CONFIG.buffer_xy, 1.0 + CONFIG.buffer_xy, 2.0 + CONFIG.buffer_z))
+
+
+EXCESS = corner_excess()
+
+
+def test_independent_answers_are_sane():
+    assert TOP == pytest.approx(EXERCISE_CYLINDER.z_max + CONFIG.buffer_z, abs=1e-9)
+    assert BOTTOM == pytest.approx(EXERCISE_FLOATING.z_min - CONFIG.buffer_z, abs=1e-9)
+    assert 0.2 < RIM < EXERCISE_CYLINDER.r
+    assert 0.7 < MARGIN < 0.8
+    # A seed box with that beta has a 5 cm margin indeed.
+    assert seed_margin(CONFIG.with_(box_beta=BETA_5CM)) == pytest.approx(0.05, abs=1e-4)
+    assert 0 < EXCESS < math.log(6) / CONFIG.sdf_sharpness
+
+
+def test_checks_are_re_exported():
+    for name in (
+        "check_switch_height",
+        "check_switch_width",
+        "check_rim_radius",
+        "check_seed_box_margin",
+        "check_beta_for_margin",
+        "check_sdf_corner_excess",
+    ):
+        assert name in exercises.__all__ and callable(getattr(exercises, name))
+
+
+# ---------------------------------------------------------------------------------------------
+# Notebook 03
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("answer", [TOP, round(TOP, 2), TOP + 0.004, np.float32(TOP)])
+def test_switch_height_right_answers_pass(answer):
+    assert_right(check_switch_height(answer))
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (EXERCISE_CYLINDER.z_max, "own top"),
+        (EXERCISE_CYLINDER.z_max - CONFIG.buffer_z, "buffer"),
+        (EXERCISE_CYLINDER.z_max + CONFIG.buffer_xy, "buffer_z"),
+        (100 * TOP, "metres"),
+        (0.7, "logistic"),
+    ],
+)
+def test_switch_height_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_switch_height(answer), TOP, keyword)
+
+
+def test_bottom_switch_of_a_floating_cylinder():
+    assert_right(check_switch_height(BOTTOM, EXERCISE_FLOATING, edge="bottom"))
+    assert_hint(
+        check_switch_height(EXERCISE_FLOATING.z_min, EXERCISE_FLOATING, edge="bottom"),
+        BOTTOM,
+        "own bottom",
+    )
+    top = EXERCISE_FLOATING.z_max + CONFIG.buffer_z
+    assert_hint(check_switch_height(top, EXERCISE_FLOATING, edge="bottom"), BOTTOM, "top")
+    with pytest.raises(ValueError, match="no bottom switch"):
+        check_switch_height(0.0, EXERCISE_CYLINDER, edge="bottom")
+
+
+def test_switch_height_follows_the_config():
+    config = MPCConfig(buffer_z=0.2)
+    assert_right(check_switch_height(EXERCISE_CYLINDER.z_max + 0.2, config=config))
+    assert not check_switch_height(TOP, config=config)
+
+
+@pytest.mark.parametrize("answer", [WIDTH, round(WIDTH, 3), 1.02 * WIDTH])
+def test_switch_width_right_answers_pass(answer):
+    assert_right(check_switch_width(answer))
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (WIDTH / 2, "half"),
+        (1 / CONFIG.cyl_steepness, "length scale"),
+        (4 / CONFIG.cyl_steepness, "tangent"),
+        (2 * math.log10(9) / CONFIG.cyl_steepness, "natural"),
+        (-WIDTH, "positive"),
+        (100 * WIDTH, "metres"),
+        (0.5 * WIDTH + 0.01, "solve"),
+    ],
+)
+def test_switch_width_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_switch_width(answer), WIDTH, keyword)
+
+
+def test_switch_width_scales_with_steepness():
+    assert_right(check_switch_width(WIDTH / 3, steepness=3 * CONFIG.cyl_steepness))
+    assert not check_switch_width(WIDTH, steepness=3 * CONFIG.cyl_steepness)
+
+
+@pytest.mark.parametrize("answer", [RIM, round(RIM, 3), RIM - 0.002])
+def test_rim_radius_right_answers_pass(answer):
+    assert_right(check_rim_radius(answer))
+
+
+def test_rim_radius_of_a_floating_cylinder():
+    right = rim_radius(EXERCISE_FLOATING)
+    assert_right(check_rim_radius(right, EXERCISE_FLOATING))
+    assert_hint(check_rim_radius(EXERCISE_FLOATING.r, EXERCISE_FLOATING), right, "own radius")
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (EXERCISE_CYLINDER.r + CONFIG.buffer_xy, "not fully on"),
+        (EXERCISE_CYLINDER.r, "own radius"),
+        ((EXERCISE_CYLINDER.r + CONFIG.buffer_xy) / 2, "squared"),
+        (EXERCISE_CYLINDER.r / math.sqrt(2), "buffer"),
+        (0.5, "h = 0"),
+    ],
+)
+def test_rim_radius_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_rim_radius(answer), RIM, keyword)
+
+
+# ---------------------------------------------------------------------------------------------
+# Notebook 04
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("answer", [MARGIN, round(MARGIN, 2), MARGIN - 0.015, 0.75])
+def test_seed_box_margin_right_answers_pass(answer):
+    assert_right(check_seed_box_margin(answer))
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (0.0, "one half"),
+        (1 / CONFIG.box_beta, "length scale"),
+        (MARGIN + CONFIG.buffer_xy, "buffered face"),
+        (math.log10(CONFIG.box_M) / CONFIG.box_beta, "natural"),
+        (-MARGIN, "outside"),
+        (0.5, "five sigmoids"),
+    ],
+)
+def test_seed_box_margin_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_seed_box_margin(answer), MARGIN, keyword)
+
+
+def test_seed_box_margin_follows_the_config():
+    config = MPCConfig(box_M=20.0, box_beta=30.0)
+    assert_right(check_seed_box_margin(seed_margin(config), config))
+    assert not check_seed_box_margin(MARGIN, config)
+
+
+@pytest.mark.parametrize("answer", [BETA_5CM, round(BETA_5CM), 1.04 * BETA_5CM])
+def test_beta_for_margin_right_answers_pass(answer):
+    assert_right(check_beta_for_margin(answer))
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (1 / 0.05, "M matters"),
+        (math.log10(CONFIG.box_M) / 0.05, "natural"),
+        (0.05 / math.log(CONFIG.box_M), "upside down"),
+        (0.05 * math.log(CONFIG.box_M), "units"),
+        (1000.0, "invert"),
+    ],
+)
+def test_beta_for_margin_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_beta_for_margin(answer), BETA_5CM, keyword)
+
+
+def test_beta_for_margin_arguments_are_checked():
+    with pytest.raises(ValueError, match="margin must be > 0"):
+        check_beta_for_margin(100.0, margin=0.0)
+    with pytest.raises(ValueError, match="M must be > 1"):
+        check_beta_for_margin(100.0, M=1.0)
+
+
+@pytest.mark.parametrize("answer", [EXCESS, round(EXCESS, 3), EXCESS + 0.0008])
+def test_sdf_corner_excess_right_answers_pass(answer):
+    assert_right(check_sdf_corner_excess(answer))
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (0.0, "smooth max"),
+        (math.log(6) / CONFIG.sdf_sharpness, "six faces"),
+        (math.log(2) / CONFIG.sdf_sharpness, "edge"),
+        (math.log(3), "divide"),
+        (0.05, "log sum exp"),
+    ],
+)
+def test_sdf_corner_excess_wrong_answers_get_a_hint(answer, keyword):
+    assert_hint(check_sdf_corner_excess(answer), EXCESS, keyword)
+
+
+# ---------------------------------------------------------------------------------------------
+# Placeholders and typing slips, for every check
+# ---------------------------------------------------------------------------------------------
+
+CHECKS = [
+    check_switch_height,
+    check_switch_width,
+    check_rim_radius,
+    check_seed_box_margin,
+    check_beta_for_margin,
+    check_sdf_corner_excess,
+]
+
+
+@pytest.mark.parametrize("check", CHECKS)
+def test_none_asks_for_an_answer(check):
+    fb = check(None)
+    assert not fb and "Replace None" in fb.message
+
+
+@pytest.mark.parametrize("check", CHECKS)
+@pytest.mark.parametrize("bad", ["0.7", True, float("nan"), math.inf, [0.7, 0.8], object()])
+def test_answers_of_the_wrong_kind_raise(check, bad):
+    with pytest.raises(ValueError, match="must be a"):
+        check(bad)
+
+
+def test_bad_problem_arguments_raise():
+    with pytest.raises(ValueError, match="cylinder must be a Cylinder"):
+        check_switch_height(1.0, cylinder="pillar")
+    with pytest.raises(ValueError, match="edge must be"):
+        check_switch_height(1.0, edge="side")
+    with pytest.raises(ValueError, match="config must be an MPCConfig"):
+        check_seed_box_margin(0.7, config={"box_M": 20})
+    with pytest.raises(ValueError, match="steepness must be > 0"):
+        check_switch_width(0.04, steepness=-1.0)
