@@ -1,0 +1,440 @@
+"""Figures of closed-loop flights: the path among the obstacles, the states, the thrusts, the
+solver's statistics, the clearance, and an animation.
+
+Every function takes a :class:`~quadlab.simulate.SimResult` and returns a matplotlib ``Figure``
+(or, for the animation, a ``FuncAnimation``). Figures are made with ``plt.figure`` so that
+Jupyter's inline backend shows them; follow a call with ``plt.show()`` to show the figure once.
+
+The artists that stand for obstacles and reference lines carry a ``gid`` (see the ``GID_*``
+constants), so that tests and callers can find them.
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from .dynamics import (
+    INPUT_NAMES,
+    PHI,
+    POS,
+    PSI,
+    STATE_NAMES,
+    STATE_UNITS,
+    THETA,
+    X,
+    Y,
+    Z,
+    hover_thrust,
+)
+from .params import MPCConfig, QuadParams
+from .simulate import SimResult
+
+__all__ = [
+    "GID_BOX",
+    "GID_BUDGET",
+    "GID_BUFFER",
+    "GID_CYLINDER",
+    "GID_CYLINDER_CAP",
+    "GID_HOVER",
+    "GID_TARGET",
+    "GID_THRUST_BOUND",
+    "GID_ZERO",
+    "animate_flight",
+    "animation_html",
+    "plot_clearance",
+    "plot_controls",
+    "plot_flight_3d",
+    "plot_solver_stats",
+    "plot_states",
+]
+
+GID_CYLINDER = "cylinder"
+"""gid of the side surface of a cylinder: exactly one per cylinder."""
+GID_CYLINDER_CAP = "cylinder-cap"
+"""gid of a cylinder's top (and, when it floats, bottom) disc."""
+GID_BOX = "box"
+"""gid of a box's faces: one ``Poly3DCollection`` per box."""
+GID_TARGET = "target"
+GID_THRUST_BOUND = "thrust-bound"
+GID_HOVER = "hover-thrust"
+GID_BUDGET = "budget"
+GID_BUFFER = "buffer"
+GID_ZERO = "zero"
+
+_TEX_NAMES = {
+    "phi": r"\phi", "theta": r"\theta", "psi": r"\psi", "vx": "v_x", "vy": "v_y", "vz": "v_z",
+}
+_OBSTACLE_COLOUR = "0.55"
+_PREDICTION_COLOUR = "C1"
+
+
+def _state_label(i: int) -> str:
+    """'$\\phi$ [rad]' style label of state i."""
+    name = STATE_NAMES[i]
+    return f"${_TEX_NAMES.get(name, name)}$ [{STATE_UNITS[i]}]"
+
+
+# -- obstacles in 3D ------------------------------------------------------------------------------
+
+
+def _draw_cylinder(ax, cx, cy, r, z_min, z_max, n: int = 40) -> None:
+    theta = np.linspace(0.0, 2 * np.pi, n)
+    th, zz = np.meshgrid(theta, np.array([z_min, z_max]))
+    style = {"color": _OBSTACLE_COLOUR, "alpha": 0.45, "linewidth": 0, "shade": True}
+    ax.plot_surface(cx + r * np.cos(th), cy + r * np.sin(th), zz, gid=GID_CYLINDER, **style)
+    rho, th = np.meshgrid(np.array([0.0, r]), theta)
+    caps = (z_min, z_max) if z_min > 0 else (z_max,)
+    for z in caps:
+        ax.plot_surface(
+            cx + rho * np.cos(th), cy + rho * np.sin(th), np.full_like(rho, z),
+            gid=GID_CYLINDER_CAP, **style,
+        )
+
+
+def _box_faces(x0, x1, y0, y1, z0, z1) -> list[np.ndarray]:
+    c = np.array([[x, y, z] for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)])
+    quads = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
+    return [c[list(q)] for q in quads]
+
+
+def _draw_box(ax, x0, x1, y0, y1, z0, z1) -> None:
+    faces = Poly3DCollection(
+        _box_faces(x0, x1, y0, y1, z0, z1),
+        facecolor=_OBSTACLE_COLOUR, edgecolor="0.3", linewidth=0.5, alpha=0.3, gid=GID_BOX,
+    )
+    ax.add_collection3d(faces)
+
+
+def _scene_limits(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (3,) [m] that hold the path, the target and every obstacle."""
+    pts = [result.states[:, POS], result.target[None, POS]]
+    for cx, cy, r, z0, z1 in result.cylinders:
+        pts.append(np.array([[cx - r, cy - r, z0], [cx + r, cy + r, z1]]))
+    for x0, x1, y0, y1, z0, z1 in result.boxes:
+        pts.append(np.array([[x0, y0, z0], [x1, y1, z1]]))
+    pts = np.concatenate(pts)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo[Z] = min(lo[Z], 0.0)
+    pad = 0.05 * max(float(np.max(hi - lo)), 1.0)
+    return lo - pad, hi + pad
+
+
+def _new_3d_axes(figsize=(7.0, 6.0)):
+    fig = plt.figure(figsize=figsize)
+    return fig, fig.add_subplot(projection="3d")
+
+
+def _setup_3d(ax, result: SimResult) -> None:
+    lo, hi = _scene_limits(result)
+    ax.set_xlim(lo[X], hi[X])
+    ax.set_ylim(lo[Y], hi[Y])
+    ax.set_zlim(lo[Z], hi[Z])
+    ax.set_box_aspect(tuple(hi - lo))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    for row in result.cylinders:
+        _draw_cylinder(ax, *row)
+    for row in result.boxes:
+        _draw_box(ax, *row)
+
+
+def plot_flight_3d(
+    result: SimResult, every: int = 5, ax=None, title: str | None = None
+) -> Figure:
+    """The flown path in 3D among the obstacles, with the NMPC's predictions.
+
+    Parameters
+    ----------
+    result : SimResult
+    every : int
+        Draw the predicted trajectory (N+1 nodes) of every ``every``-th solve, >= 1.
+    ax : Axes3D, optional
+        Draw into this 3D axes; by default a new figure is made.
+    title : str, optional
+        Default: the scenario's name.
+
+    Returns
+    -------
+    Figure
+        Cylinders are shaded surfaces at their true heights (gid ``GID_CYLINDER`` for the side,
+        one per cylinder), boxes translucent cuboids (gid ``GID_BOX``); the axes have equal
+        scale.
+    """
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+    if ax is None:
+        fig, ax = _new_3d_axes()
+    else:
+        if not hasattr(ax, "get_zlim"):
+            raise ValueError("ax must be a 3D axes (projection='3d')")
+        fig = ax.figure
+    _setup_3d(ax, result)
+    ax.plot(*result.states[:, POS].T, color="C0", lw=1.5, label="flown path")
+    # Drawn after the path, with their nodes marked: they lie almost on top of it.
+    for i, pred in enumerate(result.predictions[::every]):
+        ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.8, ms=2.5, alpha=0.9,
+                label="NMPC predictions" if i == 0 else None)
+    ax.scatter(*result.states[0, POS], color="C2", s=40, marker="o", label="start")
+    ax.scatter(*result.target[POS], color="C3", s=90, marker="*", label="target",
+               gid=GID_TARGET)
+    ax.set_title(result.scenario if title is None else title)
+    ax.legend(loc="upper left", fontsize="small")
+    return fig
+
+
+# -- time series ----------------------------------------------------------------------------------
+
+
+def plot_states(result: SimResult) -> Figure:
+    """The twelve states over time: simulated plant (line) against the NMPC's one-step-ahead
+    prediction (markers) and the target (dashed).
+
+    Returns
+    -------
+    Figure
+        4 x 3 panels in the state order of :mod:`quadlab.dynamics`, each with its unit.
+    """
+    fig, axes = plt.subplots(4, 3, figsize=(10, 8), sharex=True)
+    t_pred, s_pred = result.one_step_predictions()
+    for i, ax in enumerate(axes.flat):
+        ax.plot(result.t, result.states[:, i], color="C0", lw=1.2, label="simulated")
+        ax.plot(t_pred, s_pred[:, i], ".", color=_PREDICTION_COLOUR, ms=3,
+                label="predicted one step ahead")
+        ax.axhline(result.target[i], color="C3", ls="--", lw=0.9, label="target", gid=GID_TARGET)
+        ax.set_ylabel(_state_label(i))
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize="x-small", loc="best")
+    fig.suptitle(f"{result.scenario}: states")
+    fig.tight_layout()
+    return fig
+
+
+def plot_controls(
+    result: SimResult, params: QuadParams | None = None, *, config: MPCConfig | None = None
+) -> Figure:
+    """The four applied rotor thrusts with their bounds and the hover thrust.
+
+    Parameters
+    ----------
+    result : SimResult
+    params : QuadParams, optional
+        Gives the hover thrust m g / 4 and, without ``config``, the bounds. Default
+        ``QuadParams()``.
+    config : MPCConfig, optional
+        The controller's thrust bounds, when they are tighter than the vehicle's.
+
+    Returns
+    -------
+    Figure
+        Four panels; the bound lines have gid ``GID_THRUST_BOUND``, the hover line
+        ``GID_HOVER``.
+    """
+    params = QuadParams() if params is None else params
+    source = params if config is None else config
+    bounds = (source.thrust_min, source.thrust_max)
+    a_hover = hover_thrust(params)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 5), sharex=True, sharey=True)
+    for i, ax in enumerate(axes.flat):
+        ax.step(result.t, result.controls[:, i], where="post", color="C0", lw=1.2,
+                label="applied")
+        for j, b in enumerate(bounds):
+            ax.axhline(b, color="k", ls=":", lw=1, gid=GID_THRUST_BOUND,
+                       label="bounds" if j == 0 else None)
+        ax.axhline(a_hover, color="C2", ls="--", lw=1, gid=GID_HOVER, label="hover thrust")
+        ax.set_ylabel(f"${INPUT_NAMES[i][0]}_{INPUT_NAMES[i][1]}$ [N]")
+        margin = 0.05 * (bounds[1] - bounds[0])
+        ax.set_ylim(bounds[0] - margin, bounds[1] + margin)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize="x-small", loc="upper right")
+    fig.suptitle(f"{result.scenario}: rotor thrusts")
+    fig.tight_layout()
+    return fig
+
+
+def plot_solver_stats(result: SimResult, budget: float = 0.1) -> Figure:
+    """Wall time (log scale) and iterations of every solve, against the real-time budget.
+
+    Parameters
+    ----------
+    result : SimResult
+    budget : float
+        Time available per solve [s], > 0; the NMPC's sampling time by default.
+
+    Returns
+    -------
+    Figure
+        Two panels. The budget line has gid ``GID_BUDGET``; failed solves are red crosses and
+        solves where the controller fell back on its previous plan are ringed.
+    """
+    if not (np.isfinite(budget) and budget > 0):
+        raise ValueError(f"budget must be > 0 seconds, got {budget!r}")
+    t = result.solve_t
+    failed = ~result.success
+    fallback = result.fallback
+    fig, (ax_t, ax_i) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    for ax, y, label in ((ax_t, result.solve_time, "solve time [s]"),
+                         (ax_i, result.iterations, "iterations")):
+        ax.plot(t, y, ".-", color="C0", lw=0.6, ms=4, label="solve")
+        ax.plot(t[failed], y[failed], "x", color="C3", ms=8, mew=2, label="failed")
+        ax.plot(t[fallback], y[fallback], "o", mfc="none", mec="C3", ms=11,
+                label="fell back on previous plan")
+        ax.set_ylabel(label)
+    ax_t.axhline(budget, color="k", ls="--", lw=1, gid=GID_BUDGET, label=f"budget {budget:g} s")
+    ax_t.set_yscale("log")
+    ax_i.set_xlabel("t [s]")
+    ax_t.legend(fontsize="x-small", loc="upper right", ncol=2)
+    n_over = int(np.sum(result.solve_time > budget))
+    ax_t.set_title(f"{result.scenario}: {len(t)} solves, {n_over} over budget, "
+                   f"{int(np.sum(failed))} failed")
+    fig.tight_layout()
+    return fig
+
+
+def plot_clearance(
+    result: SimResult, buffer: float = 0.08, *, buffer_z: float | None = None
+) -> Figure:
+    """The true clearance of the plant to the nearest obstacle over time.
+
+    Parameters
+    ----------
+    result : SimResult
+    buffer : float
+        The controller's horizontal buffer [m] (``MPCConfig.buffer_xy``), drawn for reference.
+    buffer_z : float, optional
+        The vertical buffer [m] (``MPCConfig.buffer_z``), drawn too when given: it is the margin
+        that counts over an obstacle's top or under its bottom.
+
+    Returns
+    -------
+    Figure
+        One axes with the clearance, the buffer(s) (gid ``GID_BUFFER``) and zero (gid
+        ``GID_ZERO``). The vertical axis stops at a few buffers, where the close passes are.
+    """
+    clearance = result.clearance()
+    fig, ax = plt.subplots(figsize=(9, 3))
+    ax.plot(result.t, clearance, color="C0", lw=1.4, label="true clearance")
+    ax.axhline(buffer, color="C1", ls="--", lw=1, gid=GID_BUFFER,
+               label=f"buffer {buffer:g} m" if buffer_z is None else f"buffer_xy {buffer:g} m")
+    if buffer_z is not None:
+        ax.axhline(buffer_z, color="C4", ls="-.", lw=1, gid=GID_BUFFER,
+                   label=f"buffer_z {buffer_z:g} m")
+    ax.axhline(0.0, color="C3", lw=1, gid=GID_ZERO, label="contact")
+    finite = clearance[np.isfinite(clearance)]
+    if finite.size:
+        k = int(np.argmin(finite))
+        ax.plot(result.t[np.isfinite(clearance)][k], finite[k], "v", color="C3",
+                label=f"minimum {finite[k]:.3f} m")
+        top = min(float(finite.max()), max(0.5, 6 * buffer))
+        ax.set_ylim(min(0.0, float(finite.min())) - 0.1 * top, 1.05 * top)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("clearance [m]")
+    ax.set_title(f"{result.scenario}: distance to the nearest obstacle (no buffer)")
+    ax.legend(fontsize="small", loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+# -- animation ------------------------------------------------------------------------------------
+
+
+def _body_cross(state: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """The two arms (2, 2, 3) and the thrust axis (2, 3) of the vehicle at this state [m]."""
+    phi, theta, psi = state[PHI], state[THETA], state[PSI]
+    cph, sph, cth, sth, cps, sps = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                                    np.cos(psi), np.sin(psi))
+    rot = np.array([
+        [cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph],
+        [sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph],
+        [-sth, cth * sph, cth * cph],
+    ])
+    # Rotors sit at (+-L, +-L) in the body frame: arm 1-3 and arm 2-4 cross at the centre.
+    arms_body = size * np.array([[[1, -1, 0], [-1, 1, 0]], [[1, 1, 0], [-1, -1, 0]]]) / np.sqrt(2)
+    arms = state[POS] + arms_body @ rot.T
+    axis = state[POS] + np.array([[0, 0, 0], [0, 0, 0.6 * size]]) @ rot.T
+    return arms, axis
+
+
+def animate_flight(result: SimResult, frames: int = 60, dpi: int = 60) -> FuncAnimation:
+    """An animation of the flight in 3D: the vehicle as a cross that shows its attitude, the path
+    flown so far and the NMPC's current prediction.
+
+    Parameters
+    ----------
+    result : SimResult
+    frames : int
+        Number of frames, >= 2, spread evenly over the flight.
+    dpi : int
+        Resolution of the figure [dots per inch], > 0.
+
+    Returns
+    -------
+    FuncAnimation
+        Its figure stays open; :func:`animation_html` closes it for you.
+    """
+    return _animation(result, frames, dpi)[1]
+
+
+def _animation(result: SimResult, frames: int, dpi: int) -> tuple[Figure, FuncAnimation]:
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 2:
+        raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
+    if not dpi > 0:
+        raise ValueError(f"dpi must be > 0, got {dpi!r}")
+    fig = plt.figure(figsize=(5.0, 4.0), dpi=dpi)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92)
+    ax = fig.add_subplot(projection="3d")
+    _setup_3d(ax, result)
+    # Without the panes, grid and ticks a frame renders about three times faster and its PNG is
+    # half the size; a ground outline and the path's shadow keep the sense of depth.
+    ax.set_axis_off()
+    lo, hi = _scene_limits(result)
+    ground = np.array([[lo[X], lo[Y]], [hi[X], lo[Y]], [hi[X], hi[Y]], [lo[X], hi[Y]],
+                       [lo[X], lo[Y]]])
+    ax.plot(ground[:, 0], ground[:, 1], 0.0, color="0.6", lw=0.8)
+    ax.plot(result.states[:, X], result.states[:, Y], 0.0, color="0.75", lw=0.8)
+    ax.plot(*result.states[:, POS].T, color="C0", lw=0.6, alpha=0.3)
+    ax.scatter(*result.target[POS], color="C3", s=60, marker="*", gid=GID_TARGET)
+    (flown,) = ax.plot([], [], [], color="C0", lw=2, label="flown")
+    (predicted,) = ax.plot([], [], [], color=_PREDICTION_COLOUR, lw=1.2, label="prediction")
+    arm_lines = [ax.plot([], [], [], color="k", lw=2.5)[0] for _ in range(2)]
+    (thrust_axis,) = ax.plot([], [], [], color="C3", lw=1.5)
+    ax.legend(loc="upper left", fontsize="x-small")
+    title = ax.set_title("")
+    size = 0.06 * float(np.max(hi - lo))  # drawn larger than the real 0.25 m arm to be visible
+    steps = np.linspace(0, len(result.t) - 1, frames).round().astype(int)
+    solve_of_step = np.searchsorted(result.solve_t, result.t, side="right") - 1
+
+    def draw(frame: int):
+        k = steps[frame]
+        s = result.states[k]
+        flown.set_data_3d(*result.states[: k + 1, POS].T)
+        m = solve_of_step[k]
+        if m >= 0 and len(result.predictions):
+            predicted.set_data_3d(*result.predictions[m][:, POS].T)
+        arms, axis = _body_cross(s, size)
+        for line, arm in zip(arm_lines, arms, strict=True):
+            line.set_data_3d(*arm.T)
+        thrust_axis.set_data_3d(*axis.T)
+        title.set_text(f"{result.scenario}   t = {result.t[k]:4.1f} s   z = {s[Z]:4.2f} m")
+        return [flown, predicted, *arm_lines, thrust_axis, title]
+
+    return fig, FuncAnimation(fig, draw, frames=frames, interval=100, blit=False)
+
+
+def animation_html(result: SimResult, frames: int = 60, dpi: int = 60) -> str:
+    """The animation of :func:`animate_flight` as self-contained HTML and JavaScript (no ffmpeg).
+
+    Display it with ``IPython.display.HTML``. The figure is closed, so it is not shown twice.
+    """
+    fig, anim = _animation(result, frames, dpi)
+    try:
+        return anim.to_jshtml()
+    finally:
+        plt.close(fig)
