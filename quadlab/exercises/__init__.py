@@ -29,6 +29,19 @@ from .obstacles import (
     check_switch_height,
     check_switch_width,
 )
+from .realtime import check_budget_fraction, check_stage_sizes, check_which_is_fastest
+from .robustness import (
+    BOUND_STATES,
+    MISMATCH_MASS,
+    PENALTY_PILLAR,
+    PENALTY_START,
+    PENALTY_TARGET,
+    WIND_FORCE,
+    check_exact_penalty,
+    check_infeasible_states,
+    check_mismatch_thrust,
+    check_wind_tilt,
+)
 from .simulation import (
     check_plant_steps_per_solve,
     check_shift_index,
@@ -38,6 +51,7 @@ from .simulation import (
 from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 
 __all__ = [
+    "BOUND_STATES",
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
     "FLIGHT_START",
@@ -45,13 +59,22 @@ __all__ = [
     "FORCE_MOMENT_THRUSTS",
     "FOREST_MARGIN",
     "FOREST_T_LIMIT",
+    "MISMATCH_MASS",
+    "PENALTY_PILLAR",
+    "PENALTY_START",
+    "PENALTY_TARGET",
+    "WIND_FORCE",
     "Feedback",
     "check_active_constraint",
     "check_beta_for_margin",
+    "check_budget_fraction",
+    "check_exact_penalty",
     "check_force_moments",
     "check_forest_weights",
     "check_hover_control_cost",
     "check_hover_thrust",
+    "check_infeasible_states",
+    "check_mismatch_thrust",
     "check_plant_steps_per_solve",
     "check_problem_size",
     "check_rim_radius",
@@ -60,7 +83,10 @@ __all__ = [
     "check_seed_box_margin",
     "check_shift_index",
     "check_solves_per_flight",
+    "check_stage_sizes",
     "check_substep_error_ratio",
     "check_switch_height",
     "check_switch_width",
+    "check_which_is_fastest",
+    "check_wind_tilt",
 ]
