@@ -1,0 +1,117 @@
+"""Self-checks for notebook 07, real-time NMPC.
+
+Each check returns a :class:`~quadlab.exercises._feedback.Feedback`: "Right." or a hint, never
+the answer. ``None`` (the notebooks' placeholder) gets a reminder to fill in the answer; an
+answer of the wrong kind raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..params import N_INPUTS, N_STATES
+from ._feedback import Feedback, verdict
+
+__all__ = ["check_budget_fraction", "check_stage_sizes", "check_which_is_fastest"]
+
+_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
+
+
+def _as_number(answer, what: str) -> float:
+    if isinstance(answer, (str, bytes, bool, np.bool_)):
+        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
+    try:
+        value = np.asarray(answer, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
+    if value.shape != () or not math.isfinite(value):
+        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
+    return float(value)
+
+
+def check_budget_fraction(answer, solve_time: float, dt: float = 0.1) -> Feedback:
+    """Check the fraction of the sampling period that one solve uses.
+
+    Parameters
+    ----------
+    answer : float or None
+        Your fraction (0.5 means half of the period).
+    solve_time : float
+        The solve's wall time [s], > 0.
+    dt : float
+        The NMPC's sampling period [s], > 0.
+    """
+    solve_time = _as_number(solve_time, "solve_time")
+    dt = _as_number(dt, "dt")
+    if solve_time <= 0 or dt <= 0:
+        raise ValueError(f"solve_time and dt must be > 0, got {solve_time!r} and {dt!r}")
+    if answer is None:
+        return _FILL_IN
+    value = _as_number(answer, "answer")
+    right = solve_time / dt
+    if abs(value - 100 * right) <= 1e-3 * 100 * right:
+        return verdict(False, "that is a percentage; give the fraction, a number near 0..1.")
+    if abs(value - 1 / right) <= 1e-3 / right:
+        return verdict(False, "you divided the period by the solve time; it is the other way.")
+    return verdict(
+        abs(value - right) <= 1e-3 * right,
+        "both times must be in the same unit (seconds); the fraction is time used over time "
+        "available.",
+    )
+
+
+def check_stage_sizes(nx, nu, n_stages, N: int = 20) -> Feedback:
+    """Check the stage structure that fatrop sees in the stage-wise W.
+
+    Parameters
+    ----------
+    nx, nu : int or None
+        States and inputs per stage.
+    n_stages : int or None
+        Number of stages (each holds one s_k; not all hold an a_k).
+    N : int
+        Horizon, default 20.
+    """
+    if nx is None or nu is None or n_stages is None:
+        return _FILL_IN
+    nx, nu, n_stages = (_as_number(v, name) for v, name in ((nx, "nx"), (nu, "nu"),
+                                                             (n_stages, "n_stages")))
+    if (nx, nu) == (N_INPUTS, N_STATES):
+        return verdict(False, "you swapped states and inputs.")
+    if (nx, nu) != (N_STATES, N_INPUTS):
+        return verdict(False, "count the entries of s_k and of a_k in the state and input "
+                              "conventions of notebook 01.")
+    return verdict(
+        n_stages == N + 1,
+        "W = [s_0, a_0, ..., s_{N-1}, a_{N-1}, s_N]: count the s_k, the last stage has no input.",
+    )
+
+
+def check_which_is_fastest(answer, result, statistic: str = "solve_max") -> Feedback:
+    """Check which configuration of a benchmark run has the smallest worst-case solve time.
+
+    Parameters
+    ----------
+    answer : str or None
+        A configuration name of that run.
+    result : BenchResult
+        The run (:func:`quadlab.bench.run_bench`); its pooled rows decide.
+    statistic : str
+        The row attribute compared, default ``"solve_max"`` (the worst case, what the budget
+        must hold).
+    """
+    flown = [c for c in result.configs if result.row(c).n_solves]
+    if answer is None:
+        return _FILL_IN
+    if not isinstance(answer, str):
+        raise ValueError(f"answer must be a configuration name (a str), got {answer!r}")
+    if answer not in result.configs:
+        return verdict(False, f"the run's configurations are: {', '.join(result.configs)}.")
+    best = min(flown, key=lambda c: getattr(result.row(c), statistic))
+    by_median = min(flown, key=lambda c: result.row(c).solve_median)
+    if answer != best and answer == by_median and statistic != "solve_median":
+        return verdict(False, "that one is fastest in the median; the budget is about the "
+                              "worst case.")
+    return verdict(answer == best, "read the pooled ('all') rows of the table, column max ms.")
