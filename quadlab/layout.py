@@ -6,7 +6,8 @@ Two layouts of W exist:
 
 - ``"seed"``: the seed's ``W = [a_0 .. a_{N-1}, s_0 .. s_N]`` (then the slacks, if any);
 - ``"stagewise"``: ``W = [s_0, a_0, s_1, a_1, ..., s_{N-1}, a_{N-1}, s_N]``, the order that
-  structure-exploiting solvers (fatrop) need. Its g is ordered stage by stage as well.
+  structure-exploiting solvers (fatrop) need. Its g is ordered stage by stage as well: the
+  dynamics of step k, then the path constraints of node k.
 """
 
 from __future__ import annotations
@@ -151,8 +152,10 @@ class ConstraintLayout:
         state_rows: bool = False,
         stagewise: bool = False,
     ) -> ConstraintLayout:
-        """Lay out g. ``stagewise`` orders it per stage: s_0 first, then per k the path
-        constraints of node k and the dynamics of step k."""
+        """Lay out g. ``stagewise`` orders it per stage k as fatrop's structure detection reads
+        it: first the gap-closing dynamics of step k (s_{k+1} - F(s_k, a_k)), then the path
+        constraints of node k (the initial condition for k = 0, the obstacles for k >= 1), and
+        last the path constraints of node N."""
         c = _Counter()
         n_state = N_STATES if state_rows else 0
         n_dyn = N_STATES if multiple_shooting else 0
@@ -165,14 +168,17 @@ class ConstraintLayout:
             return cls(init, dyn, obs, lo, hi, c.n)
         if state_rows:
             raise ValueError("the 'stagewise' layout keeps state bounds as bounds on W")
-        init = c.take(N_STATES)
         dyn = np.zeros((N, n_dyn), dtype=int)
         obs = np.zeros((N, n_obs), dtype=int)
-        # Node k's path constraints come before the dynamics of step k; node 0 has none
-        # (its state is fixed), so obstacle row k (node k+1) follows dynamics row k.
-        for k in range(N):
+        # A row that leads with identity on s_{k+1} opens stage k+1 for fatrop, so the
+        # initial condition s_0 - s0 must not come first (it would open a stage of its own),
+        # and the obstacle rows of node k (row k-1) must follow the dynamics of step k.
+        dyn[0] = c.take(n_dyn)
+        init = c.take(N_STATES)
+        for k in range(1, N):
             dyn[k] = c.take(n_dyn)
-            obs[k] = c.take(n_obs)
+            obs[k - 1] = c.take(n_obs)
+        obs[N - 1] = c.take(n_obs)
         empty = np.zeros((N, 0), dtype=int)
         return cls(init, dyn, obs, empty, empty, c.n)
 

@@ -15,6 +15,7 @@ and the soft-constraint penalty, so retuning never rebuilds the solver.
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ __all__ = [
     "build_nlp",
     "check_state",
     "default_solver_options",
+    "jit_options",
 ]
 
 # Options that make each solver quiet and reasonably fast on this problem.
@@ -64,7 +66,15 @@ def default_solver_options(solver: str) -> dict:
     if solver == "ipopt":
         return dict(_IPOPT_DEFAULTS)
     if solver == "fatrop":
-        return {"print_time": False, "fatrop.print_level": 0, "structure_detection": "auto"}
+        # fatrop does not scale the NLP: with J near 1e4 far from the target, its default
+        # tol (1e-8, absolute) stalls on the dual infeasibility; 1e-2 is 1e-6 relative to J.
+        return {
+            "print_time": False,
+            "fatrop.print_level": 0,
+            "fatrop.tol": 1e-2,
+            "fatrop.max_iter": 200,
+            "structure_detection": "auto",
+        }
     if solver == "sqpmethod":
         return {
             "print_time": False,
@@ -75,6 +85,21 @@ def default_solver_options(solver: str) -> dict:
             "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
         }
     return {"print_time": False}
+
+
+def jit_options(flags: tuple[str, ...] = ("-O1",)) -> dict:
+    """CasADi options that compile the NLP's functions to machine code with the system gcc.
+
+    ``ValueError`` if there is no gcc on the PATH. Compiling takes minutes for this NLP (the
+    exact Hessian is large), once per build.
+    """
+    if shutil.which("gcc") is None:
+        raise ValueError("jit=True needs a C compiler: no gcc found on the PATH")
+    return {
+        "jit": True,
+        "compiler": "shell",
+        "jit_options": {"compiler": "gcc", "flags": list(flags), "verbose": False},
+    }
 
 
 def check_state(value, name: str) -> np.ndarray:
@@ -370,6 +395,9 @@ class NMPC:
         (default), the previous solution unshifted without multipliers (the seed), or nothing.
     cold_guess : {"hover", "zeros"}
         First guess without a warm start: hover at s0 (default), or all zeros (the seed).
+    jit : bool
+        Compile the NLP's functions with the system gcc (see :func:`jit_options`). Off by
+        default: the build then takes minutes instead of a second.
     """
 
     def __init__(
@@ -383,6 +411,7 @@ class NMPC:
         layout: LayoutName | None = None,
         warm_start: WarmStartMode = "shift",
         cold_guess: ColdGuess = "hover",
+        jit: bool = False,
     ) -> None:
         global _BUILDS
         self.params = QuadParams() if params is None else params
@@ -416,6 +445,8 @@ class NMPC:
         options = default_solver_options(solver)
         if solver == "fatrop":
             options["equality"] = self.nlp.equality
+        if jit:
+            options.update(jit_options())
         options.update(dict(solver_options or {}))
         self.solver_options = options
         t0 = time.perf_counter()

@@ -96,8 +96,14 @@ class QuadParams:
 
         Both factors must be finite and > 0.
         """
-        for name, factor in (("mass", mass), ("inertia", inertia)):
-            _check_positive("QuadParams.scaled", name, factor)
+        for name, factor, scales in (("mass", mass, "m"), ("inertia", inertia, "Ix, Iy, Iz")):
+            if isinstance(factor, bool) or not isinstance(
+                factor, (int, float, np.floating, np.integer)
+            ) or not (math.isfinite(factor) and factor > 0):
+                raise ValueError(
+                    f"QuadParams.scaled: {name} (the factor on QuadParams.{scales}) must be a "
+                    f"finite number > 0, got {factor!r}"
+                )
         return replace(
             self,
             m=self.m * mass,

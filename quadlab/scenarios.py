@@ -14,6 +14,9 @@ straight line from the start passes through an obstacle, which makes avoidance m
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +29,10 @@ __all__ = ["Scenario", "get", "names", "segment_hits"]
 
 
 def _state(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"Scenario.{name} must be 12 numbers, got {value!r}") from None
     if arr.shape != (N_STATES,):
         raise ValueError(f"Scenario.{name} must have shape ({N_STATES},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -66,8 +72,16 @@ class Scenario:
     buffer_z: float = field(default=MPCConfig.buffer_z)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise ValueError(f"Scenario.name must be a str, got {self.name!r}")
         object.__setattr__(self, "start", _state(self.start, "start"))
         object.__setattr__(self, "target", _state(self.target, "target"))
+        if isinstance(self.obstacles, (Cylinder, Box)) or not isinstance(
+            self.obstacles, Iterable
+        ):
+            raise ValueError(
+                f"Scenario.obstacles must be a tuple of Cylinder or Box, got {self.obstacles!r}"
+            )
         obstacles = tuple(self.obstacles)
         for obs in obstacles:
             if not isinstance(obs, (Cylinder, Box)):
@@ -75,8 +89,16 @@ class Scenario:
                     f"Scenario.obstacles must hold Cylinder or Box, got {type(obs).__name__}"
                 )
         object.__setattr__(self, "obstacles", obstacles)
-        if not (np.isfinite(self.t_end) and self.t_end > 0):
+        if isinstance(self.t_end, (bool, np.bool_)) or not isinstance(self.t_end, numbers.Real):
+            raise ValueError(f"Scenario.t_end must be a number of seconds, got {self.t_end!r}")
+        if not (math.isfinite(self.t_end) and self.t_end > 0):
             raise ValueError(f"Scenario.t_end must be > 0, got {self.t_end!r}")
+        for name in ("buffer_xy", "buffer_z"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not (
+                math.isfinite(value) and value >= 0
+            ):
+                raise ValueError(f"Scenario.{name} must be a finite number >= 0, got {value!r}")
         for which in ("start", "target"):
             point = getattr(self, which)[POS]
             for obs in obstacles:

@@ -1,0 +1,189 @@
+"""The command line: ``python -m quadlab run | scenarios | bench``.
+
+    python -m quadlab run                          # fly three-pillars, write its figures
+    python -m quadlab run --all --out figures      # every scenario
+    python -m quadlab scenarios                    # what can be flown
+    python -m quadlab bench --json b.json --plot b.png
+
+``run`` exits with 1 if a flight collided or missed its target, else 0. Bad arguments exit
+with argparse's code 2 and a usage message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from . import bench
+from .scenarios import get as get_scenario
+from .scenarios import names as scenario_names
+
+__all__ = ["build_parser", "main"]
+
+DEFAULT_SCENARIO = "three-pillars"
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m quadlab``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m quadlab",
+        description="Fly the course's quadcopter NMPC, list its scenarios, or benchmark solvers.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser("run", help="fly scenarios in closed loop and write their figures")
+    which = run.add_mutually_exclusive_group()
+    which.add_argument(
+        "--scenario", choices=scenario_names(), default=DEFAULT_SCENARIO, metavar="NAME",
+        help=f"the scenario to fly (default {DEFAULT_SCENARIO}; one of: "
+        f"{', '.join(scenario_names())})",
+    )
+    which.add_argument("--all", action="store_true", help="fly every scenario")
+    run.add_argument("--t-end", type=_positive_seconds, default=None, metavar="S",
+                     help="flight time [s] (default: each scenario's own)")
+    run.add_argument("--out", type=Path, default=Path("figures"), metavar="DIR",
+                     help="where to write the PNGs (default: figures)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sub.add_parser("scenarios", help="list the scenarios")
+
+    b = sub.add_parser("bench", help="benchmark solver configurations on the scenarios")
+    b.add_argument("--scenarios", nargs="+", choices=scenario_names(), default=None,
+                   metavar="NAME", help=f"default: all ({', '.join(scenario_names())})")
+    b.add_argument("--configs", nargs="+", choices=tuple(bench.CONFIGS), default=None,
+                   metavar="NAME", help=f"default: {' '.join(bench.DEFAULT_CONFIGS)} (all: "
+                   f"{', '.join(bench.CONFIGS)})")
+    b.add_argument("--t-end", type=_positive_seconds, default=None, metavar="S",
+                   help="flight time [s] of every scenario (default: each scenario's own)")
+    b.add_argument("--memory-flights", type=_positive_int, default=3, metavar="K",
+                   help="identical flights for the memory-growth check (0: skip; default 3)")
+    b.add_argument("--json", type=Path, default=Path("figures/bench.json"), metavar="PATH",
+                   help="where to write the results (default: figures/bench.json)")
+    b.add_argument("--plot", type=Path, default=Path("figures/bench_solve_times.png"),
+                   metavar="PATH", help="where to write the solve-time figure "
+                   "(default: figures/bench_solve_times.png)")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _plural(noun: str, n: int) -> str:
+    if n == 1:
+        return noun
+    return noun + ("es" if noun.endswith(("s", "x")) else "s")
+
+
+def _cmd_scenarios() -> int:
+    print(f"{'name':16s} {'seed':>4s}  obstacles  description")
+    for name in scenario_names():
+        sc = get_scenario(name)
+        kinds: dict[str, int] = {}
+        for obs in sc.obstacles:
+            kind = type(obs).__name__.lower()
+            kinds[kind] = kinds.get(kind, 0) + 1
+        obstacles = ", ".join(f"{n} {_plural(k, n)}" for k, n in kinds.items())
+        seed = "-" if sc.seed_number is None else str(sc.seed_number)
+        print(f"{name:16s} {seed:>4s}  {obstacles:10s} {sc.description}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    # Before anything imports pyplot: render off screen.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plotting import plot_controls, plot_flight_3d, plot_states
+    from .simulate import closed_loop
+
+    names = scenario_names() if args.all else (args.scenario,)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name in names:
+        sc = get_scenario(name)
+        # The benchmark's "default": the course's recommended setup.
+        controller = bench.CONFIGS["default"].build(sc)
+        result = closed_loop(controller, sc, t_end=args.t_end, progress=not args.no_progress)
+        summary = result.summary()
+        rows.append((name, summary))
+        for suffix, fig in (
+            ("3d", plot_flight_3d(result, title=name)),
+            ("states", plot_states(result)),
+            ("controls", plot_controls(result, controller.params)),
+        ):
+            fig.savefig(out / f"{name}_{suffix}.png", dpi=80)
+            plt.close(fig)
+    print(
+        f"{'scenario':16s} {'reached':>7s} {'final err m':>11s} {'min clear m':>11s} "
+        f"{'success %':>9s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s}"
+    )
+    for name, s in rows:
+        print(
+            f"{name:16s} {s.reached!s:>7s} {s.final_error:11.3f} {s.min_clearance:11.3f} "
+            f"{100 * s.success_rate:9.1f} {1e3 * s.solve_median:9.1f} {1e3 * s.solve_p95:7.1f} "
+            f"{1e3 * s.solve_max:7.1f}"
+        )
+    print(f"figures written to {out}/")
+    failed = [name for name, s in rows if s.collided or not s.reached]
+    if failed:
+        print(f"FAILED (collided or target missed): {', '.join(failed)}")
+        return 1
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    # Solver failures are part of what the benchmark measures; their log lines are noise here.
+    logging.getLogger("quadlab").setLevel(logging.ERROR)
+    result = bench.run_bench(
+        scenarios=args.scenarios,
+        configs=args.configs,
+        t_end=args.t_end,
+        memory_flights=args.memory_flights,
+        progress=not args.no_progress,
+    )
+    print(result.report())
+    if args.json is not None:
+        print(f"results written to {result.save_json(args.json)}")
+    if args.plot is not None:
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        bench.plot_solve_times(result).savefig(args.plot, dpi=80)
+        print(f"figure written to {args.plot}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (argparse exits with 2 on bad arguments)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        return _cmd_run(args)
+    if args.command == "scenarios":
+        return _cmd_scenarios()
+    if args.command == "bench":
+        return _cmd_bench(args)
+    parser.print_help()
+    return 2

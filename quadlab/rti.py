@@ -1,0 +1,180 @@
+"""The real-time iteration (RTI): one Gauss-Newton SQP step per sample instead of a converged NLP.
+
+At each sample the NLP of :mod:`quadlab.nmpc` is linearised at the shifted previous plan and one
+quadratic program is solved (Diehl's real-time iteration):
+
+    min_dw  1/2 dw' H dw + grad J' dw
+    s.t.    g(w) + dg/dw dw = 0 (dynamics, initial state),  h(w) + dh/dw dw >= 0 (obstacles),
+            bounds on w + dw,
+
+with the Gauss-Newton Hessian H = d^2 J / dw^2, the Hessian of the least-squares objective alone.
+It is constant, positive definite and needs no second derivatives of the dynamics or of the
+obstacle constraints, so the QP is convex. The full step is taken (no line search). The price:
+the plan is optimal only once the iterates have settled, and its dynamics hold up to the
+linearisation error of one step.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+
+from .layout import LayoutName
+from .nmpc import NLP, NMPC, MPCSolution, WarmStart, build_nlp
+from .obstacles import Obstacle
+from .params import MPCConfig, QuadParams
+
+log = logging.getLogger(__name__)
+
+__all__ = ["QP_SOLVERS", "RTIController", "gauss_newton_hessian"]
+
+# The QP solvers that suit the RTI, with quiet options; hpipm exploits the stage structure.
+QP_SOLVERS: dict[str, dict] = {
+    "hpipm": {"error_on_fail": False},
+    "osqp": {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6}},
+    "qrqp": {"error_on_fail": False, "print_iter": False, "print_header": False},
+}
+
+# sqpmethod stops after max_iter = 1 with this status; for an RTI that is the normal outcome.
+_STEP_TAKEN = ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
+
+
+def gauss_newton_hessian(nlp: NLP) -> ca.Function:
+    """The Gauss-Newton Hessian of the Lagrangian as a CasADi ``hess_lag`` Function.
+
+    Parameters
+    ----------
+    nlp : NLP
+        The transcribed problem; its objective is a sum of squares.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x, p, lam_f, lam_g) -> lam_f * d^2 J / dW^2`` (upper triangle), independent of the
+        constraint multipliers.
+    """
+    W, P, J = nlp.problem["x"], nlp.problem["p"], nlp.problem["f"]
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", nlp.n_g)
+    H = lam_f * ca.hessian(J, W)[0]
+    return ca.Function(
+        "hess_gauss_newton",
+        [W, P, lam_f, lam_g],
+        [ca.triu(H)],
+        ["x", "p", "lam_f", "lam_g"],
+        ["hess_gamma_x_x"],
+    )
+
+
+class RTIController:
+    """An NMPC that takes one Gauss-Newton SQP step per sample.
+
+    It has the interface that :func:`quadlab.simulate.closed_loop` needs (``solve``,
+    ``next_warm_start``, ``dt``, ``N``, ``params``, ``config``).
+
+    Parameters
+    ----------
+    params : QuadParams, optional
+    config : MPCConfig, optional
+        Hard constraints only (``soft=False``) for the stage-wise layout hpipm needs.
+    obstacles : iterable of Cylinder or Box
+    qpsol : {"hpipm", "osqp", "qrqp"}
+        The QP solver. hpipm (default) solves the stage-structured QP by a Riccati recursion.
+    first_iterations : int
+        SQP steps of the first, cold solve (no previous plan to linearise at), >= 1. Three
+        keep that solve short; against ten, they raised the closed-loop cost of the five
+        scenarios by 0.5 % in total (1.6 % at most, on floating-pillar) when this was written.
+    """
+
+    def __init__(
+        self,
+        params: QuadParams | None = None,
+        config: MPCConfig | None = None,
+        obstacles: Iterable[Obstacle] = (),
+        qpsol: str = "hpipm",
+        first_iterations: int = 3,
+    ) -> None:
+        if qpsol not in QP_SOLVERS:
+            raise ValueError(f"qpsol must be one of {sorted(QP_SOLVERS)}, got {qpsol!r}")
+        if isinstance(first_iterations, bool) or not isinstance(first_iterations, int) or (
+            first_iterations < 1
+        ):
+            raise ValueError(f"first_iterations must be an integer >= 1, got {first_iterations!r}")
+        params = QuadParams() if params is None else params
+        config = MPCConfig() if config is None else config
+        obstacles = tuple(obstacles)
+        layout: LayoutName = "stagewise" if qpsol == "hpipm" else "seed"
+        # The Hessian Function is built on its own copy of the NLP: it only has to agree with
+        # the controller's NLP in its inputs and sparsity, which the same layout guarantees.
+        hessian = gauss_newton_hessian(build_nlp(params, config, obstacles, layout=layout))
+        options = {
+            "max_iter": 1,
+            "max_iter_ls": 0,
+            "hess_lag": hessian,
+            "qpsol": qpsol,
+            "qpsol_options": QP_SOLVERS[qpsol],
+        }
+        self.nmpc = NMPC(
+            params, config, obstacles, solver="sqpmethod", solver_options=options, layout=layout
+        )
+        self.qpsol = qpsol
+        self.first_iterations = first_iterations
+
+    # The closed loop and the benchmark read these.
+    @property
+    def params(self) -> QuadParams:
+        """Prediction model parameters."""
+        return self.nmpc.params
+
+    @property
+    def config(self) -> MPCConfig:
+        """The controller's MPCConfig."""
+        return self.nmpc.config
+
+    @property
+    def N(self) -> int:
+        """Horizon length."""
+        return self.nmpc.N
+
+    @property
+    def dt(self) -> float:
+        """Sampling time [s]."""
+        return self.nmpc.dt
+
+    @property
+    def nlp(self) -> NLP:
+        """The transcribed NLP."""
+        return self.nmpc.nlp
+
+    @property
+    def build_time(self) -> float:
+        """Wall time of building the SQP solver [s]."""
+        return self.nmpc.build_time
+
+    def solve(self, s0, s_ref, warm_start: WarmStart | None = None) -> MPCSolution:
+        """One SQP step from the warm start (``first_iterations`` steps from a cold guess).
+
+        The solution's ``success`` says that the QP was solved and the step is finite, its
+        ``iterations`` counts SQP steps and ``solve_time`` adds up their wall times [s].
+        """
+        steps = 1 if warm_start is not None else self.first_iterations
+        total_time, ok, sol = 0.0, False, None
+        for _ in range(steps):
+            sol = self.nmpc.solve(s0, s_ref, warm_start)
+            total_time += sol.solve_time
+            ok = sol.status in _STEP_TAKEN and bool(np.all(np.isfinite(sol.W)))
+            if not ok:
+                break
+            warm_start = WarmStart(sol.W, sol.lam_x, sol.lam_g)
+        status = "RTI_Step" if ok else sol.status
+        if not ok:
+            log.info("RTI step failed: %s", sol.status)
+        return replace(sol, success=ok, status=status, iterations=steps, solve_time=total_time)
+
+    def next_warm_start(self, solution: MPCSolution | None) -> WarmStart | None:
+        """The shifted plan and multipliers, the point the next QP is linearised at."""
+        return None if solution is None else solution.shifted()

@@ -1,0 +1,172 @@
+"""Tests of quadlab.bench and quadlab.rti: every configuration flies, its plans obey the model,
+and the benchmark's report holds every configuration and scenario. No timing is asserted."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from quadlab import bench
+from quadlab.dynamics import hover_state, make_dynamics
+from quadlab.integrators import make_rk4
+from quadlab.nmpc import NMPC
+from quadlab.obstacles import Cylinder
+from quadlab.params import MPCConfig, QuadParams
+from quadlab.rti import RTIController
+from quadlab.scenarios import get as get_scenario
+from quadlab.simulate import closed_loop
+
+SHORT = 1.0  # s of flight: ten NMPC samples
+SCENARIO = "two-pillars"
+# A converged NLP meets its dynamics to the solver's tolerance; an RTI plan only up to the
+# linearisation error of one Gauss-Newton step.
+DEFECT_TOL = {"rti": 5e-2}
+CONVERGED_DEFECT_TOL = 1e-4
+
+
+def defect(params, dt, X, U) -> float:
+    """max |s_{k+1} - F_rk4(s_k, a_k)| of one plan, with an RK4 map built here."""
+    F = make_rk4(make_dynamics(params), dt)
+    return max(
+        float(np.max(np.abs(X[k + 1] - np.asarray(F(X[k], U[k])).ravel())))
+        for k in range(len(U))
+    )
+
+
+@pytest.fixture(scope="module", params=[c for c in bench.CONFIGS if c != "ipopt-jit"])
+def short_flight(request):
+    name = request.param
+    sc = get_scenario(SCENARIO)
+    controller = bench.CONFIGS[name].build(sc)
+    return name, controller, closed_loop(controller, sc, t_end=SHORT)
+
+
+def test_every_configuration_flies_a_short_scenario(short_flight):
+    name, _, result = short_flight
+    assert result.states.shape == (round(SHORT / 0.01) + 1, 12)
+    assert np.all(np.isfinite(result.states)), name
+    assert len(result.solve_time) == 10
+    # Ten samples from rest cannot reach the target, but they must not hit anything.
+    assert result.summary().min_clearance > 0
+
+
+def test_plans_satisfy_the_dynamics(short_flight):
+    name, controller, result = short_flight
+    good = np.flatnonzero(result.success & ~result.fallback)
+    assert good.size > 0, f"{name}: no solve succeeded"
+    tol = DEFECT_TOL.get(name, CONVERGED_DEFECT_TOL)
+    worst = max(
+        defect(controller.params, controller.dt, result.predictions[m], result.planned_controls[m])
+        for m in good
+    )
+    assert worst < tol, name
+    assert bench.max_dynamics_defect(result, controller.params) == pytest.approx(worst, rel=1e-6)
+
+
+def test_plans_start_at_the_measured_state(short_flight):
+    _, _, result = short_flight
+    good = result.success & ~result.fallback
+    np.testing.assert_allclose(
+        result.predictions[good, 0], result.measured[good], atol=1e-6
+    )
+
+
+def test_bench_json_holds_every_configuration_and_scenario(tmp_path):
+    scenarios = ("two-pillars", "floating-pillar")
+    configs = bench.DEFAULT_CONFIGS
+    result = bench.run_bench(scenarios, configs, t_end=0.3, memory_flights=2)
+    data = json.loads(result.save_json(tmp_path / "bench.json").read_text())
+    pairs = {(r["config"], r["scenario"]) for r in data["rows"]}
+    for c in configs:
+        assert (c, "all") in pairs
+        for s in scenarios:
+            assert (c, s) in pairs
+    assert set(data["configs"]) == set(configs)
+    assert data["scenarios"] == list(scenarios)
+    assert data["machine"]["nproc"] >= 1
+    assert data["peak_rss_mb"] > 0
+    assert len(data["memory"]["rss_mb"]) == 2
+    for r in data["rows"]:
+        assert r["n_solves"] == (3 if r["scenario"] != "all" else 3 * len(scenarios))
+        assert set(r["speedup"]) >= {"solve_median", "solve_p95", "solve_max", "solve_total"}
+    assert result.speedup(bench.BASELINE) == pytest.approx(1.0)
+    assert "seed-like" in result.table() and "cpu med" in result.table()
+    assert "med ms" not in result.table(timing=False)
+    fig = bench.plot_solve_times(result)
+    assert len(fig.axes) == 2
+
+
+def test_pooled_row_adds_up_the_scenarios():
+    result = bench.run_bench(("two-pillars", "three-pillars"), ("default",), t_end=0.3,
+                             memory_flights=0)
+    rows = [result.row("default", s) for s in ("two-pillars", "three-pillars")]
+    pooled = result.row("default")
+    assert pooled.n_solves == sum(r.n_solves for r in rows)
+    assert pooled.solve_max == max(r.solve_max for r in rows)
+    assert pooled.min_clearance == min(r.min_clearance for r in rows)
+    assert pooled.closed_loop_cost == pytest.approx(sum(r.closed_loop_cost for r in rows))
+    assert result.memory is None
+
+
+def test_closed_loop_cost_is_zero_when_hovering_on_the_target():
+    sc = get_scenario(SCENARIO).with_target(hover_state(0.0, 0.0, 0.0))
+    result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=0.5)
+    # zero up to the solver tolerance of the hover thrust
+    assert bench.closed_loop_cost(result) == pytest.approx(0.0, abs=1e-4)
+    # and it grows with the distance still to fly
+    far = closed_loop(NMPC(obstacles=sc.obstacles), get_scenario(SCENARIO), t_end=0.5)
+    assert bench.closed_loop_cost(far) > 100.0
+
+
+def test_unknown_configuration_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="seed-like") as info:
+        bench.run_bench(("two-pillars",), ("nope",))
+    assert "rti" in str(info.value)
+    with pytest.raises(ValueError, match="scenario"):
+        bench.run_bench(("nowhere",), ("default",))
+
+
+def test_a_configuration_without_its_compiler_is_skipped_with_a_note(monkeypatch):
+    monkeypatch.setattr(bench.shutil, "which", lambda name: None)
+    result = bench.run_bench(("two-pillars",), ("ipopt-jit",), memory_flights=0)
+    row = result.row("ipopt-jit", "two-pillars")
+    assert row.n_solves == 0 and "gcc" in row.note and not row.reached
+    assert "gcc" in result.table()
+
+
+def test_memory_check_needs_two_flights():
+    with pytest.raises(ValueError, match="flights"):
+        bench.memory_check(flights=1)
+
+
+def test_fatrop_accepts_the_stagewise_structure_and_agrees_with_ipopt():
+    obstacles = [Cylinder(2.0, 0.2, 0.3)]
+    start, target = hover_state(0.0, 0.0, 1.0), hover_state(3.0, 0.5, 1.5)
+    config = MPCConfig()
+    ip = NMPC(QuadParams(), config, obstacles, solver_options={"ipopt.tol": 1e-8})
+    fa = NMPC(QuadParams(), config, obstacles, solver="fatrop",
+              solver_options={"fatrop.tol": 1e-6})
+    a, b = ip.solve(start, target), fa.solve(start, target)
+    assert a.success and b.success, b.status
+    assert b.cost == pytest.approx(a.cost, rel=1e-5)
+    np.testing.assert_allclose(b.U, a.U, atol=1e-2)
+
+
+def test_rti_converges_to_the_nlp_solution_when_iterated():
+    start, target = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
+    exact = NMPC(solver_options={"ipopt.tol": 1e-10}).solve(start, target)
+    rti = RTIController(first_iterations=15).solve(start, target)
+    assert rti.success and rti.iterations == 15
+    assert rti.cost == pytest.approx(exact.cost, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"qpsol": "nope"}, "qpsol"), ({"first_iterations": 0}, "first_iterations"),
+     ({"first_iterations": 2.5}, "first_iterations")],
+)
+def test_rti_rejects_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RTIController(**kwargs)

@@ -1,0 +1,83 @@
+"""Tests of the command line, called in-process through quadlab.cli.main."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from quadlab.cli import main
+from quadlab.scenarios import names
+
+
+def test_short_flight_writes_three_pngs_and_reports_the_missed_target(tmp_path, capsys):
+    code = main(["run", "--scenario", "two-pillars", "--t-end", "1", "--out", str(tmp_path),
+                 "--no-progress"])
+    assert code == 1  # a 1 s flight cannot reach the target
+    for suffix in ("3d", "states", "controls"):
+        png = tmp_path / f"two-pillars_{suffix}.png"
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = capsys.readouterr().out
+    assert "two-pillars" in out and "FAILED" in out
+
+
+def test_full_flight_reaches_its_target_and_exits_0(tmp_path, capsys):
+    code = main(["run", "--scenario", "two-pillars", "--out", str(tmp_path), "--no-progress"])
+    assert code == 0
+    assert len(list(tmp_path.glob("*.png"))) == 3
+    assert "True" in capsys.readouterr().out
+
+
+def test_scenarios_lists_every_name(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in names():
+        assert name in out
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--scenario", "nowhere"],
+        ["run", "--t-end", "-1"],
+        ["run", "--t-end", "0"],
+        ["run", "--t-end", "soon"],
+        ["run", "--scenaro", "two-pillars"],
+        ["run", "--all", "--scenario", "forest"],
+        ["bench", "--configs", "nope"],
+        ["bench", "--memory-flights", "-2"],
+        ["fly"],
+    ],
+)
+def test_bad_arguments_exit_with_code_2(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage:" in err and "Traceback" not in err
+
+
+def test_unknown_scenario_message_lists_the_valid_names(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--scenario", "nowhere"])
+    err = capsys.readouterr().err
+    assert "nowhere" in err
+    for name in names():
+        assert name in err
+
+
+def test_no_command_prints_help_and_returns_2(capsys):
+    assert main([]) == 2
+    assert "run" in capsys.readouterr().out
+
+
+def test_bench_writes_json_and_figure(tmp_path, capsys):
+    js, png = tmp_path / "b.json", tmp_path / "b.png"
+    code = main(["bench", "--scenarios", "two-pillars", "--configs", "seed-like", "default",
+                 "--t-end", "0.3", "--memory-flights", "0", "--json", str(js), "--plot",
+                 str(png), "--no-progress"])
+    assert code == 0
+    data = json.loads(js.read_text())
+    assert {r["config"] for r in data["rows"]} == {"seed-like", "default"}
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert "peak RSS" in capsys.readouterr().out

@@ -1,0 +1,218 @@
+"""Tests of quadlab.exercises.robustness: right answers pass; wrong ones get a hint, not the answer.
+
+The answer keys are re-derived here independently: the mismatch thrust and the wind tilt from
+force balances, the infeasible states by solving the seed-style NLP from each, and the penalty
+threshold from the multipliers of a hard solve.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadlab import exercises
+from quadlab.dynamics import hover_state, hover_thrust
+from quadlab.exercises import (
+    BOUND_STATES,
+    MISMATCH_MASS,
+    PENALTY_PILLAR,
+    PENALTY_START,
+    PENALTY_TARGET,
+    WIND_FORCE,
+    Feedback,
+    check_exact_penalty,
+    check_infeasible_states,
+    check_mismatch_thrust,
+    check_wind_tilt,
+)
+from quadlab.exercises import robustness as rob
+from quadlab.nmpc import NMPC
+from quadlab.params import MPCConfig, QuadParams
+
+PARAMS = QuadParams()
+THRUST = hover_thrust(PARAMS.scaled(mass=MISMATCH_MASS))
+TILT = math.atan2(WIND_FORCE, PARAMS.m * PARAMS.g)
+
+
+def renderings(value: float) -> set[str]:
+    out = {repr(value), str(value), f"{value:g}"}
+    out |= {f"{value:.{k}f}" for k in range(2, 6)} | {f"{value:.{k}g}" for k in range(3, 6)}
+    return {s for s in out if s.strip("0.-") not in ("", "1")}
+
+
+def assert_hides(feedback: Feedback, *values: float) -> None:
+    text = feedback.message + feedback._repr_html_()
+    for value in values:
+        for s in renderings(value):
+            assert s not in text, f"{s!r} leaks in {feedback.message!r}"
+
+
+@pytest.fixture(scope="module")
+def infeasible_labels() -> set[str]:
+    """The states from which the NLP with bounds on s_0 finds no solution, by solving."""
+    nmpc = NMPC(config=MPCConfig(bound_s0=True))
+    target = hover_state(1.0, 0.0, 2.0)
+    return {k for k, s in BOUND_STATES.items() if not nmpc.solve(s, target).success}
+
+
+@pytest.fixture(scope="module")
+def penalty_threshold() -> float:
+    hard = NMPC(obstacles=(PENALTY_PILLAR,))
+    sol = hard.solve(PENALTY_START, PENALTY_TARGET)
+    assert sol.success
+    return float(np.abs(sol.lam_g[hard.nlp.glayout.obstacles]).max())
+
+
+def test_checks_are_re_exported():
+    for name in rob.__all__:
+        assert name in exercises.__all__ and getattr(exercises, name) is getattr(rob, name)
+
+
+@pytest.mark.parametrize(
+    "check", [check_mismatch_thrust, check_wind_tilt, check_infeasible_states, check_exact_penalty]
+)
+def test_none_asks_for_an_answer(check):
+    fb = check(None)
+    assert not fb and "Replace None" in fb.message
+
+
+# -- mismatch thrust ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("answer", [THRUST, round(THRUST, 3), np.float32(THRUST)])
+def test_mismatch_thrust_right(answer):
+    fb = check_mismatch_thrust(answer)
+    assert fb.ok and fb.message == "Right."
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (hover_thrust(PARAMS), "heavier"),
+        (4 * THRUST, "total"),
+        (hover_thrust(PARAMS) / MISMATCH_MASS, "not lighter"),
+        (THRUST / PARAMS.g, "force"),
+        (0.2 * hover_thrust(PARAMS), "extra"),
+        (3.0, "weight"),
+    ],
+)
+def test_mismatch_thrust_wrong_gets_a_hint(answer, keyword):
+    fb = check_mismatch_thrust(answer)
+    assert not fb.ok and keyword in fb.message
+    assert_hides(fb, THRUST)
+
+
+def test_the_flown_mismatch_settles_on_that_thrust():
+    # Independent of the check: a heavier plant, held at rest, needs MISMATCH_MASS x hover.
+    from quadlab.scenarios import Scenario
+    from quadlab.simulate import Plant, closed_loop
+
+    sc = Scenario("hold", (), hover_state(0, 0, 1), hover_state(0, 0, 1), 8.0)
+    result = closed_loop(NMPC(), sc, plant=Plant(params=PARAMS.scaled(mass=MISMATCH_MASS)))
+    assert check_mismatch_thrust(result.controls[-1].mean()).ok
+
+
+@pytest.mark.parametrize("bad", ["1.47", True, [1.0, 2.0], math.nan])
+def test_mismatch_thrust_of_the_wrong_kind_raises(bad):
+    with pytest.raises(ValueError, match="thrust"):
+        check_mismatch_thrust(bad)
+
+
+# -- wind tilt --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("answer", [TILT, -TILT, round(TILT, 4)])
+def test_wind_tilt_right(answer):
+    assert check_wind_tilt(answer).ok
+
+
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        (math.degrees(TILT), "radians"),
+        (WIND_FORCE / (PARAMS.m * PARAMS.g), "small-angle"),
+        (math.asin(WIND_FORCE / (PARAMS.m * PARAMS.g)), "not m g"),
+        (math.pi / 2 - TILT, "horizontal"),
+        (0.5, "balance"),
+    ],
+)
+def test_wind_tilt_wrong_gets_a_hint(answer, keyword):
+    fb = check_wind_tilt(answer)
+    assert not fb.ok and keyword in fb.message
+    assert_hides(fb, TILT, math.degrees(TILT))
+
+
+def test_the_flown_wind_tilts_the_vehicle_by_that_angle():
+    from quadlab.dynamics import PHI, THETA
+    from quadlab.scenarios import Scenario
+    from quadlab.simulate import Plant, Wind, closed_loop
+
+    sc = Scenario("hold", (), hover_state(0, 0, 1), hover_state(0, 0, 1), 8.0)
+    plant = Plant(wind=Wind(mean=(WIND_FORCE, 0.0, 0.0)))
+    final = closed_loop(NMPC(), sc, plant=plant).states[-1]
+    assert abs(final[PHI]) < 1e-3
+    assert check_wind_tilt(final[THETA]).ok
+
+
+# -- infeasible states ----------------------------------------------------------------------
+
+
+def test_answer_key_matches_the_solver(infeasible_labels):
+    assert rob._outside_bounds(MPCConfig()) == infeasible_labels
+    assert 0 < len(infeasible_labels) < len(BOUND_STATES)
+
+
+def test_infeasible_states_right_in_any_spelling(infeasible_labels):
+    letters = "".join(sorted(infeasible_labels))
+    for answer in (
+        infeasible_labels,
+        sorted(infeasible_labels),
+        letters,
+        letters.lower(),
+        ", ".join(letters),
+    ):
+        assert check_infeasible_states(answer).ok, answer
+
+
+def test_infeasible_states_wrong_gets_a_hint(infeasible_labels):
+    feasible = set(BOUND_STATES) - infeasible_labels
+    too_many = check_infeasible_states(infeasible_labels | {sorted(feasible)[0]})
+    assert not too_many.ok and "inside every bound" in too_many.message
+    too_few = check_infeasible_states(set(sorted(infeasible_labels)[1:]))
+    assert not too_few.ok and "missed" in too_few.message
+    for fb in (too_many, too_few, check_infeasible_states(set())):
+        assert not any(f"'{k}'" in fb.message for k in BOUND_STATES)
+
+
+@pytest.mark.parametrize("bad", [3, ["A", 2], "AZ"])
+def test_infeasible_states_of_the_wrong_kind_raise(bad):
+    with pytest.raises(ValueError, match="label"):
+        check_infeasible_states(bad)
+
+
+# -- exact penalty --------------------------------------------------------------------------
+
+
+def test_stored_threshold_matches_a_fresh_solve(penalty_threshold):
+    assert rob._PENALTY_MULTIPLIER == pytest.approx(penalty_threshold, rel=0.01)
+
+
+def test_exact_penalty_right(penalty_threshold):
+    for factor in (1.0, 1.05, 0.95):
+        assert check_exact_penalty(factor * penalty_threshold).ok
+
+
+@pytest.mark.parametrize(
+    ("factor", "keyword"), [(3.0, "Too high"), (0.3, "Too low"), (-1.0, "positive")]
+)
+def test_exact_penalty_wrong_gets_a_hint(penalty_threshold, factor, keyword):
+    fb = check_exact_penalty(factor * penalty_threshold)
+    assert not fb.ok and keyword in fb.message
+    assert_hides(fb, penalty_threshold, round(penalty_threshold))
+
+
+def test_exact_penalty_default_is_named():
+    fb = check_exact_penalty(MPCConfig().soft_penalty)
+    assert not fb.ok and "default" in fb.message

@@ -1,0 +1,286 @@
+"""Robustness: infeasibility, soft constraints, and property tests of the closed loop.
+
+- A bound on the measured s_0 (the seed's formulation) makes the NLP infeasible as soon as the
+  plant crosses that bound; leaving s_0 free keeps it feasible.
+- From inside an obstacle's buffer the hard NLP is infeasible; the soft one (slacks with an L1
+  penalty) is feasible, and its slacks return to zero once the vehicle is out. When nothing has
+  to be violated, the L1 penalty is exact: the soft plan equals the hard one as soon as the
+  penalty exceeds the obstacle multiplier, and not below it.
+- Random layouts of cylinders and boxes: the closed loop never raises, logs no NaN, and reports
+  every failed solve.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from quadlab import scenarios
+from quadlab.dynamics import POS, THETA, VX, VZ, Z, hover_state
+from quadlab.nmpc import NMPC
+from quadlab.obstacles import Box, Cylinder, clearance, min_clearance
+from quadlab.params import MPCConfig
+from quadlab.scenarios import Scenario
+from quadlab.simulate import Plant, Push, Wind, closed_loop
+
+PILLAR = Cylinder(3.0, 3.0, 0.3, 0.0, 2.0)
+BUFFER = MPCConfig().buffer_xy
+# 0.04 m from the pillar's surface: outside the pillar, inside its 0.08 m buffer, at rest.
+IN_BUFFER = hover_state(3.0 - 0.34, 3.0, 1.0)
+BEYOND = hover_state(6.0, 3.5, 1.0)
+# A penalty above the obstacle multipliers of these flights (see the exact-penalty test).
+STIFF = 1e4
+SLACK_ZERO = 1e-6  # IPOPT leaves inactive slacks a hair below zero, within its tolerances
+
+
+@pytest.fixture(scope="module")
+def hard():
+    return NMPC(obstacles=(PILLAR,))
+
+
+@pytest.fixture(scope="module")
+def soft():
+    return NMPC(config=MPCConfig(soft=True, soft_penalty=STIFF), obstacles=(PILLAR,))
+
+
+# -- the bound on s_0 ------------------------------------------------------------------------
+
+CROSSINGS = [
+    pytest.param(VZ, 2.05, id="vz=2.05"),
+    pytest.param(VX, -2.05, id="vx=-2.05"),
+    pytest.param(THETA, math.pi / 4 + 0.02, id="theta=pi/4+0.02"),
+    pytest.param(Z, -0.01, id="z=-0.01"),
+]
+
+
+@pytest.fixture(scope="module")
+def seed_bounds():
+    return NMPC(config=MPCConfig(bound_s0=True))
+
+
+@pytest.fixture(scope="module")
+def free_s0():
+    return NMPC(config=MPCConfig(bound_s0=False))
+
+
+@pytest.mark.parametrize(("index", "value"), CROSSINGS)
+def test_bounding_s0_is_infeasible_once_the_plant_crosses_a_bound(seed_bounds, index, value):
+    s0 = hover_state(0.0, 0.0, 2.0)
+    s0[index] = value
+    sol = seed_bounds.solve(s0, hover_state(1.0, 0.0, 2.0))
+    assert not sol.success
+    assert sol.status == "Infeasible_Problem_Detected"
+
+
+@pytest.mark.parametrize(("index", "value"), CROSSINGS)
+def test_leaving_s0_free_keeps_the_nlp_feasible(free_s0, index, value):
+    s0 = hover_state(0.0, 0.0, 2.0)
+    s0[index] = value
+    sol = free_s0.solve(s0, hover_state(1.0, 0.0, 2.0))
+    assert sol.success, sol.status
+    assert np.allclose(sol.X[0], s0)
+    lo, hi = np.array(MPCConfig().state_lower), np.array(MPCConfig().state_upper)
+    assert np.all((sol.X[1:] >= lo - 1e-6) & (sol.X[1:] <= hi + 1e-6))  # back inside at s_1
+
+
+def test_soft_constraints_do_not_rescue_a_bound_on_s0():
+    # s_0 is fixed by an equality, so a box bound on it is a contradiction, not a violation
+    # that a slack could absorb.
+    s0 = hover_state(0.0, 0.0, 2.0)
+    s0[VZ] = 2.05
+    nmpc = NMPC(config=MPCConfig(bound_s0=True, soft=True))
+    assert nmpc.solve(s0, hover_state(1.0, 0.0, 2.0)).status == "Infeasible_Problem_Detected"
+
+
+@given(
+    index=st.sampled_from([VX, VZ]),
+    excess=st.floats(0.001, 0.2),
+    sign=st.sampled_from([-1.0, 1.0]),
+)
+@settings(max_examples=8, deadline=None, derandomize=True)
+def test_any_small_bound_crossing_of_s0_stays_feasible(free_s0, index, excess, sign):
+    s0 = hover_state(0.0, 0.0, 2.0)
+    s0[index] = sign * (2.0 + excess)
+    assert free_s0.solve(s0, hover_state(1.0, 0.0, 2.0)).success
+
+
+# -- soft constraints ----------------------------------------------------------------------
+
+
+def test_hard_nlp_is_infeasible_from_inside_a_buffer(hard):
+    assert clearance(IN_BUFFER[POS], PILLAR)[0] == pytest.approx(0.04)
+    sol = hard.solve(IN_BUFFER, BEYOND)
+    assert not sol.success and sol.status == "Infeasible_Problem_Detected"
+
+
+def test_soft_nlp_is_feasible_from_inside_a_buffer_and_uses_its_slack(soft):
+    sol = soft.solve(IN_BUFFER, BEYOND)
+    assert sol.success, sol.status
+    assert sol.max_slack > 1e-3
+    # It plans its way out of the buffer, not through the pillar.
+    along = min_clearance(sol.X[:, POS], (PILLAR,))
+    assert np.all(along > 0)
+    assert along[-1] > BUFFER
+
+
+@pytest.fixture(scope="module")
+def from_inside_buffer():
+    # The scenario itself must accept a start within the buffer: give it none.
+    return Scenario("pushed", (PILLAR,), IN_BUFFER, BEYOND, 2.0, buffer_xy=0.0, buffer_z=0.0)
+
+
+def test_soft_flight_recovers_and_its_slack_returns_to_zero(soft, from_inside_buffer):
+    result = closed_loop(soft, from_inside_buffer)
+    assert result.success.all() and not result.fallback.any()
+    assert result.max_slack[0] > 1e-3
+    assert np.all(result.max_slack[-10:] < SLACK_ZERO)
+    assert np.all(result.clearance() > 0)
+    assert result.clearance()[-1] > BUFFER
+
+
+def test_hard_flight_from_inside_a_buffer_cannot_plan_at_all(hard, from_inside_buffer):
+    result = closed_loop(hard, from_inside_buffer, t_end=0.3)
+    assert not result.success.any() and result.fallback.all()
+    assert set(result.status) == {"Infeasible_Problem_Detected"}
+    # With no plan ever found it can only hold hover thrust, and stays in the buffer.
+    assert np.allclose(result.states[-1], IN_BUFFER, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("start", "target"),
+    [
+        pytest.param(hover_state(1.5, 2.9, 1.0), BEYOND, id="past-the-side"),
+        pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
+    ],
+)
+def test_l1_penalty_is_exact_above_the_obstacle_multiplier(hard, start, target):
+    # Exact-penalty theorem: with rho > |lambda| the soft problem has the hard problem's
+    # solution, slacks at zero; with rho < |lambda| it pays to violate the constraint.
+    reference = hard.solve(start, target)
+    assert reference.success
+    lam = np.abs(reference.lam_g[hard.nlp.glayout.obstacles]).max()
+    assert lam > 1.0  # the pillar constraint is active
+    nmpc = NMPC(config=MPCConfig(soft=True), obstacles=(PILLAR,))
+    for factor, exact in ((2.0, True), (1.1, True), (0.5, False)):
+        nmpc.retune(soft_penalty=factor * lam)
+        sol = nmpc.solve(start, target)
+        assert sol.success
+        if exact:
+            assert sol.max_slack < SLACK_ZERO
+            assert np.allclose(sol.U, reference.U, atol=1e-4)
+        else:
+            assert sol.max_slack > 1e-3
+            assert not np.allclose(sol.U, reference.U, atol=1e-2)
+
+
+def test_a_push_into_the_buffer_breaks_the_hard_form_and_not_the_soft():
+    # Mid-flight, a 0.2 s shove of about 1 N towards the second pillar of two-pillars.
+    sc = scenarios.get("two-pillars")
+    plant = Plant(push=Push(force=(-0.4, 1.0, 0.0), t_start=2.7, duration=0.2))
+    hard_run = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=3.6, plant=plant)
+    soft_nmpc = NMPC(config=MPCConfig(soft=True, soft_penalty=STIFF), obstacles=sc.obstacles)
+    soft_run = closed_loop(soft_nmpc, sc, t_end=3.6, plant=plant)
+    before = hard_run.solve_t < 2.7
+    assert hard_run.success[before].all() and not hard_run.success.all()
+    assert set(hard_run.status[~hard_run.success]) <= {
+        "Infeasible_Problem_Detected",
+        "Maximum_Iterations_Exceeded",
+        "Restoration_Failed",
+    }
+    assert soft_run.success.all()
+    used = np.flatnonzero(soft_run.max_slack > 1e-4)
+    assert used.size and soft_run.solve_t[used].min() > 2.7
+    assert np.all(soft_run.max_slack[-5:] < SLACK_ZERO)
+    assert soft_run.summary().min_clearance > 0
+    assert soft_run.summary().min_clearance > hard_run.summary().min_clearance
+
+
+# -- property tests: random layouts ---------------------------------------------------------
+
+START = hover_state(0.0, 0.0, 1.0)
+TARGET = hover_state(4.0, 3.0, 1.5)
+
+cylinders = st.builds(
+    Cylinder,
+    cx=st.floats(0.5, 3.5),
+    cy=st.floats(0.0, 3.0),
+    r=st.floats(0.1, 0.6),
+    z_min=st.sampled_from([0.0, 0.0, 0.6]),
+    z_max=st.floats(1.2, 3.0),
+)
+
+
+@st.composite
+def boxes(draw):
+    x0, y0, z0 = draw(st.floats(0.5, 3.0)), draw(st.floats(0.0, 2.5)), draw(st.floats(0.0, 1.5))
+    dx, dy, dz = draw(st.floats(0.1, 1.2)), draw(st.floats(0.1, 1.2)), draw(st.floats(0.3, 2.0))
+    return Box(x0, x0 + dx, y0, y0 + dy, z0, z0 + dz)
+
+
+layouts = st.lists(st.one_of(cylinders, boxes()), min_size=1, max_size=3)
+
+
+def scenario_or_reject(obstacles) -> Scenario:
+    try:
+        return Scenario("random", tuple(obstacles), START, TARGET, 1.5)
+    except ValueError:
+        assume(False)
+        raise  # unreachable: assume(False) raises
+
+
+@given(layout=layouts, box_form=st.sampled_from(["seed", "sdf"]))
+@settings(
+    max_examples=6,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
+def test_closed_loop_over_random_layouts_never_raises_and_reports_everything(layout, box_form):
+    sc = scenario_or_reject(layout)
+    nmpc = NMPC(config=MPCConfig(box_form=box_form), obstacles=sc.obstacles)
+    result = closed_loop(nmpc, sc)
+
+    # The log is complete and finite.
+    K, M = len(result.t), len(result.solve_t)
+    assert K == 151 and M == 15
+    for name in ("states", "controls", "measured", "predictions", "planned_controls"):
+        assert np.all(np.isfinite(getattr(result, name))), name
+    assert np.all(np.isfinite(result.cost[result.success]))
+
+    # The clearance is the exact one, at every plant step.
+    cl = result.clearance()
+    assert cl.shape == (K,) and np.all(np.isfinite(cl))
+    assert np.allclose(cl, min_clearance(result.states[:, POS], sc.obstacles))
+
+    # Every failed solve is flagged, counted and flown around.
+    summary = result.summary()
+    assert np.all(result.fallback[~result.success])
+    assert summary.n_solves == M
+    assert summary.n_fallbacks == int(result.fallback.sum())
+    assert round(summary.success_rate * M) == int(result.success.sum())
+    assert sum(result.failures().values()) == int((~result.success).sum())
+    assert summary.collided == (cl.min() <= 0)
+
+
+@given(
+    mean=st.tuples(*[st.floats(-2.0, 2.0)] * 3),
+    std=st.floats(0.0, 1.0),
+    period=st.floats(0.05, 2.0),
+    seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=30, deadline=None, derandomize=True)
+def test_wind_is_piecewise_constant_and_reproducible(mean, std, period, seed):
+    t = np.arange(301) * 0.01
+    wind = Wind(mean=mean, gust_std=std, gust_period=period, seed=seed)
+    f = wind.forces(t)
+    assert f.shape == (301, 3) and np.all(np.isfinite(f))
+    assert np.array_equal(f, Wind(mean, std, period, seed).forces(t))
+    slot = np.floor(t / period + 1e-9)
+    change = np.flatnonzero(np.any(np.diff(f, axis=0) != 0, axis=1)) + 1
+    assert set(change) <= set(np.flatnonzero(np.diff(slot)) + 1)
+    if std == 0:
+        assert np.allclose(f, mean)
