@@ -78,13 +78,12 @@ SEED_IPOPT_OPTIONS: dict = {
     "ipopt.max_cpu_time": 60.0,
 }
 
-# Our IPOPT options on top of the NMPC defaults: a warm-started interior point should stay near
-# the shifted plan, so the initial point and multipliers are pushed only slightly off the bounds.
-TUNED_IPOPT_OPTIONS: dict = {
-    "ipopt.warm_start_bound_push": 1e-6,
-    "ipopt.warm_start_slack_bound_push": 1e-6,
-    "ipopt.warm_start_mult_bound_push": 1e-6,
-}
+# Options on top of the NMPC's defaults (tol 1e-6, adaptive mu, warm_start_init_point yes).
+# None: on the five scenarios, none of warm_start_bound_push / mult_bound_push of 1e-3 and
+# 1e-6, the probing and loqo mu oracles, monotone mu from 1e-2..1e-4, mu_init 1e-2, tol 1e-4, a
+# loose acceptable_tol or the limited-memory Hessian beat them on the worst solve (loqo had a
+# lower median once); the small pushes slow the cold first solve most, whose guess is far off.
+TUNED_IPOPT_OPTIONS: dict = {}
 
 FATROP_OPTIONS: dict = {}
 
@@ -167,8 +166,8 @@ CONFIGS: dict[str, BenchConfig] = {
         ),
         BenchConfig(
             "default",
-            "the course's setup: IPOPT, shifted warm start with multipliers, s_0 free, "
-            "hover-deviation cost, tuned warm-start options",
+            "the course's setup: IPOPT with the NMPC's default options, shifted warm start "
+            "with multipliers, s_0 free, hover-deviation cost",
             _default,
         ),
         BenchConfig(

@@ -170,3 +170,14 @@ def test_rti_converges_to_the_nlp_solution_when_iterated():
 def test_rti_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RTIController(**kwargs)
+
+
+def test_jit_options_need_a_compiler(monkeypatch):
+    from quadlab import nmpc
+
+    monkeypatch.setattr(nmpc.shutil, "which", lambda name: None)
+    with pytest.raises(ValueError, match="gcc"):
+        nmpc.jit_options()
+    monkeypatch.setattr(nmpc.shutil, "which", lambda name: "/usr/bin/gcc")
+    options = nmpc.jit_options(("-O0",))
+    assert options["jit"] is True and options["jit_options"]["flags"] == ["-O0"]
