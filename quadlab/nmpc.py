@@ -420,6 +420,10 @@ class NMPC:
             raise ValueError(f"params must be a QuadParams, got {type(self.params).__name__}")
         if not isinstance(self.config, MPCConfig):
             raise ValueError(f"config must be an MPCConfig, got {type(self.config).__name__}")
+        if isinstance(obstacles, (Cylinder, Box)) or not isinstance(obstacles, Iterable):
+            raise ValueError(
+                f"obstacles must be an iterable of Cylinder or Box, got {obstacles!r}"
+            )
         self.obstacles = tuple(obstacles)
         if not isinstance(solver, str) or not ca.has_nlpsol(solver):
             raise ValueError(f"unknown solver {solver!r}; try 'ipopt', 'fatrop' or 'sqpmethod'")

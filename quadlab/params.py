@@ -186,7 +186,10 @@ class MPCConfig:
     soft : bool
         Soften obstacle and state constraints with slack variables and an exact L1 penalty.
     soft_penalty : float
-        Weight of the L1 penalty on the slacks, > 0.
+        Weight rho of the L1 penalty on the slacks, > 0. The penalty is exact (the soft plan
+        equals the hard one whenever the hard one exists) only while rho exceeds the largest
+        constraint multiplier; obstacle multipliers of ordinary flights reach a few thousand,
+        hence 1e4.
     euler_rates : {"full", "small_angle"}
         Euler-rate kinematics of the prediction model.
     """
@@ -211,7 +214,7 @@ class MPCConfig:
     buffer_z: float = 0.05
     bound_s0: bool = False
     soft: bool = False
-    soft_penalty: float = 1000.0
+    soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
 
     def __post_init__(self) -> None:

@@ -175,11 +175,12 @@ def plot_flight_3d(
             raise ValueError("ax must be a 3D axes (projection='3d')")
         fig = ax.figure
     _setup_3d(ax, result)
-    ax.plot(*result.states[:, POS].T, color="C0", lw=1.5, label="flown path")
-    # Drawn after the path, with their nodes marked: they lie almost on top of it.
+    # The predictions lie almost on the path: draw them first and thin, so the path stays
+    # visible on top of them.
     for i, pred in enumerate(result.predictions[::every]):
-        ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.8, ms=2.5, alpha=0.9,
+        ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.7, ms=2.0, alpha=0.6,
                 label="NMPC predictions" if i == 0 else None)
+    ax.plot(*result.states[:, POS].T, color="C0", lw=2.2, label="flown path")
     ax.scatter(*result.states[0, POS], color="C2", s=40, marker="o", label="start")
     ax.scatter(*result.target[POS], color="C3", s=90, marker="*", label="target",
                gid=GID_TARGET)

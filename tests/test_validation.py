@@ -527,11 +527,6 @@ def test_the_good_file_still_loads(ctx):
     assert np.array_equal(back.states, ctx.good.states)
 
 
-# -- waiting on nmpc.py ----------------------------------------------------------------------
-# NMPC() iterates its obstacles unchecked: a bare Cylinder raises a TypeError.
-
-
-@pytest.mark.xfail(strict=True, reason="NMPC() does not check that obstacles is iterable yet")
 def test_nmpc_refuses_a_bare_obstacle():
     with pytest.raises(ValueError, match=r"obstacles must be an iterable"):
         NMPC(obstacles=PILLAR)
