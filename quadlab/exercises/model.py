@@ -13,13 +13,17 @@ Two kinds of answer are not graded:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..dynamics import force_moments, hover_thrust
 from ..params import QuadParams
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_number as _as_number
+from ._feedback import close as _close
 
 __all__ = [
     "FORCE_MOMENT_THRUSTS",
@@ -31,23 +35,6 @@ __all__ = [
 FORCE_MOMENT_THRUSTS = (1.0, 2.0, 3.0, 1.5)
 """The rotor thrusts ``(a1, a2, a3, a4)`` [N] of the force-moment exercise in notebook 01."""
 
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_number(answer, what: str) -> float:
-    # Strings parse as floats in numpy ("1.2" -> 1.2), so reject them before converting.
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != ():
-        raise ValueError(f"{what} must be a single number, got shape {value.shape}")
-    if not math.isfinite(value):
-        raise ValueError(f"{what} must be a finite number")
-    return float(value)
-
 
 def _as_vector(answer, length: int, what: str) -> np.ndarray:
     if isinstance(answer, (str, bytes)) or not hasattr(answer, "__iter__"):
@@ -56,10 +43,6 @@ def _as_vector(answer, length: int, what: str) -> np.ndarray:
     if len(items) != length:
         raise ValueError(f"{what} must have {length} entries, got {len(items)}")
     return np.array([_as_number(v, f"each entry of {what}") for v in items])
-
-
-def _close(a: float, b: float, rtol: float, atol: float = 1e-9) -> bool:
-    return abs(a - b) <= atol + rtol * abs(b)
 
 
 def _first_match(value: float, traps: list[tuple[float, str]], rtol: float) -> str | None:

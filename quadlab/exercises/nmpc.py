@@ -10,13 +10,18 @@ answer, and an answer of the wrong kind (a bool, NaN, a list where a number belo
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..dynamics import INPUT_NAMES, STATE_NAMES, hover_thrust
 from ..params import N_INPUTS, N_STATES, MPCConfig, QuadParams
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_count as _as_count
+from ._feedback import as_number as _as_number
+from ._feedback import close as _close
 
 __all__ = [
     "FLIGHT_START",
@@ -35,36 +40,6 @@ FLIGHT_TARGET = (4.0, 1.0, 1.5)
 # The state whose bound the plan of that flight touches, with the default MPCConfig. The tests
 # re-derive it by solving the flight, so a change of defaults cannot leave it stale.
 _ACTIVE_STATE = STATE_NAMES.index("vx")
-
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_count(answer, what: str) -> int:
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a whole number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a whole number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value) or value != round(float(value)):
-        raise ValueError(f"{what} must be a single whole number, got {answer!r}")
-    return round(float(value))
-
-
-def _as_number(answer, what: str) -> float:
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value):
-        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
-    return float(value)
-
-
-def _close(a: float, b: float, rtol: float) -> bool:
-    return abs(a - b) <= 1e-9 + rtol * abs(b)
 
 
 def check_problem_size(n_w, n_g, N: int = 20) -> Feedback:
@@ -174,8 +149,7 @@ def check_active_constraint(answer) -> Feedback:
         if name in INPUT_NAMES or "thrust" in name:
             return verdict(
                 False,
-                "The thrusts are inputs, with bounds of their own; the question asks for a "
-                "state.",
+                "The thrusts are inputs, with bounds of their own; the question asks for a state.",
             )
         return verdict(False, "Answer with a state name from quadlab.dynamics.STATE_NAMES.")
     name = STATE_NAMES[index]
@@ -231,8 +205,10 @@ def check_hover_control_cost(
         (right / config.N, "That is one stage's share; J sums over k = 0..N-1."),
         (right * (config.N + 1) / config.N, "The thrusts run over k = 0..N-1: there is no a_N."),
         (right / N_INPUTS, "R weighs each of the four rotors."),
-        (config.N * r_sum / N_INPUTS * (N_INPUTS * a_h) ** 2,
-         "R weighs each rotor's thrust, not the total thrust."),
+        (
+            config.N * r_sum / N_INPUTS * (N_INPUTS * a_h) ** 2,
+            "R weighs each rotor's thrust, not the total thrust.",
+        ),
         (right / a_h, "The cost is quadratic in the thrust."),
     ]
     if abs(value) < 1e-9:

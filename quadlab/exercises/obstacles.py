@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..obstacles import Cylinder
 from ..params import MPCConfig
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_number as _as_number
 
 __all__ = [
     "EXERCISE_CYLINDER",
@@ -34,23 +37,6 @@ EXERCISE_CYLINDER = Cylinder(0.0, 0.0, 0.3, 0.0, 1.5)
 
 EXERCISE_FLOATING = Cylinder(4.0, 4.0, 0.35, 0.5, 2.2)
 """The floating cylinder of notebook 03's exercises (the seed's scenario 3)."""
-
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_number(answer, what: str) -> float:
-    # numpy parses strings ("0.7" -> 0.7) and bools, so refuse them before converting.
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != ():
-        raise ValueError(f"{what} must be a single number, got shape {value.shape}")
-    if not math.isfinite(value):
-        raise ValueError(f"{what} must be a finite number")
-    return float(value)
 
 
 def _config(config: MPCConfig | None) -> MPCConfig:

@@ -7,28 +7,15 @@ answer of the wrong kind raises ``ValueError``.
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 from ..params import N_INPUTS, N_STATES
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_number as _as_number
 
 __all__ = ["check_budget_fraction", "check_stage_sizes", "check_which_is_fastest"]
-
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_number(answer, what: str) -> float:
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value):
-        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
-    return float(value)
 
 
 def check_budget_fraction(answer, solve_time: float, dt: float = 0.1) -> Feedback:
@@ -76,13 +63,17 @@ def check_stage_sizes(nx, nu, n_stages, N: int = 20) -> Feedback:
     """
     if nx is None or nu is None or n_stages is None:
         return _FILL_IN
-    nx, nu, n_stages = (_as_number(v, name) for v, name in ((nx, "nx"), (nu, "nu"),
-                                                             (n_stages, "n_stages")))
+    nx, nu, n_stages = (
+        _as_number(v, name) for v, name in ((nx, "nx"), (nu, "nu"), (n_stages, "n_stages"))
+    )
     if (nx, nu) == (N_INPUTS, N_STATES):
         return verdict(False, "you swapped states and inputs.")
     if (nx, nu) != (N_STATES, N_INPUTS):
-        return verdict(False, "count the entries of s_k and of a_k in the state and input "
-                              "conventions of notebook 01.")
+        return verdict(
+            False,
+            "count the entries of s_k and of a_k in the state and input "
+            "conventions of notebook 01.",
+        )
     return verdict(
         n_stages == N + 1,
         "W = [s_0, a_0, ..., s_{N-1}, a_{N-1}, s_N]: count the s_k, the last stage has no input.",
@@ -112,6 +103,7 @@ def check_which_is_fastest(answer, result, statistic: str = "solve_max") -> Feed
     best = min(flown, key=lambda c: getattr(result.row(c), statistic))
     by_median = min(flown, key=lambda c: result.row(c).solve_median)
     if answer != best and answer == by_median and statistic != "solve_median":
-        return verdict(False, "that one is fastest in the median; the budget is about the "
-                              "worst case.")
+        return verdict(
+            False, "that one is fastest in the median; the budget is about the worst case."
+        )
     return verdict(answer == best, "read the pooled ('all') rows of the table, column max ms.")

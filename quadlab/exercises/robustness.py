@@ -16,7 +16,13 @@ import numpy as np
 from ..dynamics import PHI, THETA, VX, VZ, X, Z, hover_state, hover_thrust
 from ..obstacles import Cylinder
 from ..params import MPCConfig, QuadParams
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_number as _as_number
+from ._feedback import close as _close
 
 __all__ = [
     "BOUND_STATES",
@@ -64,24 +70,6 @@ PENALTY_TARGET = hover_state(6.0, 3.5, 1.0)
 # by solving, so a change of defaults cannot leave it stale.
 _PENALTY_MULTIPLIER = 575.6
 _PENALTY_RTOL = 0.1
-
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_number(answer, what: str) -> float:
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value):
-        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
-    return float(value)
-
-
-def _close(a: float, b: float, rtol: float) -> bool:
-    return abs(a - b) <= 1e-12 + rtol * abs(b)
 
 
 def check_mismatch_thrust(answer, params: QuadParams | None = None) -> Feedback:

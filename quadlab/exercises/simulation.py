@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..params import MPCConfig
-from ._feedback import Feedback, verdict
+from ._feedback import FILL_IN as _FILL_IN
+from ._feedback import (
+    Feedback,
+    verdict,
+)
+from ._feedback import as_number as _as_number
 
 __all__ = [
     "check_plant_steps_per_solve",
@@ -22,21 +25,6 @@ __all__ = [
     "check_solves_per_flight",
     "check_substep_error_ratio",
 ]
-
-_FILL_IN = Feedback(False, "Replace None with your answer, then run this cell again.")
-
-
-def _as_number(answer, what: str) -> float:
-    # numpy parses strings ("10" -> 10.0), so reject them before converting.
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value):
-        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
-    return float(value)
 
 
 def _is(value: float, target: float) -> bool:
@@ -73,22 +61,31 @@ def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feed
     if value <= 0:
         return verdict(False, "Count steps: a positive whole number.")
     if _is(value, 1 / right):
-        return verdict(False, "That is the ratio upside down: how many plant steps fit into one "
-                              "NMPC sample?")
+        return verdict(
+            False, "That is the ratio upside down: how many plant steps fit into one NMPC sample?"
+        )
     if _is(value, round(1 / config.dt_plant)):
-        return verdict(False, "That is the number of plant steps in one second, not in one NMPC "
-                              "sample.")
+        return verdict(
+            False, "That is the number of plant steps in one second, not in one NMPC sample."
+        )
     if _is(value, config.N):
-        return verdict(False, "That is the horizon length N, which says how far each solve looks "
-                              "ahead, not how often it runs.")
+        return verdict(
+            False,
+            "That is the horizon length N, which says how far each solve looks "
+            "ahead, not how often it runs.",
+        )
     if _is(value, right + 1):
-        return verdict(False, "Close, but the steps run from one solve up to, not including, the "
-                              "next: count intervals, not time stamps.")
+        return verdict(
+            False,
+            "Close, but the steps run from one solve up to, not including, the "
+            "next: count intervals, not time stamps.",
+        )
     return verdict(False, "Compare MPCConfig.dt with MPCConfig.dt_plant.")
 
 
-def check_solves_per_flight(answer, t_end: float = 10.0, config: MPCConfig | None = None
-                            ) -> Feedback:
+def check_solves_per_flight(
+    answer, t_end: float = 10.0, config: MPCConfig | None = None
+) -> Feedback:
     """Check how many NMPC solves a closed-loop flight of ``t_end`` seconds makes.
 
     The loop of :func:`quadlab.simulate.closed_loop` takes ``t_end / dt_plant`` plant steps from
@@ -118,17 +115,26 @@ def check_solves_per_flight(answer, t_end: float = 10.0, config: MPCConfig | Non
     if _is(value, right):
         return verdict(True, "")
     if _is(value, right + 1):
-        return verdict(False, "A fence-post slip: the loop solves at t = 0, but its last plant "
-                              "step starts dt_plant before t_end, so no solve happens at t_end.")
+        return verdict(
+            False,
+            "A fence-post slip: the loop solves at t = 0, but its last plant "
+            "step starts dt_plant before t_end, so no solve happens at t_end.",
+        )
     if _is(value, right - 1):
-        return verdict(False, "Do not forget the solve at t = 0: the loop solves before it first "
-                              "moves the plant.")
+        return verdict(
+            False,
+            "Do not forget the solve at t = 0: the loop solves before it first moves the plant.",
+        )
     if _is(value, round(t_end / config.dt_plant)):
-        return verdict(False, "That counts plant steps; the NMPC runs only every dt, not every "
-                              "dt_plant.")
+        return verdict(
+            False, "That counts plant steps; the NMPC runs only every dt, not every dt_plant."
+        )
     if _is(value, config.N) or _is(value, right * config.N):
-        return verdict(False, "The horizon N does not set how often the NMPC solves: each solve "
-                              "plans N steps ahead, and only the first one is flown.")
+        return verdict(
+            False,
+            "The horizon N does not set how often the NMPC solves: each solve "
+            "plans N steps ahead, and only the first one is flown.",
+        )
     return verdict(False, "How many NMPC sampling intervals dt fit into the flight?")
 
 
@@ -155,14 +161,21 @@ def check_shift_index(answer) -> Feedback:
     if value != round(value) or value < 0:
         return verdict(False, "A row of U is a whole number >= 0.")
     if _is(value, 0):
-        return verdict(False, "Row 0 was flown during the last sample: that is what the seed's "
-                              "unshifted warm start ('previous') reuses. Where is the plan now?")
+        return verdict(
+            False,
+            "Row 0 was flown during the last sample: that is what the seed's "
+            "unshifted warm start ('previous') reuses. Where is the plan now?",
+        )
     if _is(value, 10):
-        return verdict(False, "The plant stepped 10 times, but the plan's nodes are dt apart, "
-                              "not dt_plant.")
+        return verdict(
+            False, "The plant stepped 10 times, but the plan's nodes are dt apart, not dt_plant."
+        )
     if value >= MPCConfig().N - 1:
-        return verdict(False, "The last rows are the ones the shift has to invent (it repeats the "
-                              "final node); look at the front of the plan.")
+        return verdict(
+            False,
+            "The last rows are the ones the shift has to invent (it repeats the "
+            "final node); look at the front of the plan.",
+        )
     return verdict(False, "How many of the plan's nodes has time advanced since it was made?")
 
 
@@ -193,10 +206,19 @@ def check_substep_error_ratio(answer) -> Feedback:
     if decades < 0:
         return verdict(False, "Upside down: the one-step error is the larger of the two.")
     if abs(decades - 1) <= 0.5:
-        return verdict(False, "That would hold for a first-order method. RK4's error shrinks far "
-                              "faster than the step.")
+        return verdict(
+            False,
+            "That would hold for a first-order method. RK4's error shrinks far "
+            "faster than the step.",
+        )
     if abs(decades - 5) <= 0.5:
-        return verdict(False, "Each substep's local error is that much smaller, but the plant "
-                              "takes ten substeps, and their errors add up.")
-    return verdict(False, "RK4's error over a fixed interval scales like h**p for its order p; "
-                          "the substeps are ten times shorter.")
+        return verdict(
+            False,
+            "Each substep's local error is that much smaller, but the plant "
+            "takes ten substeps, and their errors add up.",
+        )
+    return verdict(
+        False,
+        "RK4's error over a fixed interval scales like h**p for its order p; "
+        "the substeps are ten times shorter.",
+    )

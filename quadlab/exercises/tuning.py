@@ -55,16 +55,16 @@ def check_forest_weights(
         If ``weights`` is not a ``Weights`` (or None), ``t_limit`` is not positive, or the buffer
         is out of range.
     """
-    if isinstance(t_limit, bool) or not isinstance(t_limit, (int, float)) or not (
-        math.isfinite(t_limit) and t_limit > 0
+    if (
+        isinstance(t_limit, bool)
+        or not isinstance(t_limit, (int, float))
+        or not (math.isfinite(t_limit) and t_limit > 0)
     ):
         raise ValueError(f"t_limit must be a positive number of seconds, got {t_limit!r}")
     if weights is None:
         return _FILL_IN
     if not isinstance(weights, Weights):
-        raise ValueError(
-            f"weights must be a quadlab.tuning.Weights, got {type(weights).__name__}"
-        )
+        raise ValueError(f"weights must be a quadlab.tuning.Weights, got {type(weights).__name__}")
     structure = Structure(scenario="forest", buffer_xy=buffer_xy)
     result = retune(_CACHE, weights, structure)
     m = flight_metrics(result)
