@@ -1,13 +1,30 @@
-"""Where every block of the NLP lives: the decision vector W and the constraint vector g.
+"""Where every block of the NLP lives: the decision vector W, the constraints g, the parameters P.
 
-Nobody slices W or g by hand; they use the index arrays and the ``pack``/``unpack`` helpers here.
+Nobody slices W, g or P by hand; they use the index arrays and the ``pack``/``unpack`` helpers
+here. Every layout is built from the sizes in :mod:`quadlab.sizes`.
 
-Two layouts of W exist:
+Names
+-----
+The math writes the state ``s`` (12,) and the rotor thrusts ``a`` (4,), and so do the layouts:
+``DecisionLayout.s`` holds the positions of s_0..s_N in W, ``DecisionLayout.a`` those of
+a_0..a_{N-1}. Results hold the same blocks as trajectory matrices, named as in the OCP's
+matrix form: ``X`` (N+1, 12), row k the state s_k, and ``U`` (N, 4), row k the thrusts a_k.
 
-- ``"seed"``: the seed's ``W = [a_0 .. a_{N-1}, s_0 .. s_N]`` (then the slacks, if any);
-- ``"stagewise"``: ``W = [s_0, a_0, s_1, a_1, ..., s_{N-1}, a_{N-1}, s_N]``, the order that
-  structure-exploiting solvers (fatrop) need. Its g is ordered stage by stage as well: the
-  dynamics of step k, then the path constraints of node k.
+Decision vector W
+-----------------
+- ``"seed"`` (multiple shooting): the seed's ``W = [a_0 .. a_{N-1}, s_0 .. s_N]``, then the
+  slacks, if any;
+- ``"stagewise"`` (multiple shooting): ``W = [s_0, a_0, s_1, a_1, ..., s_{N-1}, a_{N-1}, s_N]``,
+  the order that structure-exploiting solvers (fatrop, hpipm) need. Its g is ordered stage by
+  stage as well: the dynamics of step k, then the path constraints of node k;
+- single shooting (:meth:`DecisionLayout.single_shooting`): ``W = [a_0 .. a_{N-1}]`` and the
+  slacks; the states are rolled out, so the ``s`` block is empty.
+
+Parameters P
+------------
+:class:`ParameterLayout` names the blocks of P (the measured state, the target, the weights,
+the control reference, the soft penalty). A new block is one more row of its table; callers
+that ``pack`` by name do not change.
 """
 
 from __future__ import annotations
@@ -17,11 +34,12 @@ from typing import Literal
 
 import numpy as np
 
-from .params import N_INPUTS, N_STATES
+from . import _validate
+from .sizes import N_INPUTS, N_STATES
 
 LayoutName = Literal["seed", "stagewise"]
 
-__all__ = ["ConstraintLayout", "DecisionLayout", "shift_rows"]
+__all__ = ["ConstraintLayout", "DecisionLayout", "LayoutName", "ParameterLayout", "shift_rows"]
 
 
 def shift_rows(values: np.ndarray) -> np.ndarray:
@@ -31,6 +49,8 @@ def shift_rows(values: np.ndarray) -> np.ndarray:
 
 
 class _Counter:
+    """Hands out consecutive positions, block by block."""
+
     def __init__(self) -> None:
         self.n = 0
 
@@ -38,6 +58,12 @@ class _Counter:
         idx = np.arange(self.n, self.n + count)
         self.n += count
         return idx
+
+    def block(self, shape: tuple[int, ...]) -> np.ndarray:
+        return self.take(int(np.prod(shape, dtype=int))).reshape(shape)
+
+
+# -- the decision vector W ---------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,10 +75,11 @@ class DecisionLayout:
     N : int
         Horizon.
     name : {"seed", "stagewise"}
-    u : (N, 4) int ndarray
-        Positions of a_k in W.
-    x : (N+1, 12) int ndarray
-        Positions of s_k in W.
+        The order of W (single shooting uses the seed's order of the controls).
+    a : (N, 4) int ndarray
+        Positions of the thrusts a_k in W.
+    s : (N+1, 12) int ndarray
+        Positions of the states s_k in W; (N+1, 0) for single shooting.
     slack_obs : (N, n_obs) int ndarray
         Positions of the obstacle slacks (empty unless soft).
     slack_state : (N, 12) int ndarray
@@ -63,8 +90,8 @@ class DecisionLayout:
 
     N: int
     name: LayoutName
-    u: np.ndarray
-    x: np.ndarray
+    a: np.ndarray
+    s: np.ndarray
     slack_obs: np.ndarray
     slack_state: np.ndarray
     size: int
@@ -73,31 +100,47 @@ class DecisionLayout:
     def build(
         cls, N: int, n_obs: int = 0, soft: bool = False, name: LayoutName = "seed"
     ) -> DecisionLayout:
-        """Lay out W for horizon N, n_obs obstacles and optional slacks."""
+        """Lay out W of multiple shooting for horizon N, n_obs obstacles and optional slacks."""
+        name = _validate.choice("layout", name, LayoutName)
+        if name == "stagewise" and soft:
+            raise ValueError("the 'stagewise' layout does not support soft constraints")
         c = _Counter()
         if name == "seed":
-            u = c.take(N * N_INPUTS).reshape(N, N_INPUTS)
-            x = c.take((N + 1) * N_STATES).reshape(N + 1, N_STATES)
-        elif name == "stagewise":
-            if soft:
-                raise ValueError("the 'stagewise' layout does not support soft constraints")
-            xs, us = [], []
-            for _ in range(N):
-                xs.append(c.take(N_STATES))
-                us.append(c.take(N_INPUTS))
-            xs.append(c.take(N_STATES))
-            u, x = np.array(us), np.array(xs)
+            a = c.block((N, N_INPUTS))
+            s = c.block((N + 1, N_STATES))
         else:
-            raise ValueError(f"layout must be 'seed' or 'stagewise', got {name!r}")
-        slack_obs = c.take(N * n_obs if soft else 0).reshape(N, n_obs if soft else 0)
-        slack_state = c.take(N * N_STATES if soft else 0).reshape(N, N_STATES if soft else 0)
-        return cls(N, name, u, x, slack_obs, slack_state, c.n)
+            s_rows, a_rows = [], []
+            for _ in range(N):
+                s_rows.append(c.take(N_STATES))
+                a_rows.append(c.take(N_INPUTS))
+            s_rows.append(c.take(N_STATES))
+            a, s = np.array(a_rows), np.array(s_rows)
+        return cls._with_slacks(c, N, name, a, s, n_obs, soft)
+
+    @classmethod
+    def single_shooting(cls, N: int, n_obs: int = 0, soft: bool = False) -> DecisionLayout:
+        """Lay out W of single shooting: the thrusts, then the slacks; no states."""
+        c = _Counter()
+        a = c.block((N, N_INPUTS))
+        s = np.zeros((N + 1, 0), dtype=int)
+        return cls._with_slacks(c, N, "seed", a, s, n_obs, soft)
+
+    @classmethod
+    def _with_slacks(cls, c: _Counter, N, name, a, s, n_obs: int, soft: bool) -> DecisionLayout:
+        slack_obs = c.block((N, n_obs if soft else 0))
+        slack_state = c.block((N, N_STATES if soft else 0))
+        return cls(N, name, a, s, slack_obs, slack_state, c.n)
+
+    @property
+    def slacks(self) -> np.ndarray:
+        """Positions of every slack, obstacle slacks first (1-D)."""
+        return np.concatenate([self.slack_obs.ravel(), self.slack_state.ravel()])
 
     def pack(self, U, X, slack_obs=None, slack_state=None) -> np.ndarray:
         """Stack U (N, 4), X (N+1, 12) and optional slacks into W (size,)."""
         W = np.zeros(self.size)
-        W[self.u] = U
-        W[self.x] = X
+        W[self.a] = U
+        W[self.s] = X
         if slack_obs is not None:
             W[self.slack_obs] = slack_obs
         if slack_state is not None:
@@ -105,18 +148,21 @@ class DecisionLayout:
         return W
 
     def unpack(self, W) -> tuple[np.ndarray, np.ndarray]:
-        """Split W into U (N, 4) and X (N+1, 12)."""
+        """Split W into U (N, 4) and X (N+1, 12) ((N+1, 0) for single shooting)."""
         W = np.asarray(W, dtype=float).ravel()
-        return W[self.u], W[self.x]
+        return W[self.a], W[self.s]
 
     def shift(self, W) -> np.ndarray:
         """The receding-horizon shift of a vector laid out like W (values or multipliers)."""
         W = np.asarray(W, dtype=float).ravel()
         out = W.copy()
-        for idx in (self.u, self.x, self.slack_obs, self.slack_state):
+        for idx in (self.a, self.s, self.slack_obs, self.slack_state):
             if idx.size:
                 out[idx] = shift_rows(W[idx])
         return out
+
+
+# -- the constraint vector g -------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,10 +207,10 @@ class ConstraintLayout:
         n_dyn = N_STATES if multiple_shooting else 0
         if not stagewise:
             init = c.take(N_STATES)
-            dyn = c.take(N * n_dyn).reshape(N, n_dyn)
-            obs = c.take(N * n_obs).reshape(N, n_obs)
-            lo = c.take(N * n_state).reshape(N, n_state)
-            hi = c.take(N * n_state).reshape(N, n_state)
+            dyn = c.block((N, n_dyn))
+            obs = c.block((N, n_obs))
+            lo = c.block((N, n_state))
+            hi = c.block((N, n_state))
             return cls(init, dyn, obs, lo, hi, c.n)
         if state_rows:
             raise ValueError("the 'stagewise' layout keeps state bounds as bounds on W")
@@ -190,3 +236,101 @@ class ConstraintLayout:
             if idx.size:
                 out[idx] = shift_rows(lam_g[idx])
         return out
+
+
+# -- the parameter vector P --------------------------------------------------------------------
+
+# The blocks of P in their order: (name, shape, default), for horizon N (a block that holds one
+# row per node would have shape (N + 1, width)). A block without a default must be given to
+# ``pack``; one with a default may be left out, so a new block need not change the callers that
+# pack P.
+def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None], ...]:
+    return (
+        ("s0", (N_STATES,), None),
+        ("s_ref", (N_STATES,), None),
+        ("q", (N_STATES,), None),
+        ("r", (N_INPUTS,), None),
+        ("qf", (N_STATES,), None),
+        ("a_ref", (N_INPUTS,), None),
+        ("rho", (), None),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterLayout:
+    """Index arrays of the NLP parameter vector P.
+
+    Attributes
+    ----------
+    N : int
+        Horizon.
+    s0 : (12,) int ndarray
+        The measured state.
+    s_ref : (12,) int ndarray
+        The target state.
+    q, qf : (12,) int ndarray
+        Diagonals of the stage and terminal state weights Q and Qf.
+    r : (4,) int ndarray
+        Diagonal of the control weight R.
+    a_ref : (4,) int ndarray
+        The control reference of the control cost [N].
+    rho : () int ndarray
+        The soft-constraint penalty (one entry).
+    size : int
+        Length of P.
+    """
+
+    N: int
+    s0: np.ndarray
+    s_ref: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    qf: np.ndarray
+    a_ref: np.ndarray
+    rho: np.ndarray
+    size: int
+
+    @classmethod
+    def build(cls, N: int) -> ParameterLayout:
+        """Lay out P for horizon N, block after block in the order of the attributes above."""
+        c = _Counter()
+        blocks = {name: c.block(shape) for name, shape, _ in _parameter_blocks(N)}
+        return cls(N, **blocks, size=c.n)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The names of the blocks, in their order in P."""
+        return tuple(name for name, _, _ in _parameter_blocks(self.N))
+
+    def pack(self, **values) -> np.ndarray:
+        """P (size,) from its blocks by name; each value is broadcast to its block's shape.
+
+        ``ValueError`` for an unknown or missing block, or a value that does not fit.
+        """
+        unknown = sorted(set(values) - set(self.names))
+        if unknown:
+            raise ValueError(f"ParameterLayout.pack: unknown blocks {unknown}; has {self.names}")
+        P = np.zeros(self.size)
+        for name, shape, default in _parameter_blocks(self.N):
+            if name not in values and default is None:
+                raise ValueError(f"ParameterLayout.pack needs the block {name!r}")
+            value = values.get(name, default)
+            try:
+                P[getattr(self, name)] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"ParameterLayout.pack: {name} must be numbers of shape {shape}, "
+                    f"got {value!r}"
+                ) from None
+        return P
+
+    def unpack(self, P) -> dict[str, np.ndarray]:
+        """The blocks of P (size,) by name, each in its block's shape."""
+        P = np.asarray(P, dtype=float).ravel()
+        if P.shape != (self.size,):
+            raise ValueError(f"P must have shape ({self.size},), got {P.shape}")
+        return {name: P[getattr(self, name)] for name in self.names}
+
+    def symbols(self, P) -> dict:
+        """The blocks of a symbolic (CasADi) P, each as a column, by name."""
+        return {name: P[getattr(self, name).ravel().tolist()] for name in self.names}

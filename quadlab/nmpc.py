@@ -9,7 +9,13 @@ The optimal control problem over the horizon N (seed README):
 
 with ``a_ref = 0`` for the seed's absolute control cost and ``a_ref = a_hover`` for the
 ``"hover_deviation"`` mode. The NLP parameters are s0, s_ref, the diagonals of Q, R and Qf, a_ref
-and the soft-constraint penalty, so retuning never rebuilds the solver.
+and the soft-constraint penalty, so retuning never rebuilds the solver. Where each block sits in
+W, g and P is the business of :mod:`quadlab.layout`.
+
+:func:`build_nlp` writes the NLP in named steps: the decision symbols, the dynamics rows, the
+obstacle rows, the state-bound rows, the objective and the bounds. The controller :class:`NMPC`
+solves it, hands out the next warm start, and owns the plan to fly when a solve fails
+(:meth:`NMPC.fallback`); each plan records the law that made it (``MPCSolution.law``).
 """
 
 from __future__ import annotations
@@ -18,35 +24,42 @@ import logging
 import shutil
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from . import _validate, dynamics
 from .dynamics import hover_thrust, make_dynamics
 from .integrators import make_rk4
-from .layout import ConstraintLayout, DecisionLayout, LayoutName
+from .layout import ConstraintLayout, DecisionLayout, LayoutName, ParameterLayout, shift_rows
 from .obstacles import Box, Cylinder, Obstacle, constraint
-from .params import N_INPUTS, N_STATES, MPCConfig, QuadParams
+from .params import MPCConfig, QuadParams
+from .sizes import N_INPUTS
 
 log = logging.getLogger(__name__)
 
 Transcription = Literal["multiple", "single"]
 WarmStartMode = Literal["shift", "previous", "none"]
 ColdGuess = Literal["hover", "zeros"]
+ControlLaw = Literal["nmpc", "shifted", "hold"]
+"""Which law made a plan: a solve, the previous plan advanced one sample, or hover held."""
 
 __all__ = [
     "NLP",
     "NMPC",
+    "ColdGuess",
+    "ControlLaw",
     "MPCSolution",
-    "ParamLayout",
+    "Transcription",
     "WarmStart",
+    "WarmStartMode",
     "build_count",
     "build_nlp",
-    "check_state",
     "default_solver_options",
     "jit_options",
+    "stage_cost",
 ]
 
 # Options that make each solver quiet and reasonably fast on this problem.
@@ -102,41 +115,12 @@ def jit_options(flags: tuple[str, ...] = ("-O1",)) -> dict:
     }
 
 
-def check_state(value, name: str) -> np.ndarray:
-    """A finite state vector of shape (12,), or ``ValueError`` naming the argument."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an array of 12 numbers, got {value!r}") from exc
-    if arr.shape != (N_STATES,):
-        raise ValueError(f"{name} must have shape ({N_STATES},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
-
-
 _BUILDS = 0
 
 
 def build_count() -> int:
     """How many NLP solvers this process has built (for tests that count rebuilds)."""
     return _BUILDS
-
-
-class ParamLayout:
-    """Positions of the NLP parameters in P: s0, s_ref, diag Q, diag R, diag Qf, a_ref, rho."""
-
-    s0 = slice(0, 12)
-    s_ref = slice(12, 24)
-    q = slice(24, 36)
-    r = slice(36, 40)
-    qf = slice(40, 52)
-    a_ref = slice(52, 56)
-    rho = slice(56, 57)
-    size = 57
-
-
-PARAMS = ParamLayout()
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,7 +136,11 @@ class NLP:
     lbg, ubg : (n_g,) ndarray
         Bounds on g.
     layout : DecisionLayout
+        Where a_k, s_k and the slacks sit in W.
     glayout : ConstraintLayout
+        Where each block of constraints sits in g.
+    playout : ParameterLayout
+        Where each block of parameters sits in P.
     trajectory : casadi.Function
         ``(W, P) -> (U (4 x N), X (12 x N+1))``; for single shooting it rolls the states out.
     cost : casadi.Function
@@ -169,6 +157,7 @@ class NLP:
     ubg: np.ndarray
     layout: DecisionLayout
     glayout: ConstraintLayout
+    playout: ParameterLayout
     trajectory: ca.Function
     cost: ca.Function
     transcription: Transcription
@@ -185,8 +174,55 @@ class NLP:
         return self.glayout.size
 
 
-def _stage_cost(e, a_dev, q, r):
-    return ca.dot(q * e, e) + ca.dot(r * a_dev, a_dev)
+def stage_cost(e, a_dev, q, r):
+    """The stage cost ``e' diag(q) e + a_dev' diag(r) a_dev`` of the objective J.
+
+    Parameters
+    ----------
+    e : (12,) array or CasADi column
+        State error s_k - s_ref; numpy arrays may hold one error per row, (n, 12).
+    a_dev : (4,) array or CasADi column
+        Control deviation a_k - a_ref [N]; (n, 4) with ``e`` of (n, 12).
+    q, r : (12,) and (4,) array or CasADi column
+        Diagonals of Q and R.
+
+    Returns
+    -------
+    float, (n,) ndarray or CasADi expression
+        The cost; a CasADi expression if any argument is one, the NLP's own form.
+    """
+    if any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (e, a_dev, q, r)):
+        return ca.dot(q * e, e) + ca.dot(r * a_dev, a_dev)
+    e, a_dev = np.asarray(e, dtype=float), np.asarray(a_dev, dtype=float)
+    q, r = np.asarray(q, dtype=float), np.asarray(r, dtype=float)
+    cost = np.sum(q * e * e, axis=-1) + np.sum(r * a_dev * a_dev, axis=-1)
+    return float(cost) if np.ndim(cost) == 0 else cost
+
+
+@dataclass(frozen=True, eq=False)
+class _Trajectory:
+    """The NLP's symbols: W and P, P's blocks by name, and the thrusts and states they imply."""
+
+    layout: DecisionLayout
+    W: ca.SX
+    P: ca.SX
+    par: dict
+    A: list
+    S: list
+
+
+class _Rows:
+    """The rows of g, each block put where the constraint layout says."""
+
+    def __init__(self, size: int) -> None:
+        self.g: list = [None] * size
+
+    def put(self, rows: np.ndarray, expr) -> None:
+        for i, row in enumerate(rows):
+            self.g[row] = expr[i]
+
+    def vertcat(self) -> ca.SX:
+        return ca.vertcat(*self.g)
 
 
 def build_nlp(
@@ -215,108 +251,170 @@ def build_nlp(
     -------
     NLP
     """
-    obstacles = tuple(obstacles)
-    for obs in obstacles:
-        if not isinstance(obs, (Cylinder, Box)):
-            raise ValueError(f"obstacles must hold Cylinder or Box, got {type(obs).__name__}")
-    if transcription not in ("multiple", "single"):
-        raise ValueError(
-            f"transcription must be 'multiple' or 'single', got {transcription!r}"
-        )
-    N, n_obs = config.N, len(obstacles)
+    obstacles = _obstacle_tuple(obstacles)
+    transcription = _validate.choice("transcription", transcription, Transcription)
+    layout = _validate.choice("layout", layout, LayoutName)
     multiple = transcription == "multiple"
     if not multiple and layout != "seed":
         raise ValueError("single shooting has no states in W; use layout='seed'")
     F = make_rk4(make_dynamics(params, config.euler_rates), config.dt)
+    lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
+    traj = _decision_symbols(lay, play, F, multiple)
+    g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
+    J = _objective(traj)
+    penalty = _slack_penalty(traj) if config.soft else 0
+    lbw, ubw = _decision_bounds(lay, config, multiple)
+    lbg, ubg = _constraint_bounds(glay, config)
+    equality = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
+    W, P = traj.W, traj.P
+    trajectory = ca.Function(
+        "trajectory", [W, P], [ca.horzcat(*traj.A), ca.horzcat(*traj.S)], ["W", "P"], ["U", "X"]
+    )
+    cost = ca.Function("cost", [W, P], [J], ["W", "P"], ["J"])
+    problem = {"x": W, "p": P, "f": J + penalty, "g": g}
+    return NLP(
+        problem, lbw, ubw, lbg, ubg, lay, glay, play, trajectory, cost, transcription, equality
+    )
 
+
+def _obstacle_tuple(obstacles: Iterable[Obstacle]) -> tuple[Obstacle, ...]:
+    obstacles = tuple(obstacles)
+    for i, obs in enumerate(obstacles):
+        _validate.instance(f"obstacles[{i}]", obs, (Cylinder, Box))
+    return obstacles
+
+
+def _layouts(
+    config: MPCConfig, n_obs: int, multiple: bool, layout: LayoutName
+) -> tuple[DecisionLayout, ConstraintLayout, ParameterLayout]:
+    """The layouts of W, g and P. Soft bounds and single shooting write state bounds as rows."""
+    N = config.N
     if multiple:
         lay = DecisionLayout.build(N, n_obs, config.soft, layout)
     else:
-        # Single shooting: W holds the controls (and slacks); the "x" block is empty.
-        lay = _single_shooting_layout(N, n_obs, config.soft)
+        lay = DecisionLayout.single_shooting(N, n_obs, config.soft)
     state_rows = config.soft or not multiple
     glay = ConstraintLayout.build(N, n_obs, multiple, state_rows, stagewise=layout == "stagewise")
+    return lay, glay, ParameterLayout.build(N)
 
+
+def _decision_symbols(
+    lay: DecisionLayout, play: ParameterLayout, F: ca.Function, multiple: bool
+) -> _Trajectory:
+    """W and P, and the thrusts a_k and states s_k: read from W, or rolled out from s0."""
     W = ca.SX.sym("W", lay.size)
-    P = ca.SX.sym("P", PARAMS.size)
-    s0, s_ref = P[PARAMS.s0], P[PARAMS.s_ref]
-    q, r, qf, a_ref, rho = P[PARAMS.q], P[PARAMS.r], P[PARAMS.qf], P[PARAMS.a_ref], P[PARAMS.rho]
-
-    U = [W[lay.u[k].tolist()] for k in range(N)]
+    P = ca.SX.sym("P", play.size)
+    par = play.symbols(P)
+    A = [W[lay.a[k].tolist()] for k in range(lay.N)]
     if multiple:
-        S = [W[lay.x[k].tolist()] for k in range(N + 1)]
+        S = [W[lay.s[k].tolist()] for k in range(lay.N + 1)]
     else:
-        S = [s0]
-        for k in range(N):
-            S.append(F(S[k], U[k]))
+        S = [par["s0"]]
+        for k in range(lay.N):
+            S.append(F(S[k], A[k]))
+    return _Trajectory(lay, W, P, par, A, S)
 
-    g = [None] * glay.size
 
-    def put(rows: np.ndarray, expr) -> None:
-        for i, row in enumerate(rows):
-            g[row] = expr[i]
+def _constraint_rows(
+    glay: ConstraintLayout,
+    traj: _Trajectory,
+    F: ca.Function | None,
+    obstacles: tuple[Obstacle, ...],
+    config: MPCConfig,
+) -> ca.SX:
+    """g: ``s_0 - s0``, the shooting gaps (multiple shooting: F given), the obstacle rows and,
+    where the layout has them, the state-bound rows."""
+    rows = _Rows(glay.size)
+    rows.put(glay.init, traj.S[0] - traj.par["s0"])
+    if F is not None:
+        _dynamics_rows(rows, glay, traj, F)
+    _obstacle_rows(rows, glay, traj, obstacles, config)
+    if glay.state_lower.size:
+        _state_bound_rows(rows, glay, traj, config.soft)
+    return rows.vertcat()
 
-    put(glay.init, S[0] - s0)
-    for k in range(N):
-        if multiple:
-            put(glay.dynamics[k], S[k + 1] - F(S[k], U[k]))
-        pos = S[k + 1]
-        h = [constraint(obs, pos[0], pos[1], pos[2], config) for obs in obstacles]
-        if config.soft and h:
-            h = [hj + W[int(lay.slack_obs[k, j])] for j, hj in enumerate(h)]
-        if h:
-            put(glay.obstacles[k], ca.vertcat(*h))
-        if state_rows:
-            slack = W[lay.slack_state[k].tolist()] if config.soft else 0
-            put(glay.state_lower[k], S[k + 1] + slack)
-            put(glay.state_upper[k], S[k + 1] - slack)
-    g = ca.vertcat(*g)
 
+def _dynamics_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, F) -> None:
+    """The shooting gaps ``s_{k+1} - F(s_k, a_k) = 0``."""
+    S, A = traj.S, traj.A
+    for k in range(len(A)):
+        rows.put(glay.dynamics[k], S[k + 1] - F(S[k], A[k]))
+
+
+def _obstacle_rows(
+    rows: _Rows,
+    glay: ConstraintLayout,
+    traj: _Trajectory,
+    obstacles: tuple[Obstacle, ...],
+    config: MPCConfig,
+) -> None:
+    """``h_j(s_{k+1}) (+ slack) >= 0`` for every obstacle j on the nodes 1..N."""
+    if not obstacles:
+        return
+    lay = traj.layout
+    for k in range(lay.N):
+        s = traj.S[k + 1]
+        x, y, z = s[dynamics.X], s[dynamics.Y], s[dynamics.Z]
+        h = [constraint(obs, x, y, z, config) for obs in obstacles]
+        if config.soft:
+            h = [hj + traj.W[int(lay.slack_obs[k, j])] for j, hj in enumerate(h)]
+        rows.put(glay.obstacles[k], ca.vertcat(*h))
+
+
+def _state_bound_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, soft: bool) -> None:
+    """The state bounds of s_1..s_N as rows, ``s_lo <= s + slack`` and ``s - slack <= s_hi``."""
+    lay = traj.layout
+    for k in range(lay.N):
+        s = traj.S[k + 1]
+        slack = traj.W[lay.slack_state[k].tolist()] if soft else 0
+        rows.put(glay.state_lower[k], s + slack)
+        rows.put(glay.state_upper[k], s - slack)
+
+
+def _objective(traj: _Trajectory) -> ca.SX:
+    """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost."""
+    par, S = traj.par, traj.S
     J = 0
-    for k in range(N):
-        J += _stage_cost(S[k] - s_ref, U[k] - a_ref, q, r)
-    eN = S[N] - s_ref
-    J += ca.dot(qf * eN, eN)
-    penalty = rho * (ca.sum1(W[lay.slack_obs.ravel().tolist()]) + ca.sum1(
-        W[lay.slack_state.ravel().tolist()]
-    )) if config.soft else 0
+    for k, a in enumerate(traj.A):
+        J += stage_cost(S[k] - par["s_ref"], a - par["a_ref"], par["q"], par["r"])
+    eN = S[-1] - par["s_ref"]
+    return J + ca.dot(par["qf"] * eN, eN)
 
+
+def _slack_penalty(traj: _Trajectory) -> ca.SX:
+    """The exact L1 penalty rho * (sum of slacks); the slacks are >= 0."""
+    W, lay = traj.W, traj.layout
+    return traj.par["rho"] * (
+        ca.sum1(W[lay.slack_obs.ravel().tolist()]) + ca.sum1(W[lay.slack_state.ravel().tolist()])
+    )
+
+
+def _decision_bounds(
+    lay: DecisionLayout, config: MPCConfig, multiple: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on W: thrusts on every a_k, hard state bounds on s_1..s_N (s_0 too with
+    ``bound_s0``), slacks >= 0."""
     lbw, ubw = np.full(lay.size, -np.inf), np.full(lay.size, np.inf)
-    lbw[lay.u], ubw[lay.u] = config.thrust_min, config.thrust_max
-    x_lo, x_hi = np.array(config.state_lower), np.array(config.state_upper)
+    lbw[lay.a], ubw[lay.a] = config.thrust_min, config.thrust_max
+    s_lo, s_hi = np.array(config.state_lower), np.array(config.state_upper)
     if multiple and not config.soft:
         first = 0 if config.bound_s0 else 1
-        lbw[lay.x[first:]], ubw[lay.x[first:]] = x_lo, x_hi
+        lbw[lay.s[first:]], ubw[lay.s[first:]] = s_lo, s_hi
     elif multiple and config.bound_s0:
-        lbw[lay.x[0]], ubw[lay.x[0]] = x_lo, x_hi
-    for idx in (lay.slack_obs, lay.slack_state):
-        lbw[idx] = 0.0
+        lbw[lay.s[0]], ubw[lay.s[0]] = s_lo, s_hi
+    lbw[lay.slacks] = 0.0
+    return lbw, ubw
 
+
+def _constraint_bounds(glay: ConstraintLayout, config: MPCConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on g: equalities for the gaps and s0, h >= 0, the state bounds' rows."""
     lbg, ubg = np.zeros(glay.size), np.zeros(glay.size)
     lbg[glay.obstacles], ubg[glay.obstacles] = 0.0, np.inf
-    if state_rows:
-        lbg[glay.state_lower], ubg[glay.state_lower] = x_lo, np.inf
-        lbg[glay.state_upper], ubg[glay.state_upper] = -np.inf, x_hi
-    equality = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
-
-    U_mat = ca.horzcat(*U)
-    X_mat = ca.horzcat(*S)
-    trajectory = ca.Function("trajectory", [W, P], [U_mat, X_mat], ["W", "P"], ["U", "X"])
-    cost = ca.Function("cost", [W, P], [J], ["W", "P"], ["J"])
-    problem = {"x": W, "p": P, "f": J + penalty, "g": g}
-    return NLP(problem, lbw, ubw, lbg, ubg, lay, glay, trajectory, cost, transcription, equality)
-
-
-def _single_shooting_layout(N: int, n_obs: int, soft: bool) -> DecisionLayout:
-    n_u = N * N_INPUTS
-    u = np.arange(n_u).reshape(N, N_INPUTS)
-    n_so = N * n_obs if soft else 0
-    slack_obs = (n_u + np.arange(n_so)).reshape(N, n_obs if soft else 0)
-    n_ss = N * N_STATES if soft else 0
-    slack_state = (n_u + n_so + np.arange(n_ss)).reshape(N, N_STATES if soft else 0)
-    x = np.zeros((N + 1, 0), dtype=int)
-    return DecisionLayout(N, "seed", u, x, slack_obs, slack_state, n_u + n_so + n_ss)
-
+    if glay.state_lower.size:
+        s_lo, s_hi = np.array(config.state_lower), np.array(config.state_upper)
+        lbg[glay.state_lower], ubg[glay.state_lower] = s_lo, np.inf
+        lbg[glay.state_upper], ubg[glay.state_upper] = -np.inf, s_hi
+    return lbg, ubg
 
 @dataclass(frozen=True, eq=False)
 class WarmStart:
@@ -329,7 +427,7 @@ class WarmStart:
 
 @dataclass(frozen=True, eq=False)
 class MPCSolution:
-    """The result of one NMPC solve.
+    """The result of one NMPC solve, or the controller's fallback plan.
 
     Attributes
     ----------
@@ -347,8 +445,13 @@ class MPCSolution:
         Wall time of the solver call [s].
     W, lam_x, lam_g : ndarray
         Primal and dual solution, for warm starts.
+    layout, glayout : DecisionLayout, ConstraintLayout
+        Where W's and g's blocks sit (for the shift).
     max_slack : float
         Largest slack (0 for hard constraints): how far the soft constraints were violated.
+    law : {"nmpc", "shifted", "hold"}
+        Which law made this plan: a solve, the previous plan advanced one sample (see
+        :meth:`NMPC.fallback`), or hover thrust held at the measured state.
     """
 
     U: np.ndarray
@@ -364,12 +467,25 @@ class MPCSolution:
     layout: DecisionLayout = field(repr=False)
     glayout: ConstraintLayout = field(repr=False)
     max_slack: float = 0.0
+    law: ControlLaw = "nmpc"
+
+    def __post_init__(self) -> None:
+        _validate.choice("MPCSolution.law", self.law, ControlLaw)
 
     def shifted(self) -> WarmStart:
         """The next warm start: every block shifted by one node, the last repeated, multipliers
         included."""
         return WarmStart(
             self.layout.shift(self.W), self.layout.shift(self.lam_x), self.glayout.shift(self.lam_g)
+        )
+
+    def advanced(self) -> MPCSolution:
+        """This plan one sample later: U and X shifted by one row with the last repeated, W and
+        the multipliers shifted by their layouts, ``law="shifted"``; the rest is kept."""
+        warm = self.shifted()
+        return replace(
+            self, U=shift_rows(self.U), X=shift_rows(self.X), W=warm.W, lam_x=warm.lam_x,
+            lam_g=warm.lam_g, law="shifted",
         )
 
 
@@ -414,12 +530,12 @@ class NMPC:
         jit: bool = False,
     ) -> None:
         global _BUILDS
-        self.params = QuadParams() if params is None else params
-        self.config = MPCConfig() if config is None else config
-        if not isinstance(self.params, QuadParams):
-            raise ValueError(f"params must be a QuadParams, got {type(self.params).__name__}")
-        if not isinstance(self.config, MPCConfig):
-            raise ValueError(f"config must be an MPCConfig, got {type(self.config).__name__}")
+        self.params = _validate.instance(
+            "params", QuadParams() if params is None else params, QuadParams
+        )
+        self.config = _validate.instance(
+            "config", MPCConfig() if config is None else config, MPCConfig
+        )
         if isinstance(obstacles, (Cylinder, Box)) or not isinstance(obstacles, Iterable):
             raise ValueError(
                 f"obstacles must be an iterable of Cylinder or Box, got {obstacles!r}"
@@ -427,35 +543,17 @@ class NMPC:
         self.obstacles = tuple(obstacles)
         if not isinstance(solver, str) or not ca.has_nlpsol(solver):
             raise ValueError(f"unknown solver {solver!r}; try 'ipopt', 'fatrop' or 'sqpmethod'")
-        if warm_start not in ("shift", "previous", "none"):
-            raise ValueError(
-                f"warm_start must be 'shift', 'previous' or 'none', got {warm_start!r}"
-            )
-        if cold_guess not in ("hover", "zeros"):
-            raise ValueError(f"cold_guess must be 'hover' or 'zeros', got {cold_guess!r}")
-        if self.config.thrust_min < self.params.thrust_min or (
-            self.config.thrust_max > self.params.thrust_max
-        ):
-            raise ValueError(
-                f"MPCConfig thrust bounds [{self.config.thrust_min}, {self.config.thrust_max}] "
-                f"exceed the vehicle's [{self.params.thrust_min}, {self.params.thrust_max}]"
-            )
         self.solver_name = solver
-        self.warm_start_mode = warm_start
-        self.cold_guess = cold_guess
+        self.warm_start_mode = _validate.choice("warm_start", warm_start, WarmStartMode)
+        self.cold_guess = _validate.choice("cold_guess", cold_guess, ColdGuess)
+        _check_thrust_bounds(self.params, self.config)
         if layout is None:
             layout = "stagewise" if solver == "fatrop" else "seed"
         self.nlp = build_nlp(self.params, self.config, self.obstacles, transcription, layout)
-        options = default_solver_options(solver)
-        if solver == "fatrop":
-            options["equality"] = self.nlp.equality
-        if jit:
-            options.update(jit_options())
-        options.update(dict(solver_options or {}))
-        self.solver_options = options
+        self.solver_options = _solver_options(solver, self.nlp, solver_options, jit)
         t0 = time.perf_counter()
         try:
-            self.solver = ca.nlpsol("nmpc", solver, self.nlp.problem, options)
+            self.solver = ca.nlpsol("nmpc", solver, self.nlp.problem, self.solver_options)
         except RuntimeError as exc:
             raise ValueError(f"solver {solver!r} rejected its options: {exc}") from None
         self.build_time = time.perf_counter() - t0
@@ -481,29 +579,39 @@ class NMPC:
             raise ValueError(f"changing {changed} alters the NLP's structure; build a new NMPC")
         self.config = new
 
+    def control_reference(self) -> np.ndarray:
+        """The a_ref (4,) of the control cost [N]: hover thrust for ``"hover_deviation"``, zeros
+        for ``"absolute"``."""
+        if self.config.control_cost == "hover_deviation":
+            return np.full(N_INPUTS, hover_thrust(self.params))
+        return np.zeros(N_INPUTS)
+
     def parameters(self, s0, s_ref) -> np.ndarray:
-        """The NLP parameter vector P (57,) for this state, target and the current weights."""
+        """The NLP parameter vector P for this state, target and the current weights."""
         cfg = self.config
-        p = np.zeros(PARAMS.size)
-        p[PARAMS.s0] = s0
-        p[PARAMS.s_ref] = s_ref
-        p[PARAMS.q] = cfg.q_diag
-        p[PARAMS.r] = cfg.r_diag
-        p[PARAMS.qf] = cfg.qf_diag
-        p[PARAMS.a_ref] = hover_thrust(self.params) if cfg.control_cost == "hover_deviation" else 0
-        p[PARAMS.rho] = cfg.soft_penalty
-        return p
+        return self.nlp.playout.pack(
+            s0=s0, s_ref=s_ref, q=cfg.q_diag, r=cfg.r_diag, qf=cfg.qf_diag,
+            a_ref=self.control_reference(), rho=cfg.soft_penalty,
+        )
 
     def initial_guess(self, s0) -> np.ndarray:
         """The cold-start W: all zeros (seed) or hover thrust with every state at s0."""
         lay = self.nlp.layout
         if self.cold_guess == "zeros":
             return np.zeros(lay.size)
+        return self._pack(*self._hover_plan(s0))
+
+    def _hover_plan(self, s0) -> tuple[np.ndarray, np.ndarray]:
+        """U (N, 4) at hover thrust and X (N+1, 12) resting at s0."""
         U = np.full((self.N, N_INPUTS), hover_thrust(self.params))
         X = np.tile(np.asarray(s0, dtype=float), (self.N + 1, 1))
+        return U, X
+
+    def _pack(self, U: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """W of a plan; single shooting keeps no states in W."""
         if self.nlp.transcription == "single":
-            X = np.zeros((self.N + 1, 0))
-        return lay.pack(U, X)
+            X = X[:, :0]
+        return self.nlp.layout.pack(U, X)
 
     # -- solving ------------------------------------------------------------------------------
     def solve(self, s0, s_ref, warm_start: WarmStart | None = None) -> MPCSolution:
@@ -512,11 +620,42 @@ class NMPC:
         Never raises for a solver failure: the returned solution's ``success`` is False and its
         ``status`` says why. Bad input raises ``ValueError``.
         """
-        s0 = check_state(s0, "s0")
-        s_ref = check_state(s_ref, "s_ref")
+        s0 = _validate.state("s0", s0)
+        s_ref = _validate.state("s_ref", s_ref)
         nlp = self.nlp
         if warm_start is not None:
             _check_warm_start(warm_start, nlp)
+        args = self._solver_args(s0, s_ref, warm_start)
+        t0 = time.perf_counter()
+        try:
+            out = self.solver(**args)
+            stats = self.solver.stats()
+            status = str(stats.get("return_status", "unknown"))
+            success = bool(stats.get("success", False))
+            iterations = int(stats.get("iter_count", -1))
+            W, lam_x, lam_g = (np.asarray(out[k]).ravel() for k in ("x", "lam_x", "lam_g"))
+        except RuntimeError as exc:
+            # An evaluation error (NaN, inf) inside CasADi; report it like any other failure.
+            status, success, iterations = f"exception: {exc}".splitlines()[0], False, -1
+            W = np.asarray(args["x0"], dtype=float)
+            lam_x, lam_g = np.zeros(nlp.n_w), np.zeros(nlp.n_g)
+        solve_time = time.perf_counter() - t0
+        if not np.all(np.isfinite(W)):
+            success = False
+        U, X = (np.asarray(m).T for m in nlp.trajectory(W, args["p"]))
+        cost = float(nlp.cost(W, args["p"]))
+        slacks = W[nlp.layout.slacks]
+        max_slack = float(slacks.max()) if slacks.size else 0.0
+        if not success:
+            log.info("NMPC solve failed: %s", status)
+        return MPCSolution(
+            U, X, cost, status, success, iterations, solve_time, W, lam_x, lam_g,
+            nlp.layout, nlp.glayout, max_slack,
+        )
+
+    def _solver_args(self, s0, s_ref, warm_start: WarmStart | None) -> dict:
+        """The nlpsol call's arguments: the guess, P, the bounds and any multipliers."""
+        nlp = self.nlp
         args = {
             "x0": self.initial_guess(s0) if warm_start is None else warm_start.W,
             "p": self.parameters(s0, s_ref),
@@ -529,42 +668,72 @@ class NMPC:
             args["lam_x0"] = warm_start.lam_x
         if warm_start is not None and warm_start.lam_g is not None:
             args["lam_g0"] = warm_start.lam_g
-        t0 = time.perf_counter()
-        try:
-            out = self.solver(**args)
-            stats = self.solver.stats()
-            status = str(stats.get("return_status", "unknown"))
-            success = bool(stats.get("success", False))
-            iterations = int(stats.get("iter_count", -1))
-            W = np.asarray(out["x"]).ravel()
-            lam_x = np.asarray(out["lam_x"]).ravel()
-            lam_g = np.asarray(out["lam_g"]).ravel()
-        except RuntimeError as exc:
-            # An evaluation error (NaN, inf) inside CasADi; report it like any other failure.
-            status, success, iterations = f"exception: {exc}".splitlines()[0], False, -1
-            W = np.asarray(args["x0"], dtype=float)
-            lam_x, lam_g = np.zeros(nlp.n_w), np.zeros(nlp.n_g)
-        solve_time = time.perf_counter() - t0
-        if not np.all(np.isfinite(W)):
-            success = False
-        U, X = (np.asarray(m).T for m in nlp.trajectory(W, args["p"]))
-        cost = float(nlp.cost(W, args["p"]))
-        slacks = W[np.concatenate([nlp.layout.slack_obs.ravel(), nlp.layout.slack_state.ravel()])]
-        max_slack = float(slacks.max()) if slacks.size else 0.0
-        if not success:
-            log.info("NMPC solve failed: %s", status)
+        return args
+
+    # -- the plan when a solve fails, and the next guess -------------------------------------
+    def fallback(self, previous: MPCSolution | None, s0) -> MPCSolution:
+        """The plan to fly when a solve failed.
+
+        Parameters
+        ----------
+        previous : MPCSolution or None
+            The plan flown at the last sample.
+        s0 : (12,) array
+            The measured state.
+
+        Returns
+        -------
+        MPCSolution
+            With a previous plan, that plan advanced one sample (``law="shifted"``, see
+            :meth:`MPCSolution.advanced`). Without one (None, or a ``"hold"`` plan), hover
+            thrust on every rotor with every state at s0 (``law="hold"``); its cost is nan.
+        """
+        s0 = _validate.state("s0", s0)
+        if previous is not None and previous.law != "hold":
+            return previous.advanced()
+        U, X = self._hover_plan(s0)
+        nlp = self.nlp
         return MPCSolution(
-            U, X, cost, status, success, iterations, solve_time, W, lam_x, lam_g,
-            nlp.layout, nlp.glayout, max_slack,
+            U, X, float("nan"), "hold", False, 0, 0.0, self._pack(U, X),
+            np.zeros(nlp.n_w), np.zeros(nlp.n_g), nlp.layout, nlp.glayout, law="hold",
         )
 
-    def next_warm_start(self, solution: MPCSolution | None) -> WarmStart | None:
-        """The guess for the solve after ``solution``, by this controller's warm-start mode."""
-        if solution is None or self.warm_start_mode == "none":
+    def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
+        """The guess for the solve after ``plan``.
+
+        A ``"shifted"`` plan is already advanced: its own W and multipliers. A ``"hold"`` plan
+        (or None) gives no guess: the next solve starts cold. A solved plan gives what the
+        warm-start mode says.
+        """
+        if plan is None or plan.law == "hold":
+            return None
+        if plan.law == "shifted":
+            return WarmStart(plan.W, plan.lam_x, plan.lam_g)
+        if self.warm_start_mode == "none":
             return None
         if self.warm_start_mode == "previous":
-            return WarmStart(solution.W)
-        return solution.shifted()
+            return WarmStart(plan.W)
+        return plan.shifted()
+
+
+def _check_thrust_bounds(params: QuadParams, config: MPCConfig) -> None:
+    """The controller may not plan thrusts the vehicle cannot make."""
+    if config.thrust_min < params.thrust_min or config.thrust_max > params.thrust_max:
+        raise ValueError(
+            f"MPCConfig thrust bounds [{config.thrust_min}, {config.thrust_max}] "
+            f"exceed the vehicle's [{params.thrust_min}, {params.thrust_max}]"
+        )
+
+
+def _solver_options(solver: str, nlp: NLP, user: Mapping | None, jit: bool) -> dict:
+    """The plugin's quiet defaults, fatrop's equality flags, jit, then the user's options."""
+    options = default_solver_options(solver)
+    if solver == "fatrop":
+        options["equality"] = nlp.equality
+    if jit:
+        options.update(jit_options())
+    options.update(dict(user or {}))
+    return options
 
 
 def _check_warm_start(warm_start: WarmStart, nlp: NLP) -> None:
@@ -572,13 +741,8 @@ def _check_warm_start(warm_start: WarmStart, nlp: NLP) -> None:
         raise ValueError(f"warm_start must be a WarmStart or None, got {type(warm_start).__name__}")
     for name, n in (("W", nlp.n_w), ("lam_x", nlp.n_w), ("lam_g", nlp.n_g)):
         value = getattr(warm_start, name)
-        if value is None:
-            continue
-        arr = np.asarray(value, dtype=float).ravel()
-        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-            raise ValueError(
-                f"warm_start.{name} must hold {n} finite numbers, got shape {arr.shape}"
-            )
+        if value is not None:
+            _validate.vector(f"warm_start.{name}", np.ravel(value), n)
 
 
 _TUNING_FIELDS = {"q_diag", "r_diag", "qf_diag", "control_cost", "soft_penalty", "dt_plant"}

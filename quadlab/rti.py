@@ -19,10 +19,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable
 from dataclasses import replace
+from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from . import _validate
 from .layout import LayoutName
 from .nmpc import NLP, NMPC, MPCSolution, WarmStart, build_nlp
 from .obstacles import Obstacle
@@ -30,10 +32,12 @@ from .params import MPCConfig, QuadParams
 
 log = logging.getLogger(__name__)
 
-__all__ = ["QP_SOLVERS", "RTIController", "gauss_newton_hessian"]
+__all__ = ["QP_SOLVERS", "QPSolver", "RTIController", "gauss_newton_hessian"]
+
+QPSolver = Literal["hpipm", "osqp", "qrqp"]
 
 # The QP solvers that suit the RTI, with quiet options; hpipm exploits the stage structure.
-QP_SOLVERS: dict[str, dict] = {
+QP_SOLVERS: dict[QPSolver, dict] = {
     "hpipm": {"error_on_fail": False},
     "osqp": {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6}},
     "qrqp": {"error_on_fail": False, "print_iter": False, "print_header": False},
@@ -74,7 +78,8 @@ class RTIController:
     """An NMPC that takes one Gauss-Newton SQP step per sample.
 
     It has the interface that :func:`quadlab.simulate.closed_loop` needs (``solve``,
-    ``next_warm_start``, ``dt``, ``N``, ``params``, ``config``).
+    ``fallback``, ``next_warm_start``, ``dt``, ``N``, ``params``, ``config``), and its plans
+    are :class:`~quadlab.nmpc.MPCSolution` like those of :class:`~quadlab.nmpc.NMPC`.
 
     Parameters
     ----------
@@ -95,15 +100,11 @@ class RTIController:
         params: QuadParams | None = None,
         config: MPCConfig | None = None,
         obstacles: Iterable[Obstacle] = (),
-        qpsol: str = "hpipm",
+        qpsol: QPSolver = "hpipm",
         first_iterations: int = 3,
     ) -> None:
-        if qpsol not in QP_SOLVERS:
-            raise ValueError(f"qpsol must be one of {sorted(QP_SOLVERS)}, got {qpsol!r}")
-        if isinstance(first_iterations, bool) or not isinstance(first_iterations, int) or (
-            first_iterations < 1
-        ):
-            raise ValueError(f"first_iterations must be an integer >= 1, got {first_iterations!r}")
+        qpsol = _validate.choice("qpsol", qpsol, QPSolver)
+        first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
         params = QuadParams() if params is None else params
         config = MPCConfig() if config is None else config
         obstacles = tuple(obstacles)
@@ -155,16 +156,22 @@ class RTIController:
         """Wall time of building the SQP solver [s]."""
         return self.nmpc.build_time
 
+    def control_reference(self) -> np.ndarray:
+        """The a_ref (4,) of the control cost [N] (see :meth:`NMPC.control_reference`)."""
+        return self.nmpc.control_reference()
+
     def solve(self, s0, s_ref, warm_start: WarmStart | None = None) -> MPCSolution:
         """One SQP step from the warm start (``first_iterations`` steps from a cold guess).
 
         The solution's ``success`` says that the QP was solved and the step is finite, its
-        ``iterations`` counts SQP steps and ``solve_time`` adds up their wall times [s].
+        ``iterations`` counts the SQP steps taken (fewer than planned if one failed) and
+        ``solve_time`` adds up their wall times [s].
         """
-        steps = 1 if warm_start is not None else self.first_iterations
-        total_time, ok, sol = 0.0, False, None
-        for _ in range(steps):
+        planned = 1 if warm_start is not None else self.first_iterations
+        total_time, ok, sol, taken = 0.0, False, None, 0
+        while taken < planned:
             sol = self.nmpc.solve(s0, s_ref, warm_start)
+            taken += 1
             total_time += sol.solve_time
             ok = sol.status in _STEP_TAKEN and bool(np.all(np.isfinite(sol.W)))
             if not ok:
@@ -173,8 +180,17 @@ class RTIController:
         status = "RTI_Step" if ok else sol.status
         if not ok:
             log.info("RTI step failed: %s", sol.status)
-        return replace(sol, success=ok, status=status, iterations=steps, solve_time=total_time)
+        return replace(sol, success=ok, status=status, iterations=taken, solve_time=total_time)
 
-    def next_warm_start(self, solution: MPCSolution | None) -> WarmStart | None:
-        """The shifted plan and multipliers, the point the next QP is linearised at."""
-        return None if solution is None else solution.shifted()
+    def fallback(self, previous: MPCSolution | None, s0) -> MPCSolution:
+        """The plan to fly when a step failed (see :meth:`NMPC.fallback`)."""
+        return self.nmpc.fallback(previous, s0)
+
+    def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
+        """The point the next QP is linearised at: a solved plan shifted with its multipliers,
+        a ``"shifted"`` plan as it is, and nothing after a ``"hold"`` plan (or None)."""
+        if plan is None or plan.law == "hold":
+            return None
+        if plan.law == "shifted":
+            return WarmStart(plan.W, plan.lam_x, plan.lam_g)
+        return plan.shifted()

@@ -1,4 +1,4 @@
-"""Tests of quadlab.nmpc and quadlab.layout: the NLP, the controller, and where W's blocks live.
+"""Tests of quadlab.nmpc: the NLP, the controller and its fallback plan.
 
 The solutions are checked against independent references: the RK4 map built here from the model,
 the objective recomputed in numpy, and the finite-horizon LQ controller of the model linearised at
@@ -7,16 +7,19 @@ hover (a backward Riccati recursion).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
 
-from quadlab.dynamics import PSI, VX, hover_state, hover_thrust, make_dynamics
+from quadlab.dynamics import ANG, POS, PSI, VX, hover_state, hover_thrust, make_dynamics
 from quadlab.integrators import make_rk4
-from quadlab.layout import ConstraintLayout, DecisionLayout, shift_rows
-from quadlab.nmpc import NMPC, MPCSolution, ParamLayout, WarmStart, build_count, build_nlp
+from quadlab.layout import shift_rows
+from quadlab.nmpc import NMPC, MPCSolution, WarmStart, build_count, build_nlp, stage_cost
 from quadlab.obstacles import Cylinder
-from quadlab.params import N_INPUTS, N_STATES, MPCConfig, QuadParams
+from quadlab.params import MPCConfig, QuadParams
+from quadlab.sizes import N_INPUTS, N_STATES
 
 PARAMS = QuadParams()
 CONFIG = MPCConfig()
@@ -165,8 +168,8 @@ def finite_horizon_lqr(s_ref: np.ndarray, config: MPCConfig) -> tuple[np.ndarray
 def offset(scale: float) -> np.ndarray:
     """A small displacement from hover: `scale` metres and radians in position and attitude."""
     dx = np.zeros(N_STATES)
-    dx[0:3] = (1.0, -1.0, 1.0)
-    dx[3:6] = (1.0, -0.5, 1.0)
+    dx[POS] = (1.0, -1.0, 1.0)
+    dx[ANG] = (1.0, -0.5, 1.0)
     return scale * dx
 
 
@@ -275,6 +278,138 @@ def test_shifted_warm_start_needs_fewer_iterations(controller):
 
 
 # ---------------------------------------------------------------------------------------------
+# The costs and the parameters
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("soft", [True, False])
+def test_stage_cost_matches_the_nlp_cost_function(soft):
+    # The NLP's own J at random points equals the stage costs summed here, plus the terminal
+    # cost written out as e' Qf e.
+    N, config = 4, MPCConfig(N=4, soft=soft)
+    nlp = build_nlp(PARAMS, config, [Cylinder(1.0, 1.0, 0.3)])
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        U = A_HOVER + rng.standard_normal((N, N_INPUTS))
+        X = rng.standard_normal((N + 1, N_STATES))
+        q, qf = rng.uniform(0.1, 10.0, N_STATES), rng.uniform(0.1, 10.0, N_STATES)
+        r, a_ref = rng.uniform(0.1, 10.0, N_INPUTS), rng.uniform(0.0, 3.0, N_INPUTS)
+        s_ref = rng.standard_normal(N_STATES)
+        P = nlp.playout.pack(s0=X[0], s_ref=s_ref, q=q, r=r, qf=qf, a_ref=a_ref, rho=7.0)
+        W = nlp.layout.pack(U, X, rng.uniform(0, 1, nlp.layout.slack_obs.shape),
+                            rng.uniform(0, 1, nlp.layout.slack_state.shape))
+        stages = sum(stage_cost(X[k] - s_ref, U[k] - a_ref, q, r) for k in range(N))
+        terminal = (X[N] - s_ref) @ np.diag(qf) @ (X[N] - s_ref)
+        assert float(nlp.cost(W, P)) == pytest.approx(stages + terminal, rel=1e-12)
+
+
+def test_stage_cost_is_the_same_on_numbers_rows_and_symbols():
+    rng = np.random.default_rng(6)
+    e, a_dev = rng.standard_normal((3, N_STATES)), rng.standard_normal((3, N_INPUTS))
+    q, r = rng.uniform(0.1, 5.0, N_STATES), rng.uniform(0.1, 5.0, N_INPUTS)
+    by_hand = [e[i] @ np.diag(q) @ e[i] + a_dev[i] @ np.diag(r) @ a_dev[i] for i in range(3)]
+    np.testing.assert_allclose(stage_cost(e, a_dev, q, r), by_hand, rtol=1e-13)
+    assert isinstance(stage_cost(e[0], a_dev[0], q, r), float)
+    es, As = ca.SX.sym("e", N_STATES), ca.SX.sym("a", N_INPUTS)
+    fn = ca.Function("l", [es, As], [stage_cost(es, As, q, r)])
+    assert float(fn(e[1], a_dev[1])) == pytest.approx(by_hand[1], rel=1e-13)
+
+
+@pytest.mark.parametrize(("mode", "a_ref"), [("hover_deviation", A_HOVER), ("absolute", 0.0)])
+def test_control_reference_is_what_the_nlp_weighs(tunable, mode, a_ref):
+    tunable.retune(control_cost=mode)
+    np.testing.assert_array_equal(tunable.control_reference(), np.full(N_INPUTS, a_ref))
+    P = tunable.parameters(START, NEAR)
+    blocks = tunable.nlp.playout.unpack(P)
+    np.testing.assert_array_equal(blocks["a_ref"], np.full(N_INPUTS, a_ref))
+    np.testing.assert_array_equal(blocks["s0"], START)
+    np.testing.assert_array_equal(blocks["s_ref"], NEAR)
+    cfg = tunable.config
+    np.testing.assert_array_equal(blocks["q"], cfg.q_diag)
+    np.testing.assert_array_equal(blocks["r"], cfg.r_diag)
+    np.testing.assert_array_equal(blocks["qf"], cfg.qf_diag)
+    assert blocks["rho"] == cfg.soft_penalty
+
+
+# ---------------------------------------------------------------------------------------------
+# The fallback plan and the next warm start
+# ---------------------------------------------------------------------------------------------
+
+
+def test_fallback_flies_the_previous_plan_one_sample_on(controller, flight):
+    plan = controller.fallback(flight, flight.X[1])
+    assert plan.law == "shifted" and flight.law == "nmpc"
+    for before, after in ((flight.U, plan.U), (flight.X, plan.X)):
+        np.testing.assert_array_equal(after[:-1], before[1:])
+        np.testing.assert_array_equal(after[-1], before[-1])
+    # W holds the plan it flies, and the multipliers moved with their nodes.
+    U, X = controller.nlp.layout.unpack(plan.W)
+    np.testing.assert_allclose(U, plan.U, atol=1e-12)
+    np.testing.assert_allclose(X, plan.X, atol=1e-12)
+    glay = controller.nlp.glayout
+    np.testing.assert_array_equal(plan.lam_g[glay.init], flight.lam_g[glay.init])
+    np.testing.assert_array_equal(
+        plan.lam_g[glay.state_lower[:-1]], flight.lam_g[glay.state_lower[1:]]
+    )
+    lay = controller.nlp.layout
+    np.testing.assert_array_equal(plan.lam_x[lay.a[:-1]], flight.lam_x[lay.a[1:]])
+    # A second failure advances it once more.
+    again = controller.fallback(plan, flight.X[2])
+    np.testing.assert_array_equal(again.U[0], flight.U[2])
+
+
+def test_the_shifted_plan_is_its_own_warm_start(controller, flight):
+    plan = controller.fallback(flight, flight.X[1])
+    warm = controller.next_warm_start(plan)
+    np.testing.assert_array_equal(warm.W, plan.W)
+    np.testing.assert_array_equal(warm.lam_x, plan.lam_x)
+    np.testing.assert_array_equal(warm.lam_g, plan.lam_g)
+    # Shifting it again would move the plan two samples on.
+    assert not np.array_equal(warm.W, controller.nlp.layout.shift(plan.W))
+
+
+def test_without_a_plan_the_fallback_holds_hover_at_the_measured_state(controller):
+    s0 = hover_state(1.0, -2.0, 0.7)
+    plan = controller.fallback(None, s0)
+    assert plan.law == "hold" and not plan.success
+    np.testing.assert_array_equal(plan.U, np.full((CONFIG.N, N_INPUTS), A_HOVER))
+    np.testing.assert_array_equal(plan.X, np.tile(s0, (CONFIG.N + 1, 1)))
+    assert controller.next_warm_start(plan) is None
+    # A hold plan is no plan: the next failure holds at the new measurement.
+    s1 = hover_state(1.5, -2.0, 0.7)
+    later = controller.fallback(plan, s1)
+    assert later.law == "hold"
+    np.testing.assert_array_equal(later.X, np.tile(s1, (CONFIG.N + 1, 1)))
+    with pytest.raises(ValueError, match="s0"):
+        controller.fallback(None, s0[:3])
+
+
+@pytest.mark.parametrize("mode", ["shift", "previous", "none"])
+def test_next_warm_start_follows_the_mode_after_a_solve(mode):
+    config = MPCConfig(N=5)
+    ctrl = NMPC(PARAMS, config, warm_start=mode)
+    sol = ctrl.solve(START, NEAR)
+    warm = ctrl.next_warm_start(sol)
+    if mode == "none":
+        assert warm is None
+        return
+    U, X = ctrl.nlp.layout.unpack(warm.W)
+    if mode == "previous":
+        np.testing.assert_array_equal(U, sol.U)
+        assert warm.lam_x is None and warm.lam_g is None
+    else:
+        np.testing.assert_allclose(U, shift_rows(sol.U), atol=1e-12)
+        np.testing.assert_allclose(X, shift_rows(sol.X), atol=1e-12)
+        assert warm.lam_x is not None and warm.lam_g is not None
+    assert ctrl.next_warm_start(None) is None
+
+
+def test_a_plan_names_a_known_law(flight):
+    with pytest.raises(ValueError, match=r"MPCSolution\.law must be one of .*got 'lqr'"):
+        replace(flight, law="lqr")
+
+
+# ---------------------------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------------------------
 
@@ -363,7 +498,7 @@ def test_both_layouts_transcribe_the_same_problem():
     rng = np.random.default_rng(1)
     U = A_HOVER + 0.5 * rng.standard_normal((N, N_INPUTS))
     X = 0.3 * rng.standard_normal((N + 1, N_STATES))
-    p = rng.uniform(0.5, 2.0, ParamLayout.size)
+    p = rng.uniform(0.5, 2.0, seed.playout.size)
 
     def evaluate(nlp):
         fn = ca.Function("fg", [nlp.problem["x"], nlp.problem["p"]],
@@ -377,8 +512,8 @@ def test_both_layouts_transcribe_the_same_problem():
         np.testing.assert_allclose(
             g1[getattr(seed.glayout, block)], g2[getattr(stage.glayout, block)], atol=1e-12
         )
-    np.testing.assert_array_equal(seed.lbw[seed.layout.x], stage.lbw[stage.layout.x])
-    np.testing.assert_array_equal(seed.ubw[seed.layout.u], stage.ubw[stage.layout.u])
+    np.testing.assert_array_equal(seed.lbw[seed.layout.s], stage.lbw[stage.layout.s])
+    np.testing.assert_array_equal(seed.ubw[seed.layout.a], stage.ubw[stage.layout.a])
 
 
 def test_stagewise_constraints_couple_neighbouring_stages_only():
@@ -388,102 +523,12 @@ def test_stagewise_constraints_couple_neighbouring_stages_only():
     rows, cols = (np.array(v) for v in (sparsity.get_triplet()))
     lay, glay = nlp.layout, nlp.glayout
     for k in range(N):
-        allowed = np.concatenate([lay.x[k], lay.u[k], lay.x[k + 1]])
+        allowed = np.concatenate([lay.s[k], lay.a[k], lay.s[k + 1]])
         used = cols[np.isin(rows, glay.dynamics[k])]
         assert np.isin(used, allowed).all()
         used = cols[np.isin(rows, glay.obstacles[k])]
-        assert np.isin(used, lay.x[k + 1]).all() and used.size > 0
+        assert np.isin(used, lay.s[k + 1]).all() and used.size > 0
     assert n_obs == glay.obstacles.shape[1]
-
-
-# ---------------------------------------------------------------------------------------------
-# Layouts
-# ---------------------------------------------------------------------------------------------
-
-LAYOUTS = [
-    ("seed", 0, False),
-    ("seed", 3, True),
-    ("stagewise", 0, False),
-    ("stagewise", 3, False),
-]
-
-
-@pytest.mark.parametrize(("name", "n_obs", "soft"), LAYOUTS)
-def test_decision_layout_covers_every_index_once(name, n_obs, soft):
-    lay = DecisionLayout.build(7, n_obs, soft, name)
-    every = np.concatenate(
-        [lay.u.ravel(), lay.x.ravel(), lay.slack_obs.ravel(), lay.slack_state.ravel()]
-    )
-    np.testing.assert_array_equal(np.sort(every), np.arange(lay.size))
-    n_slacks = 7 * (n_obs + N_STATES) if soft else 0
-    assert lay.size == 7 * N_INPUTS + 8 * N_STATES + n_slacks
-
-
-def test_seed_layout_order():
-    lay = DecisionLayout.build(4, name="seed")
-    np.testing.assert_array_equal(lay.u.ravel(), np.arange(16))
-    np.testing.assert_array_equal(lay.x.ravel(), 16 + np.arange(5 * N_STATES))
-
-
-def test_stagewise_layout_interleaves_stages():
-    N, stage = 4, N_STATES + N_INPUTS
-    lay = DecisionLayout.build(N, name="stagewise")
-    for k in range(N):
-        np.testing.assert_array_equal(lay.x[k], stage * k + np.arange(N_STATES))
-        np.testing.assert_array_equal(lay.u[k], stage * k + N_STATES + np.arange(N_INPUTS))
-    np.testing.assert_array_equal(lay.x[N], stage * N + np.arange(N_STATES))
-
-
-@pytest.mark.parametrize(("name", "n_obs", "soft"), LAYOUTS)
-def test_pack_unpack_round_trip(name, n_obs, soft):
-    N = 6
-    lay = DecisionLayout.build(N, n_obs, soft, name)
-    rng = np.random.default_rng(0)
-    U, X = rng.standard_normal((N, N_INPUTS)), rng.standard_normal((N + 1, N_STATES))
-    so = rng.standard_normal(lay.slack_obs.shape)
-    ss = rng.standard_normal(lay.slack_state.shape)
-    W = lay.pack(U, X, so, ss)
-    U2, X2 = lay.unpack(W)
-    np.testing.assert_array_equal(U2, U)
-    np.testing.assert_array_equal(X2, X)
-    np.testing.assert_array_equal(W[lay.slack_obs], so)
-    np.testing.assert_array_equal(W[lay.slack_state], ss)
-    np.testing.assert_array_equal(lay.pack(*lay.unpack(W), so, ss), W)
-
-
-@pytest.mark.parametrize(("name", "n_obs", "soft"), LAYOUTS)
-def test_shift_drops_the_first_node_and_repeats_the_last(name, n_obs, soft):
-    N = 5
-    lay = DecisionLayout.build(N, n_obs, soft, name)
-    rng = np.random.default_rng(2)
-    U, X = rng.standard_normal((N, N_INPUTS)), rng.standard_normal((N + 1, N_STATES))
-    so = rng.standard_normal(lay.slack_obs.shape)
-    W = lay.pack(U, X, so)
-    U2, X2 = lay.unpack(lay.shift(W))
-    np.testing.assert_array_equal(U2[:-1], U[1:])
-    np.testing.assert_array_equal(U2[-1], U[-1])
-    np.testing.assert_array_equal(X2[:-1], X[1:])
-    np.testing.assert_array_equal(X2[-1], X[-1])
-    np.testing.assert_array_equal(lay.shift(W)[lay.slack_obs], shift_rows(so))
-    assert W.shape == lay.shift(W).shape
-
-
-def test_shift_rows():
-    values = np.arange(6).reshape(3, 2)
-    np.testing.assert_array_equal(shift_rows(values), [[2, 3], [4, 5], [4, 5]])
-
-
-@pytest.mark.parametrize(
-    ("stagewise", "multiple_shooting"), [(False, True), (False, False), (True, True)]
-)
-def test_constraint_layout_covers_every_row_once(stagewise, multiple_shooting):
-    N, n_obs = 6, 2
-    glay = ConstraintLayout.build(N, n_obs, multiple_shooting, not stagewise, stagewise)
-    every = np.concatenate(
-        [glay.init, *(b.ravel() for b in (glay.dynamics, glay.obstacles,
-                                           glay.state_lower, glay.state_upper))]
-    )
-    np.testing.assert_array_equal(np.sort(every), np.arange(glay.size))
 
 
 def test_stagewise_constraints_are_ordered_by_stage():
@@ -498,28 +543,11 @@ def test_stagewise_constraints_are_ordered_by_stage():
     first = np.array([cols[rows == i].min() for i in range(nlp.n_g)])
     stage_of_variable = np.zeros(nlp.n_w, dtype=int)
     for k in range(nlp.layout.N + 1):
-        stage_of_variable[nlp.layout.x[k]] = k
+        stage_of_variable[nlp.layout.s[k]] = k
         if k < nlp.layout.N:
-            stage_of_variable[nlp.layout.u[k]] = k
+            stage_of_variable[nlp.layout.a[k]] = k
     assert np.all(np.diff(stage_of_variable[first]) >= 0)
     np.testing.assert_array_equal(stage_of_variable[first[nlp.glayout.init]], 0)
     for k in range(nlp.layout.N):
         np.testing.assert_array_equal(stage_of_variable[first[nlp.glayout.dynamics[k]]], k)
         np.testing.assert_array_equal(stage_of_variable[first[nlp.glayout.obstacles[k]]], k + 1)
-
-
-def test_constraint_shift_keeps_the_initial_condition():
-    N = 4
-    glay = ConstraintLayout.build(N, 1)
-    lam = np.arange(glay.size, dtype=float)
-    out = glay.shift(lam)
-    np.testing.assert_array_equal(out[glay.init], lam[glay.init])
-    np.testing.assert_array_equal(out[glay.dynamics], shift_rows(lam[glay.dynamics]))
-    np.testing.assert_array_equal(out[glay.obstacles], shift_rows(lam[glay.obstacles]))
-
-
-def test_stagewise_layout_rejects_what_it_cannot_hold():
-    with pytest.raises(ValueError, match="soft"):
-        DecisionLayout.build(3, 1, soft=True, name="stagewise")
-    with pytest.raises(ValueError, match="state bounds"):
-        ConstraintLayout.build(3, 0, state_rows=True, stagewise=True)

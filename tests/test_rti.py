@@ -1,0 +1,190 @@
+"""Tests of quadlab.rti: the real-time iteration, its Gauss-Newton Hessian and its fallback.
+
+The Hessian is checked against second differences of the NLP's objective; the iterated RTI
+against a tightly converged IPOPT solve; the step count against the solver calls counted here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadlab._validate import choices
+from quadlab.dynamics import hover_state, hover_thrust
+from quadlab.layout import shift_rows
+from quadlab.nmpc import NMPC, build_nlp
+from quadlab.obstacles import Cylinder
+from quadlab.params import MPCConfig, QuadParams
+from quadlab.rti import QP_SOLVERS, QPSolver, RTIController, gauss_newton_hessian
+from quadlab.sizes import N_INPUTS, N_STATES
+
+PARAMS = QuadParams()
+START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
+
+
+@pytest.fixture(scope="module")
+def rti() -> RTIController:
+    return RTIController(PARAMS, MPCConfig(soft=False))
+
+
+class CountingSolve:
+    """Wraps ``NMPC.solve``: counts the calls and makes call number ``fail_at`` fail."""
+
+    def __init__(self, solve, fail_at: int | None = None) -> None:
+        self.solve, self.fail_at, self.calls, self.times = solve, fail_at, 0, []
+
+    def __call__(self, *args, **kwargs):
+        sol = self.solve(*args, **kwargs)
+        self.calls += 1
+        self.times.append(sol.solve_time)
+        if self.calls == self.fail_at:
+            sol = replace(sol, status="Infeasible_Problem_Detected")
+        return sol
+
+
+# ---------------------------------------------------------------------------------------------
+# Steps
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("first_iterations", [1, 4])
+def test_iterations_count_the_steps_taken(monkeypatch, first_iterations):
+    rti = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=first_iterations)
+    spy = CountingSolve(rti.nmpc.solve)
+    monkeypatch.setattr(rti.nmpc, "solve", spy)
+    cold = rti.solve(START, TARGET)
+    assert cold.success, cold.status
+    assert cold.iterations == spy.calls == first_iterations
+    assert cold.solve_time == pytest.approx(sum(spy.times), rel=1e-12)
+    warm = rti.solve(cold.X[1], TARGET, rti.next_warm_start(cold))
+    assert warm.iterations == spy.calls - first_iterations == 1
+
+
+def test_a_failed_step_ends_the_iteration_and_is_counted(monkeypatch):
+    rti = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=5)
+    spy = CountingSolve(rti.nmpc.solve, fail_at=2)
+    monkeypatch.setattr(rti.nmpc, "solve", spy)
+    sol = rti.solve(START, TARGET)
+    assert spy.calls == 2
+    assert sol.iterations == 2
+    assert not sol.success and sol.status == "Infeasible_Problem_Detected"
+    assert sol.solve_time == pytest.approx(sum(spy.times), rel=1e-12)
+
+
+def test_rti_converges_to_the_nlp_solution_when_iterated():
+    exact = NMPC(PARAMS, MPCConfig(soft=False), solver_options={"ipopt.tol": 1e-10})
+    reference = exact.solve(START, TARGET)
+    sol = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=15).solve(START, TARGET)
+    assert reference.success and sol.success, (reference.status, sol.status)
+    assert sol.cost == pytest.approx(reference.cost, rel=1e-6)
+    np.testing.assert_allclose(sol.U, reference.U, atol=1e-4)
+
+
+# ---------------------------------------------------------------------------------------------
+# The Gauss-Newton Hessian
+# ---------------------------------------------------------------------------------------------
+
+
+def second_differences(f: ca.Function, w: np.ndarray, p: np.ndarray, h: float) -> np.ndarray:
+    """The Hessian of f(w, p) by central second differences, all points in one mapped call."""
+    n = w.size
+    eye = np.eye(n) * h
+    points, index = [], []
+    for i in range(n):
+        for j in range(i, n):
+            for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                points.append(w + si * eye[i] + sj * eye[j])
+            index.append((i, j))
+    values = np.asarray(f.map(len(points))(np.array(points).T, p)).ravel().reshape(-1, 4)
+    H = np.zeros((n, n))
+    for (i, j), (pp, pm, mp, mm) in zip(index, values, strict=True):
+        H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * h * h)
+    return H
+
+
+@pytest.mark.parametrize(("layout", "soft"), [("stagewise", False), ("seed", True)])
+def test_gauss_newton_hessian_is_the_objectives_hessian(layout, soft):
+    N = 3
+    nlp = build_nlp(PARAMS, MPCConfig(N=N, soft=soft), [Cylinder(1.0, 1.0, 0.3)], layout=layout)
+    hess = gauss_newton_hessian(nlp)
+    rng = np.random.default_rng(7)
+    U = hover_thrust(PARAMS) + rng.standard_normal((N, N_INPUTS))
+    X = rng.standard_normal((N + 1, N_STATES))
+    w = nlp.layout.pack(U, X, rng.uniform(0, 1, nlp.layout.slack_obs.shape),
+                        rng.uniform(0, 1, nlp.layout.slack_state.shape))
+    p = nlp.playout.pack(
+        s0=X[0], s_ref=rng.standard_normal(N_STATES), q=rng.uniform(0.5, 20.0, N_STATES),
+        r=rng.uniform(0.5, 20.0, N_INPUTS), qf=rng.uniform(0.5, 20.0, N_STATES),
+        a_ref=hover_thrust(PARAMS), rho=100.0,
+    )
+    f = ca.Function("f", [nlp.problem["x"], nlp.problem["p"]], [nlp.problem["f"]])
+    expected = second_differences(f, w, p, h=1e-2)
+    lam_g = rng.standard_normal(nlp.n_g)
+    H = np.asarray(ca.DM(hess(w, p, 1.0, lam_g)).full())
+    np.testing.assert_allclose(H, np.triu(expected), atol=1e-6 * np.abs(expected).max())
+    # No constraint curvature: the multipliers do not enter, the objective's weight scales it.
+    np.testing.assert_array_equal(np.asarray(ca.DM(hess(w, p, 1.0, 0 * lam_g)).full()), H)
+    np.testing.assert_allclose(np.asarray(ca.DM(hess(w, p, 2.5, lam_g)).full()), 2.5 * H)
+    # A sum of squares: the Hessian is positive semidefinite, so the RTI's QP is convex.
+    full = H + H.T - np.diag(np.diag(H))
+    assert np.linalg.eigvalsh(full).min() > -1e-9 * np.abs(full).max()
+
+
+# ---------------------------------------------------------------------------------------------
+# Fallback and warm start: the same contract as NMPC
+# ---------------------------------------------------------------------------------------------
+
+
+def test_rti_fallback_and_warm_start_obey_the_controller_contract(rti):
+    sol = rti.solve(START, TARGET)
+    assert sol.success and sol.law == "nmpc"
+    warm = rti.next_warm_start(sol)
+    U, X = rti.nlp.layout.unpack(warm.W)
+    np.testing.assert_allclose(U, shift_rows(sol.U), atol=1e-12)
+    np.testing.assert_allclose(X, shift_rows(sol.X), atol=1e-12)
+
+    shifted = rti.fallback(sol, sol.X[1])
+    assert shifted.law == "shifted"
+    np.testing.assert_array_equal(shifted.U, shift_rows(sol.U))
+    np.testing.assert_array_equal(shifted.X, shift_rows(sol.X))
+    again = rti.next_warm_start(shifted)
+    np.testing.assert_array_equal(again.W, shifted.W)
+    np.testing.assert_array_equal(again.lam_g, shifted.lam_g)
+
+    hold = rti.fallback(None, TARGET)
+    assert hold.law == "hold"
+    np.testing.assert_array_equal(hold.U, np.full((rti.N, N_INPUTS), hover_thrust(PARAMS)))
+    np.testing.assert_array_equal(hold.X, np.tile(TARGET, (rti.N + 1, 1)))
+    assert rti.next_warm_start(hold) is None and rti.next_warm_start(None) is None
+
+
+def test_rti_control_reference_is_the_nlps(rti):
+    np.testing.assert_array_equal(rti.control_reference(), np.full(N_INPUTS, hover_thrust(PARAMS)))
+    blocks = rti.nlp.playout.unpack(rti.nmpc.parameters(START, TARGET))
+    np.testing.assert_array_equal(blocks["a_ref"], rti.control_reference())
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------------------------
+
+
+def test_every_qp_solver_has_options():
+    assert tuple(QP_SOLVERS) == choices(QPSolver)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"qpsol": "nope"}, r"qpsol must be one of 'hpipm', 'osqp', 'qrqp', got 'nope'"),
+        ({"first_iterations": 0}, r"first_iterations must be >= 1, got 0"),
+        ({"first_iterations": 2.5}, r"first_iterations must be an integer, got 2\.5"),
+        ({"first_iterations": True}, r"first_iterations must be an integer, got True"),
+    ],
+)
+def test_rti_rejects_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RTIController(**kwargs)
