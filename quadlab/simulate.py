@@ -1,15 +1,17 @@
-"""The multi-rate closed loop: plant RK4 at dt_plant, NMPC every dt, first control held.
+"""The multi-rate closed loop: plant RK4 at dt_plant, the controller every dt, first control held.
 
-This is the seed's main program (its pseudo-code), made reusable:
+This is the seed's main program (its pseudo-code), made reusable. Each controller sample is a few
+named steps:
 
-    s = scenario.start
-    for every plant step t_k:
-        if t_k is a multiple of dt:            # the NMPC's turn
-            solution = controller.solve(measure(s), target, warm_start)
-            a = solution.U[0]                  # or the shifted previous plan, if the solve failed
-            warm_start = shifted plan
-        s = RK4_plant(s, a [, wind + push], dt_plant)
-        log t, s, a
+    y    = sensor.measure(s)                          # the true state plus seeded noise
+    plan = controller.solve(y, target, warm)          # or controller.fallback(previous, y)
+    warm = controller.next_warm_start(plan)
+    a    = plan.U[0]                                  # held for dt / dt_plant plant steps
+    log the sample; fly the plant steps, logging t, s and a
+
+The loop owns time and the log. The controller owns its plan, its warm start and its fallback
+(the previous plan advanced one sample, or hover thrust when there is none yet), so the loop never
+reaches into a plan's decision vector or multipliers.
 
 The plant may differ from the controller's model (:class:`Plant`: other parameters, the other
 Euler-rate model), feel a seeded wind (:class:`Wind`) and a deterministic shove (:class:`Push`),
@@ -19,22 +21,24 @@ and hand the controller a noisy measurement. Every random draw is seeded.
 from __future__ import annotations
 
 import logging
-import math
-import numbers
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from .dynamics import N_INPUTS, N_STATES, POS, VEL, hover_thrust, make_dynamics
+from . import scenarios
+from ._validate import choice, instance, integer, nonnegative, positive, seed, vector
+from .dynamics import POS, VEL, make_dynamics
 from .integrators import make_rk4
-from .layout import shift_rows
 from .obstacles import Box, Cylinder, min_clearance
 from .params import EulerRates, QuadParams
-from .scenarios import Scenario
-from .scenarios import get as get_scenario
+from .sizes import N_INPUTS, N_STATES
+
+if TYPE_CHECKING:
+    from .nmpc import MPCSolution, WarmStart
 
 log = logging.getLogger(__name__)
 
@@ -42,31 +46,6 @@ __all__ = ["Plant", "Push", "SimResult", "Summary", "Wind", "closed_loop", "make
 
 REACH_POSITION_TOL = 0.05  # m
 REACH_SPEED_TOL = 0.05  # m/s
-
-
-def _real(owner: str, name: str, value) -> float:
-    """A finite real number, or ``ValueError`` naming the field and the value."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return float(value)
-
-
-def _seed(owner: str, name: str, value) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 0:
-        raise ValueError(f"{owner}.{name} must be an integer >= 0, got {value!r}")
-    return int(value)
-
-
-def _force(owner: str, name: str, value) -> tuple[float, float, float]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers [N], got {value!r}") from None
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers [N], got {value!r}")
-    return tuple(float(v) for v in arr)
 
 
 @dataclass(frozen=True)
@@ -91,12 +70,11 @@ class Wind:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mean", _force("Wind", "mean", self.mean))
-        if not _real("Wind", "gust_std", self.gust_std) >= 0:
-            raise ValueError(f"Wind.gust_std must be >= 0, got {self.gust_std!r}")
-        if not _real("Wind", "gust_period", self.gust_period) > 0:
-            raise ValueError(f"Wind.gust_period must be > 0, got {self.gust_period!r}")
-        object.__setattr__(self, "seed", _seed("Wind", "seed", self.seed))
+        # Forces are kept as tuples: hashable, so a Plant stays usable as a cache key.
+        object.__setattr__(self, "mean", tuple(vector("Wind.mean", self.mean, 3).tolist()))
+        object.__setattr__(self, "gust_std", nonnegative("Wind.gust_std", self.gust_std))
+        object.__setattr__(self, "gust_period", positive("Wind.gust_period", self.gust_period))
+        object.__setattr__(self, "seed", seed("Wind.seed", self.seed))
 
     def forces(self, t: np.ndarray) -> np.ndarray:
         """The force (K, 3) [N] at the times t (K,) [s], t >= 0."""
@@ -129,11 +107,9 @@ class Push:
     duration: float = 0.1
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "force", _force("Push", "force", self.force))
-        if not _real("Push", "t_start", self.t_start) >= 0:
-            raise ValueError(f"Push.t_start must be >= 0, got {self.t_start!r}")
-        if not _real("Push", "duration", self.duration) > 0:
-            raise ValueError(f"Push.duration must be > 0, got {self.duration!r}")
+        object.__setattr__(self, "force", tuple(vector("Push.force", self.force, 3).tolist()))
+        object.__setattr__(self, "t_start", nonnegative("Push.t_start", self.t_start))
+        object.__setattr__(self, "duration", positive("Push.duration", self.duration))
 
     def forces(self, t: np.ndarray) -> np.ndarray:
         """The force (K, 3) [N] at the times t (K,) [s]."""
@@ -171,25 +147,18 @@ class Plant:
     push: Push | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.params, QuadParams):
-            raise ValueError(f"Plant.params must be a QuadParams, got {self.params!r}")
-        if self.euler_rates not in ("full", "small_angle"):
-            raise ValueError(f"Plant.euler_rates must be 'full' or 'small_angle', got "
-                             f"{self.euler_rates!r}")
-        if self.wind is not None and not isinstance(self.wind, Wind):
-            raise ValueError(f"Plant.wind must be a Wind or None, got {self.wind!r}")
-        if self.push is not None and not isinstance(self.push, Push):
-            raise ValueError(f"Plant.push must be a Push or None, got {self.push!r}")
-        try:
-            std = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (N_STATES,))
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"Plant.noise_std must be one number or {N_STATES} numbers, got {self.noise_std!r}"
-            ) from None
-        if not np.all(np.isfinite(std)) or np.any(std < 0):
-            raise ValueError(f"Plant.noise_std must be >= 0 and finite, got {self.noise_std!r}")
+        instance("Plant.params", self.params, QuadParams)
+        choice("Plant.euler_rates", self.euler_rates, EulerRates)
+        if self.wind is not None:
+            instance("Plant.wind", self.wind, Wind)
+        if self.push is not None:
+            instance("Plant.push", self.push, Push)
+        if np.ndim(self.noise_std) == 0:  # one standard deviation for every state
+            std = np.full(N_STATES, nonnegative("Plant.noise_std", self.noise_std))
+        else:
+            std = vector("Plant.noise_std", self.noise_std, N_STATES, minimum=0.0)
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
-        object.__setattr__(self, "noise_seed", _seed("Plant", "noise_seed", self.noise_seed))
+        object.__setattr__(self, "noise_seed", seed("Plant.noise_seed", self.noise_seed))
 
     def disturbance(self, t: np.ndarray) -> np.ndarray:
         """The total external force (K, 3) [N], wind plus push, at the times t (K,) [s]."""
@@ -272,7 +241,8 @@ class SimResult:
     status : (M,) str ndarray
         Solver status of each solve.
     success, fallback : (M,) bool ndarray
-        Whether the solve succeeded, and whether the shifted previous plan was used instead.
+        Whether the solve succeeded, and whether the controller's fallback flew instead of it
+        (``law != "nmpc"``).
     iterations : (M,) int ndarray
     solve_time : (M,) ndarray
         Wall time of each solve [s].
@@ -291,6 +261,10 @@ class SimResult:
         Largest slack of each solve (soft constraints; 0 for hard ones), how far it let the
         plan into a buffer [units of the constraint: m^2 for a cylinder]. None for a result
         built without it.
+    law : (M,) str ndarray or None
+        The control law that flew each sample: ``"nmpc"`` (the solve), ``"shifted"`` (the
+        previous plan advanced one sample) or ``"hold"`` (no plan yet: hover thrust). None for
+        a result built without it.
     """
 
     t: np.ndarray
@@ -312,6 +286,7 @@ class SimResult:
     scenario: str = ""
     dt: float = 0.1
     max_slack: np.ndarray | None = None
+    law: np.ndarray | None = None
 
     @property
     def obstacles(self) -> tuple:
@@ -386,16 +361,16 @@ class SimResult:
             raise ValueError(
                 f"SimResult.load: {str(path)!r} is not a valid result file: {exc}"
             ) from None
-        _check_layout(values, path)
+        _check_shapes(values, path)
         values["scenario"] = str(values["scenario"])
         values["dt"] = float(values["dt"])
         return cls(**values)
 
 
-_OPTIONAL = ("max_slack",)  # fields a result may lack (None when built without them)
+_OPTIONAL = ("max_slack", "law")  # fields a result may lack (None when built without them)
 
 
-def _check_layout(values: dict, path: Path) -> None:
+def _check_shapes(values: dict, path: Path) -> None:
     """Raise ``ValueError`` unless the loaded arrays have the shapes a SimResult needs."""
 
     def length(name: str, axis: int, ndim: int) -> int:
@@ -422,8 +397,9 @@ def _check_layout(values: dict, path: Path) -> None:
         "scenario": (),
         "dt": (),
     }
-    if "max_slack" in values:
-        expected["max_slack"] = (M,)
+    for name in _OPTIONAL:
+        if name in values:
+            expected[name] = (M,)
     expected["cylinders"] = (length("cylinders", 0, 2), 5)
     expected["boxes"] = (length("boxes", 0, 2), 6)
     for name, shape in expected.items():
@@ -433,33 +409,256 @@ def _check_layout(values: dict, path: Path) -> None:
                 f"SimResult.load: {str(path)!r} has {name} of shape {got}, which does not fit "
                 "a saved result"
             )
-    if values["status"].dtype.kind != "U" or values["scenario"].dtype.kind != "U":
-        raise ValueError(f"SimResult.load: {str(path)!r} holds non-text status or scenario")
+    text = ("status", "scenario", "law")
+    if any(values[name].dtype.kind != "U" for name in text if name in values):
+        raise ValueError(f"SimResult.load: {str(path)!r} holds non-text status, scenario or law")
+
+
+_CONTROLLER_NEEDS = ("solve", "fallback", "next_warm_start", "dt", "N", "params", "config")
 
 
 def _check_controller(controller) -> None:
-    missing = [
-        name
-        for name in ("solve", "next_warm_start", "dt", "N", "params", "config")
-        if not hasattr(controller, name)
-    ]
+    missing = [name for name in _CONTROLLER_NEEDS if not hasattr(controller, name)]
     if missing:
         raise ValueError(
             f"controller must be an NMPC or provide {missing}, got {type(controller).__name__}"
         )
 
 
-def _positive_time(name: str, value) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
-    return float(value)
+@dataclass(frozen=True)
+class _Run:
+    """The checked arguments of one flight.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    plant : Plant
+    dt_plant : float
+        Plant RK4 step [s].
+    steps_per_solve : int
+        Plant steps per controller sample, dt / dt_plant, >= 1.
+    n_steps : int
+        Plant steps of the whole flight, >= 1.
+    give_up_after : int or None
+        Failed solves in a row that end the flight (None: never).
+    """
+
+    scenario: scenarios.Scenario
+    plant: Plant
+    dt_plant: float
+    steps_per_solve: int
+    n_steps: int
+    give_up_after: int | None
+
+    @property
+    def times(self) -> np.ndarray:
+        """Plant time stamps (n_steps + 1,) [s], ``k dt_plant``."""
+        return np.arange(self.n_steps + 1) * self.dt_plant
+
+
+def _check_run(controller, scenario, t_end, dt_plant, plant, give_up_after) -> _Run:
+    """The arguments of :func:`closed_loop`, checked, with their defaults filled in."""
+    scenario = scenarios.get(scenario)
+    _check_controller(controller)
+    t_end = scenario.t_end if t_end is None else positive("t_end", t_end)
+    if dt_plant is None:
+        dt_plant = controller.config.dt_plant
+    dt_plant = positive("dt_plant", dt_plant)
+    ratio = controller.dt / dt_plant
+    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
+        raise ValueError(
+            f"the NMPC's dt = {controller.dt!r} must be a whole multiple of dt_plant = {dt_plant!r}"
+        )
+    n_steps = round(t_end / dt_plant)
+    if n_steps < 1:
+        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step of {dt_plant!r} s")
+    if give_up_after is not None:
+        give_up_after = integer("give_up_after", give_up_after, minimum=1)
+    plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
+    return _Run(scenario, plant, dt_plant, round(ratio), n_steps, give_up_after)
+
+
+class _Sensor:
+    """What the controller sees: the true state plus the plant's seeded Gaussian noise."""
+
+    def __init__(self, plant: Plant) -> None:
+        self._std = np.asarray(plant.noise_std)
+        self._rng = np.random.default_rng(plant.noise_seed)
+
+    def measure(self, s: np.ndarray) -> np.ndarray:
+        """The measurement (12,) of the true state ``s`` (12,); one draw per call."""
+        return s + self._std * self._rng.standard_normal(N_STATES)
+
+
+def _usable(sol: MPCSolution) -> bool:
+    """Whether a solve may fly: it succeeded and its plan is finite."""
+    return bool(sol.success and np.all(np.isfinite(sol.U)) and np.all(np.isfinite(sol.X)))
+
+
+def _solve_or_fall_back(
+    controller,
+    measured: np.ndarray,
+    target: np.ndarray,
+    previous: MPCSolution | None,
+    warm: WarmStart | None,
+    t: float,
+) -> tuple[MPCSolution, MPCSolution]:
+    """One controller sample: solve from the measurement, or let the controller fall back.
+
+    Parameters
+    ----------
+    controller
+        The NMPC (or any object with ``solve`` and ``fallback``).
+    measured, target : (12,) ndarray
+        The measured state and the target state.
+    previous : MPCSolution or None
+        The plan flown at the last sample (None before the first).
+    warm : WarmStart or None
+        The guess for this solve.
+    t : float
+        Time of the sample [s], for the log messages.
+
+    Returns
+    -------
+    solution, plan : MPCSolution
+        What the solver returned, and the plan to fly: the solution itself when it is usable,
+        else ``controller.fallback(previous, measured)``.
+    """
+    sol = controller.solve(measured, target, warm)
+    if _usable(sol):
+        return sol, sol
+    plan = controller.fallback(previous, measured)
+    if plan.law == "hold":
+        log.warning(
+            "t=%.2f s: solve failed (%s) and there is no plan yet; holding hover thrust",
+            t, sol.status,
+        )
+    else:
+        log.warning("t=%.2f s: solve failed (%s); flying the shifted previous plan", t, sol.status)
+    return sol, plan
+
+
+_SAMPLE_ROWS = (
+    "solve_t", "predictions", "planned_controls", "measured", "status", "success", "fallback",
+    "iterations", "solve_time", "cost", "max_slack", "law",
+)
+
+
+class _FlightLog:
+    """The record of one flight as it goes: plant rows per step, controller rows per sample."""
+
+    def __init__(self, run: _Run) -> None:
+        self.t = run.times
+        self.states = np.zeros((run.n_steps + 1, N_STATES))
+        self.controls = np.zeros((run.n_steps + 1, N_INPUTS))
+        self.states[0] = run.scenario.start
+        self._rows: dict[str, list] = {name: [] for name in _SAMPLE_ROWS}
+
+    def sample(self, t: float, measured, sol: MPCSolution, plan: MPCSolution) -> None:
+        """Log one controller sample: the solver's report and the plan that flew."""
+        row = {
+            "solve_t": t,
+            "predictions": plan.X,
+            "planned_controls": plan.U,
+            "measured": measured,
+            "status": sol.status,
+            "success": sol.success,
+            "fallback": plan.law != "nmpc",
+            "iterations": sol.iterations,
+            "solve_time": sol.solve_time,
+            "cost": sol.cost,
+            "max_slack": getattr(sol, "max_slack", 0.0),
+            "law": plan.law,
+        }
+        for name, value in row.items():
+            self._rows[name].append(value)
+
+    def result(self, controller, scenario: scenarios.Scenario, last: int, a) -> SimResult:
+        """The SimResult of the flight up to plant step ``last``; ``a`` (4,) flew last."""
+        t, states, controls = self.t[: last + 1], self.states[: last + 1], self.controls[: last + 1]
+        controls[-1] = controls[-2] if last else a
+        rows, N = self._rows, controller.N
+
+        def stacked(name: str, *shape: int) -> np.ndarray:
+            return np.asarray(rows[name], dtype=float).reshape(-1, *shape)
+
+        cylinders, boxes = _obstacle_table(scenario.obstacles)
+        return SimResult(
+            t=t,
+            states=states,
+            controls=controls,
+            solve_t=np.asarray(rows["solve_t"], dtype=float),
+            predictions=stacked("predictions", N + 1, N_STATES),
+            planned_controls=stacked("planned_controls", N, N_INPUTS),
+            measured=stacked("measured", N_STATES),
+            status=np.asarray(rows["status"], dtype=str),
+            success=np.asarray(rows["success"], dtype=bool),
+            fallback=np.asarray(rows["fallback"], dtype=bool),
+            iterations=np.asarray(rows["iterations"], dtype=int),
+            solve_time=np.asarray(rows["solve_time"], dtype=float),
+            cost=np.asarray(rows["cost"], dtype=float),
+            target=np.asarray(scenario.target, dtype=float),
+            cylinders=cylinders,
+            boxes=boxes,
+            scenario=scenario.name,
+            dt=float(controller.dt),
+            max_slack=np.asarray(rows["max_slack"], dtype=float),
+            law=np.asarray(rows["law"], dtype=str),
+        )
+
+
+def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar) -> int | None:
+    """Fly the plant steps k0..k1-1 with the thrusts ``a`` (4,) held, logging each.
+
+    Returns the step at which the plant state stopped being finite (the flight ends there), or
+    None when every step went through.
+    """
+    for k in range(k0, k1):
+        record.controls[k] = a
+        s_next = np.asarray(step(record.states[k], np.concatenate([a, disturbance[k]]))).ravel()
+        bar.update(1)
+        if not np.all(np.isfinite(s_next)):
+            log.error(
+                "t=%.2f s: the plant state is no longer finite; the flight ends here", record.t[k]
+            )
+            return k
+        record.states[k + 1] = s_next
+    return None
+
+
+def _fly(controller, run: _Run, progress: bool) -> SimResult:
+    """The multi-rate loop: one controller sample, then its plant steps, until the end."""
+    sc, n = run.scenario, run.n_steps
+    step = make_plant_step(run.plant, run.dt_plant)
+    disturbance = run.plant.disturbance(run.times)
+    sensor, record = _Sensor(run.plant), _FlightLog(run)
+    plan, warm, failed_in_a_row, last = None, None, 0, n
+    with tqdm(total=n, disable=not progress, desc=sc.name, unit="step", leave=False) as bar:
+        for k in range(0, n, run.steps_per_solve):
+            t = record.t[k]
+            measured = sensor.measure(record.states[k])
+            sol, plan = _solve_or_fall_back(controller, measured, sc.target, plan, warm, t)
+            record.sample(t, measured, sol, plan)
+            warm = controller.next_warm_start(plan)
+            a = plan.U[0]
+            failed_in_a_row = 0 if plan.law == "nmpc" else failed_in_a_row + 1
+            if run.give_up_after is not None and failed_in_a_row >= run.give_up_after:
+                log.error(
+                    "t=%.2f s: %d failed solves in a row; the flight ends here", t, failed_in_a_row
+                )
+                last = k
+                break
+            k_end = min(k + run.steps_per_solve, n)
+            stopped = _plant_steps(step, record, disturbance, a, k, k_end, bar)
+            if stopped is not None:
+                last = stopped
+                break
+    return record.result(controller, sc, last, a)
 
 
 def closed_loop(
     controller,
-    scenario: Scenario | str,
+    scenario: scenarios.Scenario | str,
     t_end: float | None = None,
     dt_plant: float | None = None,
     plant: Plant | None = None,
@@ -470,8 +669,8 @@ def closed_loop(
 
     Parameters
     ----------
-    controller : NMPC or any object with ``solve``, ``next_warm_start``, ``dt``, ``N``,
-        ``params`` and ``config``
+    controller : NMPC or any object with ``solve``, ``fallback``, ``next_warm_start``, ``dt``,
+        ``N``, ``params`` and ``config``
         Built for the scenario's obstacles.
     scenario : Scenario or str
         What to fly (a name is looked up with :func:`quadlab.scenarios.get`).
@@ -493,157 +692,18 @@ def closed_loop(
     Returns
     -------
     SimResult
-        A failed solve never raises. The controller flies the last good plan, shifted to the
-        current sample (hover thrust if there is none yet), warm starts the next solve from it,
-        and logs a warning; ``status``, ``success`` and ``fallback`` record every solve. If the
-        plant state stops being finite (a vehicle tumbling through the Euler-angle singularity),
-        the flight ends there with an error in the log, and the result is shorter than
-        ``t_end``; so it does after ``give_up_after`` failed solves in a row.
+        A failed solve never raises. The controller's fallback flies instead (the last good
+        plan advanced to the current sample, or hover thrust if there is none yet), the next
+        solve is warm started from it, and a warning is logged; ``status``, ``success``,
+        ``fallback`` and ``law`` record every sample. If the plant state stops being finite (a
+        vehicle tumbling through the Euler-angle singularity), the flight ends there with an
+        error in the log, and the result is shorter than ``t_end``; so it does after
+        ``give_up_after`` failed solves in a row.
 
     Notes
     -----
     Every random draw (gusts, measurement noise) comes from a seeded generator, and IPOPT is
     deterministic, so the same inputs give bit-identical results apart from ``solve_time``.
     """
-    scenario = get_scenario(scenario)
-    _check_controller(controller)
-    t_end = scenario.t_end if t_end is None else _positive_time("t_end", t_end)
-    if dt_plant is None:
-        dt_plant = controller.config.dt_plant
-    dt_plant = _positive_time("dt_plant", dt_plant)
-    ratio = controller.dt / dt_plant
-    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
-        raise ValueError(
-            f"the NMPC's dt = {controller.dt!r} must be a whole multiple of dt_plant = {dt_plant!r}"
-        )
-    steps_per_solve = round(ratio)
-    n_steps = round(t_end / dt_plant)
-    if n_steps < 1:
-        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step of {dt_plant!r} s")
-    if give_up_after is not None and (
-        isinstance(give_up_after, (bool, np.bool_))
-        or not isinstance(give_up_after, numbers.Integral)
-        or give_up_after < 1
-    ):
-        raise ValueError(f"give_up_after must be an integer >= 1 or None, got {give_up_after!r}")
-    plant = Plant(params=controller.params) if plant is None else plant
-    if not isinstance(plant, Plant):
-        raise ValueError(f"plant must be a Plant, got {type(plant).__name__}")
-    step = make_plant_step(plant, dt_plant)
-
-    t = np.arange(n_steps + 1) * dt_plant
-    disturbance = plant.disturbance(t)
-    noise_rng = np.random.default_rng(plant.noise_seed)
-    noise_std = np.asarray(plant.noise_std)
-
-    states = np.zeros((n_steps + 1, N_STATES))
-    controls = np.zeros((n_steps + 1, N_INPUTS))
-    states[0] = scenario.start
-    log_rows: dict[str, list] = {k: [] for k in (
-        "solve_t", "predictions", "planned_controls", "measured", "status", "success",
-        "fallback", "iterations", "solve_time", "cost", "max_slack",
-    )}
-    plan = None
-    warm = None
-    a = np.full(N_INPUTS, hover_thrust(controller.params))
-    last = n_steps
-    failed_in_a_row = 0
-    bar = tqdm(total=n_steps, disable=not progress, desc=scenario.name, unit="step", leave=False)
-    for k in range(n_steps):
-        if k % steps_per_solve == 0:
-            measured = states[k] + noise_std * noise_rng.standard_normal(N_STATES)
-            sol = controller.solve(measured, scenario.target, warm)
-            usable = sol.success and np.all(np.isfinite(sol.U)) and np.all(np.isfinite(sol.X))
-            if usable:
-                plan = sol
-                a = sol.U[0]
-                warm = controller.next_warm_start(sol)
-                predicted_X, predicted_U = sol.X, sol.U
-            elif plan is not None:
-                log.warning(
-                    "t=%.2f s: solve failed (%s); flying the shifted previous plan",
-                    t[k], sol.status,
-                )
-                # Fall back on the last good plan, shifted to now, and warm start from it.
-                shifted = plan.shifted()
-                plan = _shifted_solution(plan, shifted)
-                a = plan.U[0]
-                warm = shifted
-                predicted_X, predicted_U = plan.X, plan.U
-            else:
-                log.warning(
-                    "t=%.2f s: solve failed (%s) and there is no plan yet; holding %s thrust",
-                    t[k], sol.status, "hover" if k == 0 else "the last",
-                )
-                # Try again cold at the next sample.
-                warm = None
-                predicted_X = np.tile(measured, (controller.N + 1, 1))
-                predicted_U = np.tile(a, (controller.N, 1))
-            log_rows["solve_t"].append(t[k])
-            log_rows["predictions"].append(predicted_X)
-            log_rows["planned_controls"].append(predicted_U)
-            log_rows["measured"].append(measured)
-            log_rows["status"].append(sol.status)
-            log_rows["success"].append(sol.success)
-            log_rows["fallback"].append(not usable)
-            log_rows["iterations"].append(sol.iterations)
-            log_rows["solve_time"].append(sol.solve_time)
-            log_rows["cost"].append(sol.cost)
-            log_rows["max_slack"].append(getattr(sol, "max_slack", 0.0))
-            failed_in_a_row = 0 if usable else failed_in_a_row + 1
-            if give_up_after is not None and failed_in_a_row >= give_up_after:
-                log.error(
-                    "t=%.2f s: %d failed solves in a row; the flight ends here", t[k],
-                    failed_in_a_row,
-                )
-                last = k
-                break
-        controls[k] = a
-        u = np.concatenate([a, disturbance[k]])
-        s_next = np.asarray(step(states[k], u)).ravel()
-        bar.update(1)
-        if not np.all(np.isfinite(s_next)):
-            log.error("t=%.2f s: the plant state is no longer finite; the flight ends here", t[k])
-            last = k
-            break
-        states[k + 1] = s_next
-    bar.close()
-    t, states, controls = t[: last + 1], states[: last + 1], controls[: last + 1]
-    controls[-1] = controls[-2] if last else a
-    cylinders, boxes = _obstacle_table(scenario.obstacles)
-    N = controller.N
-    return SimResult(
-        t=t,
-        states=states,
-        controls=controls,
-        solve_t=np.asarray(log_rows["solve_t"], dtype=float),
-        predictions=np.asarray(log_rows["predictions"], dtype=float).reshape(-1, N + 1, N_STATES),
-        planned_controls=np.asarray(log_rows["planned_controls"], dtype=float).reshape(
-            -1, N, N_INPUTS
-        ),
-        measured=np.asarray(log_rows["measured"], dtype=float).reshape(-1, N_STATES),
-        status=np.asarray(log_rows["status"], dtype=str),
-        success=np.asarray(log_rows["success"], dtype=bool),
-        fallback=np.asarray(log_rows["fallback"], dtype=bool),
-        iterations=np.asarray(log_rows["iterations"], dtype=int),
-        solve_time=np.asarray(log_rows["solve_time"], dtype=float),
-        cost=np.asarray(log_rows["cost"], dtype=float),
-        target=np.asarray(scenario.target, dtype=float),
-        cylinders=cylinders,
-        boxes=boxes,
-        scenario=scenario.name,
-        dt=float(controller.dt),
-        max_slack=np.asarray(log_rows["max_slack"], dtype=float),
-    )
-
-
-def _shifted_solution(plan, shifted):
-    """The previous plan, advanced by one sample, as a solution-like object."""
-    return replace(
-        plan,
-        U=shift_rows(plan.U),
-        X=shift_rows(plan.X),
-        W=shifted.W,
-        lam_x=shifted.lam_x,
-        lam_g=shifted.lam_g,
-    )
+    run = _check_run(controller, scenario, t_end, dt_plant, plant, give_up_after)
+    return _fly(controller, run, progress)

@@ -6,13 +6,15 @@
   penalty) is feasible, and its slacks return to zero once the vehicle is out. When nothing has
   to be violated, the L1 penalty is exact: the soft plan equals the hard one as soon as the
   penalty exceeds the obstacle multiplier, and not below it.
-- Random layouts of cylinders and boxes: the closed loop never raises, logs no NaN, and reports
-  every failed solve.
+- Random layouts of cylinders and boxes: the closed loop never raises, logs no NaN, flies the
+  previous plan's next thrust on every failed solve, and its clearance is the true distance
+  (recomputed here by projection onto each solid).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,10 +22,10 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from quadlab import scenarios
-from quadlab.dynamics import POS, THETA, VX, VZ, Z, hover_state
+from quadlab.dynamics import POS, THETA, VX, VZ, Z, hover_state, hover_thrust
 from quadlab.nmpc import NMPC
 from quadlab.obstacles import Box, Cylinder, clearance, min_clearance
-from quadlab.params import MPCConfig
+from quadlab.params import MPCConfig, QuadParams
 from quadlab.scenarios import Scenario
 from quadlab.simulate import Plant, Push, Wind, closed_loop
 
@@ -35,6 +37,7 @@ BEYOND = hover_state(6.0, 3.5, 1.0)
 # A penalty above the obstacle multipliers of these flights (see the exact-penalty test).
 STIFF = 1e4
 SLACK_ZERO = 1e-6  # IPOPT leaves inactive slacks a hair below zero, within its tolerances
+A_HOVER = hover_thrust(QuadParams())
 
 
 @pytest.fixture(scope="module")
@@ -224,6 +227,31 @@ def boxes(draw):
 layouts = st.lists(st.one_of(cylinders, boxes()), min_size=1, max_size=3)
 
 
+def projected_clearance(points: np.ndarray, obstacle) -> np.ndarray:
+    """Signed distance (K,) [m] from points (K, 3) to a solid obstacle, by projection.
+
+    Outside, the distance to the nearest point of the solid (the point clipped into it); inside,
+    minus the distance to the nearest face.
+    """
+    p = np.asarray(points, dtype=float)
+    if isinstance(obstacle, Box):
+        lo = np.array([obstacle.x_min, obstacle.y_min, obstacle.z_min])
+        hi = np.array([obstacle.x_max, obstacle.y_max, obstacle.z_max])
+        nearest = np.clip(p, lo, hi)
+        depth = np.minimum(p - lo, hi - p).min(axis=1)
+    else:
+        centre = np.array([obstacle.cx, obstacle.cy])
+        offset = p[:, :2] - centre
+        rho = np.linalg.norm(offset, axis=1)
+        scale = np.minimum(1.0, obstacle.r / np.maximum(rho, 1e-300))[:, None]
+        z = np.clip(p[:, 2], obstacle.z_min, obstacle.z_max)
+        nearest = np.column_stack([centre + offset * scale, z])
+        depth = np.minimum(obstacle.r - rho, np.minimum(p[:, 2] - obstacle.z_min,
+                                                        obstacle.z_max - p[:, 2]))
+    outside = np.linalg.norm(p - nearest, axis=1)
+    return np.where(outside > 0, outside, -depth)
+
+
 def scenario_or_reject(obstacles) -> Scenario:
     try:
         return Scenario("random", tuple(obstacles), START, TARGET, 1.5)
@@ -232,17 +260,44 @@ def scenario_or_reject(obstacles) -> Scenario:
         raise  # unreachable: assume(False) raises
 
 
-@given(layout=layouts, box_form=st.sampled_from(["seed", "sdf"]))
+class FailsAt:
+    """Wraps an NMPC; its solves at the chosen samples run, then report a failure."""
+
+    def __init__(self, nmpc: NMPC, fail_at) -> None:
+        self.nmpc, self.fail_at, self.calls = nmpc, set(fail_at), 0
+
+    def solve(self, s0, s_ref, warm_start=None):
+        sol = self.nmpc.solve(s0, s_ref, warm_start)
+        failed = self.calls in self.fail_at
+        self.calls += 1
+        return replace(sol, success=False, status="Forced_Failure") if failed else sol
+
+    def __getattr__(self, name):
+        return getattr(self.nmpc, name)
+
+
+# Points on a grid through the random layouts' region, many of them inside an obstacle.
+PROBES = np.stack(np.meshgrid(*[np.linspace(0.0, 4.5, 19)] * 2, np.linspace(0.0, 3.5, 15)), -1)
+PROBES = PROBES.reshape(-1, 3)
+
+
+@given(
+    layout=layouts,
+    box_form=st.sampled_from(["seed", "sdf"]),
+    fail_at=st.sets(st.integers(0, 14), max_size=4),
+)
 @settings(
     max_examples=6,
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
-def test_closed_loop_over_random_layouts_never_raises_and_reports_everything(layout, box_form):
+def test_closed_loop_over_random_layouts_never_raises_and_reports_everything(
+    layout, box_form, fail_at
+):
     sc = scenario_or_reject(layout)
     nmpc = NMPC(config=MPCConfig(box_form=box_form), obstacles=sc.obstacles)
-    result = closed_loop(nmpc, sc)
+    result = closed_loop(FailsAt(nmpc, fail_at), sc)
 
     # The log is complete and finite.
     K, M = len(result.t), len(result.solve_t)
@@ -251,19 +306,32 @@ def test_closed_loop_over_random_layouts_never_raises_and_reports_everything(lay
         assert np.all(np.isfinite(getattr(result, name))), name
     assert np.all(np.isfinite(result.cost[result.success]))
 
-    # The clearance is the exact one, at every plant step.
-    cl = result.clearance()
-    assert cl.shape == (K,) and np.all(np.isfinite(cl))
-    assert np.allclose(cl, min_clearance(result.states[:, POS], sc.obstacles))
+    # The clearance is the true distance to the nearest obstacle, at every plant step, and a
+    # collision is a step at or inside an obstacle.
+    def true_clearance(points):
+        return np.min([projected_clearance(points, o) for o in sc.obstacles], axis=0)
 
-    # Every failed solve is flagged, counted and flown around.
-    summary = result.summary()
-    assert np.all(result.fallback[~result.success])
-    assert summary.n_solves == M
-    assert summary.n_fallbacks == int(result.fallback.sum())
-    assert round(summary.success_rate * M) == int(result.success.sum())
-    assert sum(result.failures().values()) == int((~result.success).sum())
-    assert summary.collided == (cl.min() <= 0)
+    cl, expected = result.clearance(), true_clearance(result.states[:, POS])
+    assert cl.shape == (K,) and np.allclose(cl, expected, atol=1e-12)
+    assert result.summary().collided == bool(np.any(expected <= 0))
+    probe = replace(result, t=np.zeros(len(PROBES)), states=np.pad(PROBES, ((0, 0), (0, 9))))
+    assert np.allclose(probe.clearance(), true_clearance(PROBES), atol=1e-12)
+    assert probe.summary().collided == bool(np.any(true_clearance(PROBES) <= 0))
+
+    # The plant flew each sample's logged plan: its first thrust, held for the sample.
+    S = MPCConfig().plant_steps
+    assert np.array_equal(result.controls[:-1], np.repeat(result.planned_controls[:, 0], S, 0))
+    # A failed solve never flies: the plant gets the previous plan's next thrust (hover before
+    # any plan), and the log names the law that flew.
+    failed = np.flatnonzero(~result.success)
+    assert set(fail_at) <= set(failed)
+    assert result.failures().get("Forced_Failure", 0) == len(fail_at)
+    for i in failed:
+        before = result.planned_controls[i - 1][1] if i else np.full(4, A_HOVER)
+        assert np.array_equal(result.controls[i * S], before), i
+        assert result.law[i] in ("shifted", "hold") and result.fallback[i]
+    assert set(result.law[result.success]) <= {"nmpc", "shifted"}  # shifted: a NaN plan
+    assert np.array_equal(result.fallback, result.law != "nmpc")
 
 
 @given(

@@ -2,9 +2,11 @@
 
 Every built-in scenario, flown with the defaults, must reach its target without touching an
 obstacle (true clearance, not the buffered constraint). Failed solves are forced with a controller
-that cuts IPOPT to one iteration on chosen samples; the loop must log them, fly the shifted
-previous plan, and recover. Disturbances are checked against physics: a constant force on a
-hovering vehicle gives a parabola, a heavier plant sags below the target.
+that cuts IPOPT to one iteration on chosen samples; the loop must log them, fly the controller's
+fallback (the previous plan advanced one sample, or hover thrust before any plan), record which
+law flew, and recover. The loop's steps (the argument check, the sensor, one sample, the plant
+steps) are tested one by one as well. Disturbances are checked against physics: a constant force
+on a hovering vehicle gives a parabola, a heavier plant sags below the target.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import pytest
 from quadlab import scenarios
 from quadlab import simulate as sim
 from quadlab.dynamics import POS, VEL, VX, Z, hover_state, hover_thrust
-from quadlab.layout import shift_rows
 from quadlab.nmpc import NMPC
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.scenarios import Scenario
@@ -28,6 +29,11 @@ DT_PLANT = MPCConfig().dt_plant
 STEPS = MPCConfig().plant_steps
 A_HOVER = hover_thrust(QuadParams())
 CUT = {"ipopt.max_iter": 1}  # IPOPT stops after one iteration: Maximum_Iterations_Exceeded
+
+
+def advanced(rows: np.ndarray) -> np.ndarray:
+    """A plan one sample on: drop the first row, repeat the last."""
+    return np.concatenate([rows[1:], rows[-1:]])
 
 
 class Flaky:
@@ -80,6 +86,7 @@ def test_true_clearance_stays_positive_at_every_plant_step(flight):
 def test_every_solve_succeeds_and_none_falls_back(flight):
     assert flight.success.all(), flight.failures()
     assert not flight.fallback.any()
+    assert flight.law.tolist() == ["nmpc"] * len(flight.solve_t)
     assert flight.failures() == {}
     assert flight.summary().success_rate == 1.0
 
@@ -148,6 +155,8 @@ def test_failed_solves_are_logged_survived_and_recovered(failing_mid_flight, cap
     failed = np.flatnonzero(~result.success)
     assert failed.tolist() == [20, 21, 22]
     assert np.array_equal(result.fallback, ~result.success)
+    assert np.flatnonzero(result.law != "nmpc").tolist() == [20, 21, 22]
+    assert set(result.law[failed]) == {"shifted"}
     assert set(result.status[failed]) == {"Maximum_Iterations_Exceeded"}
     assert result.failures() == {"Maximum_Iterations_Exceeded": 3}
     messages = [r.getMessage() for r in caplog.records if "solve failed" in r.getMessage()]
@@ -170,8 +179,8 @@ def test_fallback_flies_the_shifted_previous_plan(failing_mid_flight):
     result = closed_loop(controller, sc, t_end=2.6)
     plan = result.planned_controls
     for i in (20, 21, 22):
-        assert np.array_equal(plan[i], shift_rows(plan[i - 1]))
-        assert np.array_equal(result.predictions[i], shift_rows(result.predictions[i - 1]))
+        assert np.array_equal(plan[i], advanced(plan[i - 1]))
+        assert np.array_equal(result.predictions[i], advanced(result.predictions[i - 1]))
     # So the thrusts of samples 20-22 are the 2nd, 3rd and 4th of the last good plan (19).
     for j, i in enumerate((20, 21, 22), start=1):
         rows = result.controls[i * STEPS : (i + 1) * STEPS]
@@ -186,6 +195,7 @@ def test_failure_before_any_plan_holds_hover_thrust_then_recovers(caplog):
     with caplog.at_level(logging.WARNING, logger="quadlab.simulate"):
         result = closed_loop(controller, sc, t_end=1.0)
     assert result.fallback[:2].all() and result.success[2:].all()
+    assert result.law[:2].tolist() == ["hold", "hold"] and set(result.law[2:]) == {"nmpc"}
     assert np.allclose(result.controls[: 2 * STEPS], A_HOVER)
     assert sum("no plan yet" in r.getMessage() for r in caplog.records) == 2
     # Hovering at the start for 0.2 s leaves the vehicle where it was.
@@ -199,6 +209,7 @@ def test_a_flight_where_every_solve_fails_goes_on_to_the_end(caplog):
         result = closed_loop(NMPC(obstacles=sc.obstacles, solver_options=CUT), sc, t_end=1.0)
     assert len(result.t) == round(1.0 / DT_PLANT) + 1
     assert not result.success.any() and result.fallback.all()
+    assert result.law.tolist() == ["hold"] * 10  # never a plan to advance
     assert result.summary().success_rate == 0.0 and result.summary().n_fallbacks == 10
     assert np.all(np.isfinite(result.states))
     assert len([r for r in caplog.records if "solve failed" in r.getMessage()]) == 10
@@ -244,6 +255,8 @@ def test_a_successful_solve_with_a_nan_plan_is_not_flown():
     result = closed_loop(NonFinitePlan(NMPC(obstacles=sc.obstacles), {3}), sc, t_end=0.6)
     assert result.success.all()
     assert result.fallback.tolist() == [False, False, False, True, False, False]
+    assert result.law[3] == "shifted"
+    assert np.array_equal(result.controls[3 * STEPS], result.planned_controls[2][1])
     assert np.all(np.isfinite(result.controls)) and np.all(np.isfinite(result.states))
 
 
@@ -386,9 +399,19 @@ def test_dt_not_a_multiple_of_dt_plant_raises(plain, dt_plant):
         closed_loop(plain, START_AT_REST, dt_plant=dt_plant)
 
 
-@pytest.mark.parametrize("t_end", [0.0, -1.0, float("nan"), float("inf"), "5", True])
-def test_t_end_must_be_positive_seconds(plain, t_end):
-    with pytest.raises(ValueError, match=r"t_end must be a positive number of seconds"):
+@pytest.mark.parametrize(
+    ("t_end", "pattern"),
+    [
+        (0.0, r"t_end must be > 0, got 0\.0"),
+        (-1.0, r"t_end must be > 0, got -1\.0"),
+        (float("nan"), r"t_end must be finite, got nan"),
+        (float("inf"), r"t_end must be finite, got inf"),
+        ("5", r"t_end must be a real number, got '5'"),
+        (True, r"t_end must be a real number, got True"),
+    ],
+)
+def test_t_end_must_be_positive_seconds(plain, t_end, pattern):
+    with pytest.raises(ValueError, match=pattern):
         closed_loop(plain, START_AT_REST, t_end=t_end)
 
 
@@ -400,3 +423,128 @@ def test_t_end_below_one_plant_step_raises(plain):
 def test_a_short_flight_accepts_numpy_times(plain):
     result = closed_loop(plain, START_AT_REST, t_end=np.float32(0.25), dt_plant=np.float64(0.01))
     assert len(result.t) == 26 and len(result.solve_t) == 3
+
+
+def test_a_controller_without_a_fallback_is_refused():
+    class NoFallback:
+        def __init__(self, nmpc):
+            self.solve, self.next_warm_start = nmpc.solve, nmpc.next_warm_start
+            self.dt, self.N, self.params, self.config = nmpc.dt, nmpc.N, nmpc.params, nmpc.config
+
+    with pytest.raises(ValueError, match=r"provide \['fallback'\], got NoFallback"):
+        closed_loop(NoFallback(NMPC()), START_AT_REST)
+
+
+# -- the loop's steps, one at a time ---------------------------------------------------------
+
+
+def test_the_run_check_fills_in_the_defaults_and_counts_the_steps(plain):
+    run = sim._check_run(plain, START_AT_REST, 0.25, None, None, None)
+    assert run.dt_plant == DT_PLANT and run.steps_per_solve == 10 and run.n_steps == 25
+    assert run.plant == Plant(params=plain.params) and run.give_up_after is None
+    assert np.allclose(run.times, np.linspace(0.0, 0.25, 26))
+    named = sim._check_run(plain, "two-pillars", None, 0.02, None, 2)
+    assert named.scenario == scenarios.get("two-pillars")
+    assert named.steps_per_solve == 5 and named.give_up_after == 2
+    assert named.n_steps == round(named.scenario.t_end / 0.02)
+
+
+def test_the_sensor_adds_seeded_noise_of_the_plants_size():
+    s = hover_state(1.0, 2.0, 3.0)
+    std = np.r_[np.full(3, 0.1), np.zeros(9)]
+    plant = Plant(noise_std=tuple(std), noise_seed=4)
+    draws = np.random.default_rng(4).standard_normal((2, 12))
+    sensor = sim._Sensor(plant)
+    assert np.array_equal(sensor.measure(s), s + std * draws[0])
+    assert np.array_equal(sensor.measure(s), s + std * draws[1])  # a fresh draw per call
+    assert np.array_equal(sim._Sensor(Plant()).measure(s), s)
+
+
+def test_a_usable_solve_is_flown_as_it_is(two_pillar_pair):
+    good, _, sc = two_pillar_pair
+    sol, plan = sim._solve_or_fall_back(good, sc.start, sc.target, None, None, 0.0)
+    assert sol.success and plan is sol and plan.law == "nmpc"
+    assert np.allclose(plan.X[0], sc.start)
+
+
+def test_a_failed_sample_flies_the_previous_plan_one_sample_on(two_pillar_pair, caplog):
+    good, bad, sc = two_pillar_pair
+    previous = good.solve(sc.start, sc.target)
+    measured = previous.X[1]
+    with caplog.at_level(logging.WARNING, logger="quadlab.simulate"):
+        sol, plan = sim._solve_or_fall_back(
+            bad, measured, sc.target, previous, good.next_warm_start(previous), 0.1
+        )
+    assert not sol.success and sol.status == "Maximum_Iterations_Exceeded"
+    assert plan.law == "shifted"
+    assert np.array_equal(plan.U, advanced(previous.U))
+    assert np.array_equal(plan.X, advanced(previous.X))
+    assert "t=0.10 s: solve failed (Maximum_Iterations_Exceeded)" in caplog.text
+    # The next solve starts from the advanced plan as it is: it is not shifted twice.
+    warm = good.next_warm_start(plan)
+    assert np.array_equal(warm.W, plan.W)
+
+
+def test_a_failed_sample_before_any_plan_holds_hover_thrust(two_pillar_pair):
+    _, bad, sc = two_pillar_pair
+    sol, plan = sim._solve_or_fall_back(bad, sc.start, sc.target, None, None, 0.0)
+    assert not sol.success and plan.law == "hold"
+    assert plan.U.shape == (bad.N, 4) and np.all(plan.U == A_HOVER)
+    assert np.array_equal(plan.X, np.tile(sc.start, (bad.N + 1, 1)))
+    assert bad.next_warm_start(plan) is None  # the next solve starts cold
+
+
+def test_each_hold_holds_at_its_own_measurement():
+    # A second failure without a plan is a new hold at the new measurement, not the old hold
+    # advanced; the noise makes the two measurements differ.
+    sc = scenarios.get("three-pillars")
+    controller = Flaky(
+        NMPC(obstacles=sc.obstacles), NMPC(obstacles=sc.obstacles, solver_options=CUT), {0, 1}
+    )
+    plant = Plant(noise_std=0.001, noise_seed=1)
+    result = closed_loop(controller, sc, t_end=0.3, plant=plant)
+    assert result.law.tolist() == ["hold", "hold", "nmpc"]
+    assert not np.array_equal(result.measured[0], result.measured[1])
+    N = MPCConfig().N
+    for i in (0, 1):
+        assert np.array_equal(result.predictions[i], np.tile(result.measured[i], (N + 1, 1)))
+        assert np.all(result.planned_controls[i] == A_HOVER)
+
+
+def test_plant_steps_hold_the_thrust_and_stop_at_a_non_finite_state(plain):
+    run = sim._check_run(plain, START_AT_REST, 0.1, None, None, None)
+    record = sim._FlightLog(run)
+    step = make_plant_step(run.plant, DT_PLANT)
+    calls = []
+
+    def blows_up_at_the_fourth(s, u):
+        calls.append(np.asarray(u).ravel())
+        return np.full(12, np.nan) if len(calls) == 4 else step(s, u)
+
+    push = np.tile([0.0, 0.1, 0.0], (11, 1))
+    a = np.full(4, A_HOVER)
+
+    class Bar:
+        n = 0
+
+        def update(self, k):
+            self.n += k
+
+    bar = Bar()
+    assert sim._plant_steps(blows_up_at_the_fourth, record, push, a, 0, 10, bar) == 3
+    assert bar.n == 4 and np.array_equal(record.controls[:4], np.tile(a, (4, 1)))
+    assert np.array_equal(calls[0], np.r_[a, 0.0, 0.1, 0.0])  # thrusts, then the disturbance
+    assert np.all(np.isfinite(record.states[:4])) and np.all(record.states[4:] == 0)
+    fresh = sim._FlightLog(run)
+    assert sim._plant_steps(step, fresh, push, a, 0, 10, Bar()) is None
+    assert np.all(np.isfinite(fresh.states))
+
+
+def test_a_result_saved_without_law_or_max_slack_loads_with_none(flight, tmp_path):
+    path = flight.save(tmp_path / "full")
+    with np.load(path) as data:
+        kept = {k: data[k] for k in data.files if k not in ("law", "max_slack")}
+    np.savez(tmp_path / "older.npz", **kept)
+    back = SimResult.load(tmp_path / "older.npz")
+    assert back.law is None and back.max_slack is None
+    assert np.array_equal(back.fallback, flight.fallback)
