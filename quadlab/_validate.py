@@ -101,7 +101,10 @@ def vector(
         want = f"({length},)" if length is not None else "(n,)"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        if arr.size <= 16:
+            raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        i = int(np.argmax(~np.isfinite(arr)))
+        raise ValueError(f"{name} must be finite, got {arr[i]!r} at index {i} of {arr.size}")
     if minimum is not None and np.any(arr < minimum):
         bad = float(arr[np.argmax(arr < minimum)])
         raise ValueError(f"{name} must be >= {minimum}, got {bad!r} in {arr.tolist()}")
@@ -131,5 +134,6 @@ def instance(name: str, value, cls: type | tuple[type, ...]) -> Any:
     """``value`` itself if it is an instance of ``cls``."""
     if not isinstance(value, cls):
         names = " or ".join(c.__name__ for c in (cls if isinstance(cls, tuple) else (cls,)))
-        raise ValueError(f"{name} must be a {names}, got {type(value).__name__}: {value!r}")
+        article = "an" if names[0] in "AEIOU" else "a"
+        raise ValueError(f"{name} must be {article} {names}, got {type(value).__name__}: {value!r}")
     return value
