@@ -104,7 +104,7 @@ def vector(
         if arr.size <= 16:
             raise ValueError(f"{name} must be finite, got {arr.tolist()}")
         i = int(np.argmax(~np.isfinite(arr)))
-        raise ValueError(f"{name} must be finite, got {arr[i]!r} at index {i} of {arr.size}")
+        raise ValueError(f"{name} must be finite, got {float(arr[i])!r} at index {i} of {arr.size}")
     if minimum is not None and np.any(arr < minimum):
         bad = float(arr[np.argmax(arr < minimum)])
         raise ValueError(f"{name} must be >= {minimum}, got {bad!r} in {arr.tolist()}")
