@@ -99,7 +99,8 @@ def vector(
         raise ValueError(f"{name} must be a sequence of numbers, got {value!r}") from None
     if arr.ndim != 1 or (length is not None and arr.shape != (length,)):
         want = f"({length},)" if length is not None else "(n,)"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+        shown = f": {arr.tolist()}" if arr.size <= 16 else ""
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}{shown}")
     if not np.all(np.isfinite(arr)):
         if arr.size <= 16:
             raise ValueError(f"{name} must be finite, got {arr.tolist()}")
