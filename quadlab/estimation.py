@@ -1,0 +1,410 @@
+"""Disturbance estimation on the augmented state [s; d], and the steady state it implies.
+
+An unknown world-frame force d (3,) [N] acts on the vehicle: wind, or the weight a wrong mass
+leaves unbalanced. The prediction model is augmented with it as a random walk,
+
+    s_{k+1} = F_rk4(s_k, a_k, d_k),        d_{k+1} = d_k + w_k,
+
+and the full state is measured with noise, y_k = s_k + v_k. The pair (A, C) of the augmented
+model is observable: d enters the velocity equations through d / m, and the velocity is
+measured, so one sample of velocity change reveals it. Two estimators of it live here:
+
+- :class:`EKF`, the extended Kalman filter; its Jacobians come from CasADi;
+- :class:`MHE`, a moving-horizon estimator: a least-squares NLP over the last M samples.
+
+Both have the same interface: ``update(y, a_applied) -> Estimate``. From the estimate,
+:func:`steady_target` computes the pair (s_ref, a_ref) that holds the vehicle still at the
+target under d: the offset-free target correction.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from . import _validate
+from .dynamics import ANG, PSI, RATE, VEL, make_dynamics
+from .integrators import make_rk4
+from .layout import EstimationLayout
+from .nmpc import default_solver_options
+from .params import EulerRates, QuadParams
+from .sizes import N_INPUTS, N_STATES
+
+__all__ = [
+    "EKF",
+    "MHE",
+    "N_DISTURBANCE",
+    "Estimate",
+    "EstimatorKind",
+    "EstimatorTuning",
+    "augmented_model",
+    "make_estimator",
+    "steady_target",
+]
+
+N_DISTURBANCE = 3
+"""Length of the disturbance d: a world-frame force [N]."""
+
+N_AUGMENTED = N_STATES + N_DISTURBANCE
+
+EstimatorKind = Literal["ekf", "mhe"]
+
+# The default noise levels of the state measurement: position [m], angles [rad], velocity
+# [m/s], rates [rad/s]. They are the noise that notebook 08 flies with; a noiseless plant is
+# still filtered with them, which only makes the filter trust the model a little more.
+_MEASUREMENT_STD = np.repeat([0.01, 0.01, 0.05, 0.05], 3)
+
+
+@dataclass(frozen=True)
+class EstimatorTuning:
+    """Covariances of the augmented model, as standard deviations per NMPC sample.
+
+    Parameters
+    ----------
+    measurement_std : (12,) tuple of float
+        Standard deviation of the measurement noise v, > 0, in each state's unit. Default: the
+        noise of notebook 08 (1 cm, 0.01 rad, 5 cm/s, 0.05 rad/s).
+    state_std : (12,) tuple of float
+        Standard deviation of the model error on s over one sample, > 0. Small: the RK4 model
+        is accurate to ~1e-6 over 0.1 s, so what is left is the unmodelled inertia error.
+    disturbance_std : float
+        Standard deviation of the random-walk step of each component of d over one sample [N],
+        > 0. It sets how fast the estimate follows a gust: 0.3 N lets it follow a 0.3 N step
+        within one or two samples while the velocity noise (5 cm/s, i.e. 0.25 N of apparent
+        force on 0.5 kg over 0.1 s) is averaged over a few.
+    initial_disturbance_std : float
+        Prior standard deviation of d before the first measurement [N], > 0.
+    """
+
+    measurement_std: tuple = tuple(_MEASUREMENT_STD)
+    state_std: tuple = tuple(np.repeat([1e-3, 2e-3, 1e-2, 5e-2], 3))
+    disturbance_std: float = 0.3
+    initial_disturbance_std: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("measurement_std", "state_std"):
+            vec = _validate.vector(f"EstimatorTuning.{name}", getattr(self, name), N_STATES)
+            if np.any(vec <= 0):
+                raise ValueError(f"EstimatorTuning.{name} must be > 0, got {vec.tolist()}")
+            object.__setattr__(self, name, tuple(float(v) for v in vec))
+        for name in ("disturbance_std", "initial_disturbance_std"):
+            _validate.positive(f"EstimatorTuning.{name}", getattr(self, name))
+
+    def process_covariance(self) -> np.ndarray:
+        """Q (15, 15) of the augmented random walk, per sample."""
+        return np.diag(
+            np.concatenate([np.square(self.state_std), np.full(3, self.disturbance_std**2)])
+        )
+
+    def measurement_covariance(self) -> np.ndarray:
+        """R (12, 12) of the full-state measurement."""
+        return np.diag(np.square(self.measurement_std))
+
+    def initial_covariance(self) -> np.ndarray:
+        """P0 (15, 15): the measurement noise on s, the prior on d."""
+        return np.diag(
+            np.concatenate(
+                [np.square(self.measurement_std), np.full(3, self.initial_disturbance_std**2)]
+            )
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """One estimate of the augmented state.
+
+    Attributes
+    ----------
+    s : (12,) ndarray
+        Estimated state.
+    d : (3,) ndarray
+        Estimated world-frame disturbance force [N].
+    cov : (15, 15) ndarray
+        Covariance of [s; d] (the EKF's; for the MHE, the EKF-style arrival covariance).
+    solve_time : float
+        Wall time of the update [s].
+    """
+
+    s: np.ndarray
+    d: np.ndarray
+    cov: np.ndarray = field(repr=False)
+    solve_time: float = 0.0
+
+
+def augmented_model(params: QuadParams, dt: float, euler_rates: EulerRates = "full") -> ca.Function:
+    """The augmented discrete model and its Jacobian as one ``casadi.Function``.
+
+    Returns
+    -------
+    casadi.Function
+        ``(z (15,), a (4,)) -> (z_next (15,), A (15, 15))`` with ``z = [s; d]``,
+        ``z_next = [F_rk4(s, [a; d]); d]`` over dt and ``A = d z_next / d z``, derived by CasADi.
+    """
+    F = make_rk4(make_dynamics(params, euler_rates, disturbance=True), dt)
+    z = ca.SX.sym("z", N_AUGMENTED)
+    a = ca.SX.sym("a", N_INPUTS)
+    s, d = z[:N_STATES], z[N_STATES:]
+    z_next = ca.vertcat(F(s, ca.vertcat(a, d)), d)
+    return ca.Function(
+        "augmented", [z, a], [z_next, ca.jacobian(z_next, z)], ["z", "a"], ["z_next", "A"]
+    )
+
+
+class EKF:
+    """Extended Kalman filter on [s; d] with a random-walk disturbance.
+
+    Parameters
+    ----------
+    params : QuadParams
+        The prediction model's parameters (the controller's, not the plant's).
+    dt : float
+        Sample time [s] between updates.
+    tuning : EstimatorTuning, optional
+    euler_rates : {"full", "small_angle"}
+    """
+
+    kind: EstimatorKind = "ekf"
+
+    def __init__(
+        self,
+        params: QuadParams | None = None,
+        dt: float = 0.1,
+        tuning: EstimatorTuning | None = None,
+        euler_rates: EulerRates = "full",
+    ) -> None:
+        self.params = QuadParams() if params is None else params
+        self.dt = _validate.positive("EKF.dt", dt)
+        self.tuning = EstimatorTuning() if tuning is None else tuning
+        _validate.instance("EKF.tuning", self.tuning, EstimatorTuning)
+        self.model = augmented_model(self.params, self.dt, euler_rates)
+        self._Q = self.tuning.process_covariance()
+        self._R = self.tuning.measurement_covariance()
+        self._H = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, N_DISTURBANCE))])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next update starts from the measurement and d = 0."""
+        self._z: np.ndarray | None = None
+        self._P = self.tuning.initial_covariance()
+
+    def predict(self, z: np.ndarray, P: np.ndarray, a) -> tuple[np.ndarray, np.ndarray]:
+        """The prior over one sample: ``z- = f(z, a)``, ``P- = A P A' + Q``."""
+        z_next, A = self.model(z, a)
+        A = np.asarray(A)
+        return np.asarray(z_next).ravel(), A @ P @ A.T + self._Q
+
+    def correct(self, z: np.ndarray, P: np.ndarray, y) -> tuple[np.ndarray, np.ndarray]:
+        """The posterior after measuring ``y = s + v`` (Joseph form, which stays symmetric)."""
+        H = self._H
+        S = H @ P @ H.T + self._R
+        K = np.linalg.solve(S, H @ P).T
+        z = z + K @ (np.asarray(y) - z[:N_STATES])
+        I_KH = np.eye(N_AUGMENTED) - K @ H
+        return z, I_KH @ P @ I_KH.T + K @ self._R @ K.T
+
+    def update(self, y, a_applied=None) -> Estimate:
+        """Fuse the measurement ``y`` (12,) taken after ``a_applied`` (4,) was held for dt.
+
+        The first call (or a call with ``a_applied=None``) starts from ``s = y`` and ``d = 0``.
+        """
+        t0 = time.perf_counter()
+        y = _validate.state("y", y)
+        if self._z is None or a_applied is None:
+            self._z = np.concatenate([y, np.zeros(N_DISTURBANCE)])
+            self._P = self.tuning.initial_covariance()
+        else:
+            a = _validate.vector("a_applied", a_applied, N_INPUTS)
+            z, P = self.predict(self._z, self._P, a)
+            self._z, self._P = self.correct(z, P, y)
+        return Estimate(
+            self._z[:N_STATES].copy(),
+            self._z[N_STATES:].copy(),
+            self._P.copy(),
+            time.perf_counter() - t0,
+        )
+
+
+class MHE:
+    """Moving-horizon estimator over the last M samples: a least-squares NLP.
+
+    Over the window j = 0..M it estimates the states s_j and a disturbance d_j that follows a
+    random walk, by minimising
+
+        |z_0 - z_bar|^2_{P0^-1} + sum_j |y_j - s_j|^2_{R^-1}
+        + sum_j |s_{j+1} - F(s_j, a_j, d_j)|^2_{Qs^-1} + |d_{j+1} - d_j|^2_{Qd^-1},
+
+    with the arrival prior z_bar from the previous window's estimate of its second node. The
+    weights are the EKF's covariances (:class:`EstimatorTuning`), so the two estimators solve
+    the same statistical problem; the MHE solves it over a window instead of recursively. The
+    NLP is built once (its measurements, controls and prior are parameters) and solved by
+    IPOPT with the course's quiet options, warm started from the previous window.
+
+    Parameters
+    ----------
+    params : QuadParams
+    dt : float
+        Sample time [s].
+    horizon : int
+        Window length M in samples, >= 1.
+    tuning : EstimatorTuning, optional
+    euler_rates : {"full", "small_angle"}
+    """
+
+    kind: EstimatorKind = "mhe"
+
+    def __init__(
+        self,
+        params: QuadParams | None = None,
+        dt: float = 0.1,
+        horizon: int = 10,
+        tuning: EstimatorTuning | None = None,
+        euler_rates: EulerRates = "full",
+    ) -> None:
+        self.params = QuadParams() if params is None else params
+        self.dt = _validate.positive("MHE.dt", dt)
+        self.M = _validate.integer("MHE.horizon", horizon, minimum=1)
+        self.tuning = EstimatorTuning() if tuning is None else tuning
+        _validate.instance("MHE.tuning", self.tuning, EstimatorTuning)
+        self.layout = EstimationLayout.build(self.M, N_STATES, N_DISTURBANCE, N_INPUTS)
+        self._ekf = EKF(self.params, self.dt, self.tuning, euler_rates)
+        problem = self._problem(augmented_model(self.params, self.dt, euler_rates))
+        self.solver = ca.nlpsol("mhe", "ipopt", problem, default_solver_options("ipopt"))
+        self.reset()
+
+    def _problem(self, model: ca.Function) -> dict:
+        lay, tun = self.layout, self.tuning
+        w = ca.SX.sym("w", lay.size)
+        p = ca.SX.sym("p", lay.param_size)
+        Z = [w[lay.z[j].tolist()] for j in range(self.M + 1)]
+        Y = [p[lay.y[j].tolist()] for j in range(self.M + 1)]
+        A = [p[lay.a[j].tolist()] for j in range(self.M)]
+        z_bar = p[lay.prior.tolist()]
+        w_prior = 1.0 / np.diag(tun.initial_covariance())
+        w_meas = 1.0 / np.square(tun.measurement_std)
+        w_proc = 1.0 / np.diag(tun.process_covariance())
+        J = ca.dot(w_prior * (Z[0] - z_bar), Z[0] - z_bar)
+        for j in range(self.M + 1):
+            e = Y[j] - Z[j][:N_STATES]
+            J += ca.dot(w_meas * e, e)
+        for j in range(self.M):
+            gap = Z[j + 1] - model(Z[j], A[j])[0]
+            J += ca.dot(w_proc * gap, gap)
+        return {"x": w, "p": p, "f": J}
+
+    def reset(self) -> None:
+        """Forget the window."""
+        self._ekf.reset()
+        self._ys: list[np.ndarray] = []
+        self._as: list[np.ndarray] = []
+        self._w: np.ndarray | None = None
+        self._prior: np.ndarray | None = None
+
+    def update(self, y, a_applied=None) -> Estimate:
+        """Add the measurement ``y`` (12,) taken after ``a_applied`` (4,) and re-solve.
+
+        Until the window is full the EKF's estimate is returned (it also supplies the arrival
+        covariance), so the first M samples cost one EKF step each.
+        """
+        t0 = time.perf_counter()
+        ekf = self._ekf.update(y, a_applied)
+        y = _validate.state("y", y)
+        if a_applied is None:
+            self._ys, self._as = [], []
+        else:
+            self._as.append(_validate.vector("a_applied", a_applied, N_INPUTS))
+        self._ys.append(y)
+        self._ys, self._as = self._ys[-(self.M + 1):], self._as[-self.M:]
+        if len(self._ys) < self.M + 1:
+            self._prior = np.concatenate([ekf.s, ekf.d]) if len(self._ys) == 1 else self._prior
+            return Estimate(ekf.s, ekf.d, ekf.cov, time.perf_counter() - t0)
+        z = self._solve()
+        return Estimate(z[:N_STATES], z[N_STATES:], ekf.cov, time.perf_counter() - t0)
+
+    def _solve(self) -> np.ndarray:
+        lay = self.layout
+        p = lay.pack_params(np.array(self._ys), np.array(self._as), self._window_prior())
+        x0 = self._w if self._w is not None else self._initial_window()
+        out = self.solver(x0=x0, p=p)
+        W = np.asarray(out["x"]).ravel()
+        if not (self.solver.stats().get("success", False) and np.all(np.isfinite(W))):
+            # A failed window falls back on the recursive estimate, which is always defined.
+            return np.concatenate([self._ekf._z[:N_STATES], self._ekf._z[N_STATES:]])
+        Z = W[lay.z]
+        self._prior = Z[1]
+        self._w = lay.shift(W)
+        return Z[-1]
+
+    def _window_prior(self) -> np.ndarray:
+        if self._prior is None:
+            return np.concatenate([self._ys[0], np.zeros(N_DISTURBANCE)])
+        return self._prior
+
+    def _initial_window(self) -> np.ndarray:
+        Z = np.hstack([np.array(self._ys), np.zeros((self.M + 1, N_DISTURBANCE))])
+        return self.layout.pack(Z)
+
+
+def make_estimator(
+    kind: EstimatorKind | None,
+    params: QuadParams | None = None,
+    dt: float = 0.1,
+    tuning: EstimatorTuning | None = None,
+    euler_rates: EulerRates = "full",
+) -> EKF | MHE | None:
+    """An estimator by name (``"ekf"``, ``"mhe"``), or None for ``None``."""
+    if kind is None:
+        return None
+    kind = _validate.choice("estimator", kind, EstimatorKind)
+    cls = EKF if kind == "ekf" else MHE
+    return cls(params, dt, tuning=tuning, euler_rates=euler_rates)
+
+
+def steady_target(target, d, params: QuadParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The steady state and thrusts that hold the vehicle still at the target under force d.
+
+    At rest, the thrust vector must balance gravity and d: ``R e3 f1 = m g e3 - d``. So
+    ``f1 = |m g e3 - d|``, shared equally by the four rotors (no moment), and the body z axis
+    points along ``m g e3 - d``. With the target's heading psi, ZYX Euler angles give
+    ``Rz(-psi) R e3 = (sin(theta) cos(phi), -sin(phi), cos(theta) cos(phi))``, which fixes
+    phi and theta.
+
+    Parameters
+    ----------
+    target : (12,) array_like
+        The target state; its position and heading are kept, its tilt, velocity and rates are
+        replaced by the steady values.
+    d : (3,) array_like
+        World-frame disturbance force [N].
+    params : QuadParams, optional
+
+    Returns
+    -------
+    s_ref : (12,) ndarray
+    a_ref : (4,) ndarray
+        Thrust of each rotor [N].
+
+    Raises
+    ------
+    ValueError
+        If d cancels gravity or more (the vehicle cannot hold still upright).
+    """
+    params = QuadParams() if params is None else params
+    s_ref = _validate.state("target", target).copy()
+    d = _validate.vector("d", d, N_DISTURBANCE)
+    n = np.array([0.0, 0.0, params.m * params.g]) - d
+    if not n[2] > 0:
+        raise ValueError(f"d = {d.tolist()} N lifts the vehicle: no upright steady state")
+    f1 = float(np.linalg.norm(n))
+    psi = s_ref[PSI]
+    c, s = np.cos(psi), np.sin(psi)
+    nb = np.array([c * n[0] + s * n[1], -s * n[0] + c * n[1], n[2]]) / f1
+    phi = float(np.arcsin(np.clip(-nb[1], -1.0, 1.0)))
+    theta = float(np.arctan2(nb[0], nb[2]))
+    s_ref[ANG] = (phi, theta, psi)
+    s_ref[VEL] = 0.0
+    s_ref[RATE] = 0.0
+    return s_ref, np.full(N_INPUTS, f1 / N_INPUTS)
