@@ -260,6 +260,8 @@ def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None]
         ("qf", (N_STATES,), None),
         ("a_ref", (N_INPUTS,), None),
         ("rho", (), None),
+        # The disturbance estimate (a world-frame force [N]); zero for a nominal controller.
+        ("d", (3,), 0.0),
     )
 
 
@@ -283,6 +285,8 @@ class ParameterLayout:
         The control reference of the control cost [N].
     rho : () int ndarray
         The soft-constraint penalty (one entry).
+    d : (3,) int ndarray
+        The estimated world-frame disturbance force [N] in the prediction model (default 0).
     size : int
         Length of P.
     """
@@ -295,6 +299,7 @@ class ParameterLayout:
     qf: np.ndarray
     a_ref: np.ndarray
     rho: np.ndarray
+    d: np.ndarray
     size: int
 
     @classmethod

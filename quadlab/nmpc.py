@@ -257,7 +257,8 @@ def build_nlp(
     multiple = transcription == "multiple"
     if not multiple and layout != "seed":
         raise ValueError("single shooting has no states in W; use layout='seed'")
-    F = make_rk4(make_dynamics(params, config.euler_rates), config.dt)
+    # The prediction model takes the disturbance estimate d (a parameter) as an external force.
+    F = make_rk4(make_dynamics(params, config.euler_rates, disturbance=True), config.dt)
     lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
     traj = _decision_symbols(lay, play, F, multiple)
     g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
@@ -311,7 +312,7 @@ def _decision_symbols(
     else:
         S = [par["s0"]]
         for k in range(lay.N):
-            S.append(F(S[k], A[k]))
+            S.append(F(S[k], ca.vertcat(A[k], par["d"])))
     return _Trajectory(lay, W, P, par, A, S)
 
 
@@ -335,10 +336,10 @@ def _constraint_rows(
 
 
 def _dynamics_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, F) -> None:
-    """The shooting gaps ``s_{k+1} - F(s_k, a_k) = 0``."""
-    S, A = traj.S, traj.A
+    """The shooting gaps ``s_{k+1} - F(s_k, a_k, d) = 0``."""
+    S, A, d = traj.S, traj.A, traj.par["d"]
     for k in range(len(A)):
-        rows.put(glay.dynamics[k], S[k + 1] - F(S[k], A[k]))
+        rows.put(glay.dynamics[k], S[k + 1] - F(S[k], ca.vertcat(A[k], d)))
 
 
 def _obstacle_rows(
@@ -579,19 +580,27 @@ class NMPC:
             raise ValueError(f"changing {changed} alters the NLP's structure; build a new NMPC")
         self.config = new
 
-    def control_reference(self) -> np.ndarray:
-        """The a_ref (4,) of the control cost [N]: hover thrust for ``"hover_deviation"``, zeros
-        for ``"absolute"``."""
-        if self.config.control_cost == "hover_deviation":
-            return np.full(N_INPUTS, hover_thrust(self.params))
-        return np.zeros(N_INPUTS)
+    def control_reference(self, a_steady=None) -> np.ndarray:
+        """The a_ref (4,) of the control cost [N].
 
-    def parameters(self, s0, s_ref) -> np.ndarray:
-        """The NLP parameter vector P for this state, target and the current weights."""
+        For ``"hover_deviation"`` it is the thrust that holds the vehicle still at the target:
+        ``a_steady`` when given (the steady thrusts under a disturbance, see
+        :func:`quadlab.estimation.steady_target`), else hover thrust. For ``"absolute"`` (the
+        seed's a' R a) it is zero whatever ``a_steady`` says.
+        """
+        if self.config.control_cost != "hover_deviation":
+            return np.zeros(N_INPUTS)
+        if a_steady is None:
+            return np.full(N_INPUTS, hover_thrust(self.params))
+        return _validate.vector("a_ref", a_steady, N_INPUTS)
+
+    def parameters(self, s0, s_ref, d=None, a_ref=None) -> np.ndarray:
+        """The NLP parameter vector P for this state, target, disturbance and the weights."""
         cfg = self.config
         return self.nlp.playout.pack(
             s0=s0, s_ref=s_ref, q=cfg.q_diag, r=cfg.r_diag, qf=cfg.qf_diag,
-            a_ref=self.control_reference(), rho=cfg.soft_penalty,
+            a_ref=self.control_reference(a_ref), rho=cfg.soft_penalty,
+            d=np.zeros(3) if d is None else d,
         )
 
     def initial_guess(self, s0) -> np.ndarray:
@@ -614,18 +623,32 @@ class NMPC:
         return self.nlp.layout.pack(U, X)
 
     # -- solving ------------------------------------------------------------------------------
-    def solve(self, s0, s_ref, warm_start: WarmStart | None = None) -> MPCSolution:
+    def solve(
+        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None
+    ) -> MPCSolution:
         """Solve the NLP from the measured state s0 (12,) towards s_ref (12,).
+
+        Parameters
+        ----------
+        s0, s_ref : (12,) array_like
+            The measured state and the target.
+        warm_start : WarmStart, optional
+        d : (3,) array_like, optional
+            The estimated world-frame disturbance force [N] in the prediction model; 0 if None.
+        a_ref : (4,) array_like, optional
+            The steady thrusts at s_ref under d [N], the reference of the ``"hover_deviation"``
+            control cost; hover thrust if None.
 
         Never raises for a solver failure: the returned solution's ``success`` is False and its
         ``status`` says why. Bad input raises ``ValueError``.
         """
         s0 = _validate.state("s0", s0)
         s_ref = _validate.state("s_ref", s_ref)
+        d = None if d is None else _validate.vector("d", d, 3)
         nlp = self.nlp
         if warm_start is not None:
             _check_warm_start(warm_start, nlp)
-        args = self._solver_args(s0, s_ref, warm_start)
+        args = self._solver_args(s0, s_ref, warm_start, d, a_ref)
         t0 = time.perf_counter()
         try:
             out = self.solver(**args)
@@ -653,12 +676,12 @@ class NMPC:
             nlp.layout, nlp.glayout, max_slack,
         )
 
-    def _solver_args(self, s0, s_ref, warm_start: WarmStart | None) -> dict:
+    def _solver_args(self, s0, s_ref, warm_start: WarmStart | None, d=None, a_ref=None) -> dict:
         """The nlpsol call's arguments: the guess, P, the bounds and any multipliers."""
         nlp = self.nlp
         args = {
             "x0": self.initial_guess(s0) if warm_start is None else warm_start.W,
-            "p": self.parameters(s0, s_ref),
+            "p": self.parameters(s0, s_ref, d, a_ref),
             "lbx": nlp.lbw,
             "ubx": nlp.ubw,
             "lbg": nlp.lbg,

@@ -212,15 +212,15 @@ def test_layouts_reject_what_they_cannot_hold():
 
 BLOCK_SHAPES = {
     "s0": (N_STATES,), "s_ref": (N_STATES,), "q": (N_STATES,), "r": (N_INPUTS,),
-    "qf": (N_STATES,), "a_ref": (N_INPUTS,), "rho": (),
+    "qf": (N_STATES,), "a_ref": (N_INPUTS,), "rho": (), "d": (3,),
 }
 
 
 def test_parameter_layout_uses_every_index_once():
     play = ParameterLayout.build(20)
     assert play.names == tuple(BLOCK_SHAPES)
-    # s0, s_ref, diag Q, diag Qf; diag R, a_ref; the penalty.
-    assert play.size == 4 * N_STATES + 2 * N_INPUTS + 1
+    # s0, s_ref, diag Q, diag Qf; diag R, a_ref; the penalty; the disturbance force.
+    assert play.size == 4 * N_STATES + 2 * N_INPUTS + 1 + 3
     np.testing.assert_array_equal(
         every_index(*(getattr(play, name) for name in play.names)), np.arange(play.size)
     )
@@ -260,5 +260,5 @@ def test_parameter_pack_names_what_is_wrong():
         play.pack(**good, wind=np.zeros(3))
     with pytest.raises(ValueError, match=r"q must be numbers of shape \(12,\)"):
         play.pack(**{**good, "q": np.zeros(5)})
-    with pytest.raises(ValueError, match=r"P must have shape \(57,\)"):
+    with pytest.raises(ValueError, match=rf"P must have shape \({play.size},\), got \(56,\)"):
         play.unpack(np.zeros(56))
