@@ -24,7 +24,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .params import N_INPUTS, N_STATES, EulerRates, QuadParams
+from ._validate import choice, choices, instance, real, vector
+from .params import EulerRates, QuadParams
+from .sizes import N_INPUTS, N_STATES
 
 STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "p", "q", "r")
 STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
@@ -36,13 +38,13 @@ ANG = slice(PHI, PSI + 1)
 VEL = slice(VX, VZ + 1)
 RATE = slice(P, R + 1)
 
-EULER_RATE_VARIANTS = ("full", "small_angle")
+EULER_RATE_VARIANTS = choices(EulerRates)
+"""The Euler-rate kinematics :func:`rhs` offers, read from ``params.EulerRates``."""
 
 __all__ = [
     "ANG",
+    "EULER_RATE_VARIANTS",
     "INPUT_NAMES",
-    "N_INPUTS",
-    "N_STATES",
     "PHI",
     "POS",
     "PSI",
@@ -60,6 +62,7 @@ __all__ = [
     "X",
     "Y",
     "Z",
+    "body_to_world",
     "euler_rates_full",
     "euler_rates_small_angle",
     "force_moments",
@@ -96,14 +99,61 @@ def force_moments(a, params: QuadParams):
 
 
 def rotation_matrix(phi, theta, psi):
-    """Body-to-world rotation ``Rz(psi) Ry(theta) Rx(phi)`` as a CasADi 3x3 expression."""
-    cph, sph = ca.cos(phi), ca.sin(phi)
-    cth, sth = ca.cos(theta), ca.sin(theta)
-    cps, sps = ca.cos(psi), ca.sin(psi)
-    rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, cph, -sph), ca.horzcat(0, sph, cph))
-    ry = ca.vertcat(ca.horzcat(cth, 0, sth), ca.horzcat(0, 1, 0), ca.horzcat(-sth, 0, cth))
-    rz = ca.vertcat(ca.horzcat(cps, -sps, 0), ca.horzcat(sps, cps, 0), ca.horzcat(0, 0, 1))
-    return rz @ ry @ rx
+    """Body-to-world rotation ``R = Rz(psi) Ry(theta) Rx(phi)`` as a CasADi 3x3 expression.
+
+    This is the one definition of the rotation: :func:`rhs` takes its third column, and
+    :func:`body_to_world` evaluates it numerically. The product is written out, so that each
+    entry is a single short expression.
+
+    Parameters
+    ----------
+    phi, theta, psi : CasADi scalar or float
+        ZYX Euler angles: roll, pitch, yaw [rad].
+
+    Returns
+    -------
+    (3, 3) CasADi expression
+        Columns are the body axes in the world frame.
+    """
+    # Each entry is its own expression, with no cos or sin node shared between entries: shared
+    # nodes would change the order in which automatic differentiation sums the derivatives, and
+    # with it the last bits of the Hessians that the solvers see.
+    cos, sin = ca.cos, ca.sin
+    return ca.vertcat(
+        ca.horzcat(
+            cos(theta) * cos(psi),
+            sin(phi) * sin(theta) * cos(psi) - cos(phi) * sin(psi),
+            cos(phi) * sin(theta) * cos(psi) + sin(phi) * sin(psi),
+        ),
+        ca.horzcat(
+            cos(theta) * sin(psi),
+            sin(phi) * sin(theta) * sin(psi) + cos(phi) * cos(psi),
+            cos(phi) * sin(theta) * sin(psi) - sin(phi) * cos(psi),
+        ),
+        ca.horzcat(-sin(theta), sin(phi) * cos(theta), cos(phi) * cos(theta)),
+    )
+
+
+_ANGLES = ca.SX.sym("angles", 3)
+_BODY_TO_WORLD = ca.Function(
+    "body_to_world", [_ANGLES], [rotation_matrix(_ANGLES[0], _ANGLES[1], _ANGLES[2])]
+)
+
+
+def body_to_world(angles) -> np.ndarray:
+    """The rotation matrix of :func:`rotation_matrix` as numbers.
+
+    Parameters
+    ----------
+    angles : (3,) array_like
+        ``(phi, theta, psi)`` [rad], for example ``s[ANG]``.
+
+    Returns
+    -------
+    (3, 3) ndarray
+        ``R`` with ``v_world = R @ v_body``.
+    """
+    return _BODY_TO_WORLD(vector("angles", angles, 3)).full()
 
 
 def euler_rates_full(phi, theta, p, q, r):
@@ -117,6 +167,10 @@ def euler_rates_full(phi, theta, p, q, r):
 def euler_rates_small_angle(phi, theta, p, q, r):
     """The seed README's small-angle form: the Euler rates equal the body rates."""
     return p, q, r
+
+
+# Each variant name of EulerRates has its function euler_rates_<name>, so the names stay typed once.
+_KINEMATICS = {name: globals()[f"euler_rates_{name}"] for name in EULER_RATE_VARIANTS}
 
 
 def rhs(s, a, params: QuadParams, euler_rates: EulerRates = "full", force=None):
@@ -137,25 +191,19 @@ def rhs(s, a, params: QuadParams, euler_rates: EulerRates = "full", force=None):
     Returns
     -------
     (12, 1) CasADi expression
+
+    Raises
+    ------
+    ValueError
+        If ``euler_rates`` is not one of ``EULER_RATE_VARIANTS``.
     """
-    if euler_rates == "full":
-        kinematics = euler_rates_full
-    elif euler_rates == "small_angle":
-        kinematics = euler_rates_small_angle
-    else:
-        raise ValueError(
-            f"euler_rates must be one of {EULER_RATE_VARIANTS}, got {euler_rates!r}"
-        )
+    kinematics = _KINEMATICS[choice("euler_rates", euler_rates, EulerRates)]
     phi, theta, psi = s[PHI], s[THETA], s[PSI]
     p, q, r = s[P], s[Q], s[R]
     f1, tau_phi, tau_theta, tau_psi = force_moments(a, params)
 
-    # Only the third column of R is needed: the body z axis in the world frame.
-    zb = ca.vertcat(
-        ca.cos(phi) * ca.sin(theta) * ca.cos(psi) + ca.sin(phi) * ca.sin(psi),
-        ca.cos(phi) * ca.sin(theta) * ca.sin(psi) - ca.sin(phi) * ca.cos(psi),
-        ca.cos(phi) * ca.cos(theta),
-    )
+    # The thrust acts along the body z axis, the third column of R in the world frame.
+    zb = rotation_matrix(phi, theta, psi)[:, 2]
     acc = zb * f1 / params.m - ca.vertcat(0, 0, params.g)
     if force is not None:
         acc = acc + force / params.m
@@ -192,7 +240,7 @@ def make_dynamics(
     casadi.Function
         ``f(s, a) -> ds/dt``, with s (12,), a (4,) (or (7,)), callable with numpy arrays.
     """
-    params = QuadParams() if params is None else params
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     s = ca.SX.sym("s", N_STATES)
     if disturbance:
         u = ca.SX.sym("u", N_INPUTS + 3)
@@ -205,12 +253,13 @@ def make_dynamics(
 
 def hover_thrust(params: QuadParams | None = None) -> float:
     """Per-rotor thrust that holds the vehicle still: m g / 4 [N]."""
-    params = QuadParams() if params is None else params
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     return params.m * params.g / N_INPUTS
 
 
 def hover_state(x: float = 0.0, y: float = 0.0, z: float = 0.0, psi: float = 0.0) -> np.ndarray:
-    """A state (12,) at rest at the given position and heading."""
+    """A state (12,) at rest at the given position [m] and heading psi [rad], level."""
     s = np.zeros(N_STATES)
-    s[X], s[Y], s[Z], s[PSI] = x, y, z, psi
+    for index, name, value in ((X, "x", x), (Y, "y", y), (Z, "z", z), (PSI, "psi", psi)):
+        s[index] = real(f"hover_state: {name}", value)
     return s

@@ -6,11 +6,11 @@ numbers. Nothing here knows about the quadcopter.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Callable
 
 import casadi as ca
+
+from ._validate import integer, positive
 
 __all__ = ["euler_step", "make_euler", "make_rk4", "rk4_step"]
 
@@ -30,19 +30,16 @@ def euler_step(f: Callable, s, a, dt: float):
 
 
 def _make_stepper(step: Callable, name: str, f: ca.Function, dt: float, substeps: int):
+    # The stepper reads its input sizes from f, which a plain Python callable does not have.
     if not isinstance(f, ca.Function):
         raise ValueError(f"f must be a casadi.Function, got {type(f).__name__}")
-    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (
-        math.isfinite(dt) and dt > 0
-    ):
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    positive("dt", dt)
+    substeps = integer("substeps", substeps, minimum=1)
     s = ca.SX.sym("s", f.size1_in(0))
     a = ca.SX.sym("a", f.size1_in(1))
     h = dt / substeps
     s_next = s
-    for _ in range(int(substeps)):
+    for _ in range(substeps):
         s_next = step(f, s_next, a, h)
     return ca.Function(name, [s, a], [s_next], ["s", "a"], ["s_next"])
 

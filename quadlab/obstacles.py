@@ -10,13 +10,13 @@ Each obstacle gives two things:
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from ._validate import nonnegative, positive, real
 from .params import MPCConfig
 
 __all__ = [
@@ -33,16 +33,6 @@ __all__ = [
     "min_clearance",
     "smooth_step",
 ]
-
-
-def _check_finite_fields(obj, names: Sequence[str]) -> None:
-    cls = type(obj).__name__
-    for name in names:
-        value = getattr(obj, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ValueError(f"{cls}.{name} must be a real number, got {value!r}")
-        if not math.isfinite(value):
-            raise ValueError(f"{cls}.{name} must be finite, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -67,13 +57,13 @@ class Cylinder:
     z_max: float = 1.5
 
     def __post_init__(self) -> None:
-        _check_finite_fields(self, ("cx", "cy", "r", "z_min", "z_max"))
-        if not self.r > 0:
-            raise ValueError(f"Cylinder.r must be > 0, got {self.r!r}")
+        real("Cylinder.cx", self.cx)
+        real("Cylinder.cy", self.cy)
+        positive("Cylinder.r", self.r)
+        real("Cylinder.z_min", self.z_min)
+        real("Cylinder.z_max", self.z_max)
         if not self.z_min < self.z_max:
-            raise ValueError(
-                f"Cylinder needs z_min < z_max, got {self.z_min!r} >= {self.z_max!r}"
-            )
+            raise ValueError(f"Cylinder needs z_min < z_max, got {self.z_min!r} >= {self.z_max!r}")
 
     @property
     def floating(self) -> bool:
@@ -99,7 +89,8 @@ class Box:
     z_max: float
 
     def __post_init__(self) -> None:
-        _check_finite_fields(self, ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max"))
+        for name in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max"):
+            real(f"Box.{name}", getattr(self, name))
         for axis in "xyz":
             lo, hi = getattr(self, f"{axis}_min"), getattr(self, f"{axis}_max")
             if not lo < hi:
@@ -261,7 +252,10 @@ def min_clearance(points, obstacles: Iterable[Obstacle]) -> np.ndarray:
 
 
 def grown(obstacle: Obstacle, buffer_xy: float, buffer_z: float) -> Obstacle:
-    """The obstacle enlarged by the buffers: the region the NLP constraints keep out of."""
+    """The obstacle enlarged by the buffers [m], each >= 0: the region the NLP constraints keep
+    out of."""
+    nonnegative("grown: buffer_xy", buffer_xy)
+    nonnegative("grown: buffer_z", buffer_z)
     if isinstance(obstacle, Cylinder):
         return Cylinder(
             obstacle.cx,

@@ -10,39 +10,24 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Literal
 
-import numpy as np
+from ._validate import boolean, choice, integer, nonnegative, positive, real, vector
+from .sizes import N_INPUTS, N_STATES
 
-N_STATES = 12
-N_INPUTS = 4
+__all__ = [
+    "SEED_CODE_WEIGHTS",
+    "SEED_STATE_LOWER",
+    "SEED_STATE_UPPER",
+    "BoxForm",
+    "ControlCost",
+    "EulerRates",
+    "MPCConfig",
+    "QuadParams",
+]
 
+# The variant names, typed once: every check and every list of choices reads them from here.
 ControlCost = Literal["absolute", "hover_deviation"]
 EulerRates = Literal["full", "small_angle"]
 BoxForm = Literal["seed", "sdf"]
-
-
-def _check_finite(owner: str, name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-
-
-def _check_positive(owner: str, name: str, value: float) -> None:
-    _check_finite(owner, name, value)
-    if not value > 0:
-        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
-
-
-def _as_vector(owner: str, name: str, value, length: int) -> tuple[float, ...]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{owner}.{name} must be a sequence of numbers, got {value!r}") from exc
-    if arr.shape != (length,):
-        raise ValueError(f"{owner}.{name} must have length {length}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return tuple(float(v) for v in arr)
 
 
 @dataclass(frozen=True)
@@ -80,11 +65,9 @@ class QuadParams:
 
     def __post_init__(self) -> None:
         for name in ("m", "g", "Ix", "Iy", "Iz", "arm", "c_yaw"):
-            _check_positive("QuadParams", name, getattr(self, name))
-        _check_finite("QuadParams", "thrust_min", self.thrust_min)
-        _check_finite("QuadParams", "thrust_max", self.thrust_max)
-        if self.thrust_min < 0:
-            raise ValueError(f"QuadParams.thrust_min must be >= 0, got {self.thrust_min!r}")
+            positive(f"QuadParams.{name}", getattr(self, name))
+        nonnegative("QuadParams.thrust_min", self.thrust_min)
+        real("QuadParams.thrust_max", self.thrust_max)
         if not self.thrust_min < self.thrust_max:
             raise ValueError(
                 "QuadParams needs thrust_min < thrust_max, got "
@@ -96,14 +79,8 @@ class QuadParams:
 
         Both factors must be finite and > 0.
         """
-        for name, factor, scales in (("mass", mass, "m"), ("inertia", inertia, "Ix, Iy, Iz")):
-            if isinstance(factor, bool) or not isinstance(
-                factor, (int, float, np.floating, np.integer)
-            ) or not (math.isfinite(factor) and factor > 0):
-                raise ValueError(
-                    f"QuadParams.scaled: {name} (the factor on QuadParams.{scales}) must be a "
-                    f"finite number > 0, got {factor!r}"
-                )
+        positive("QuadParams.scaled: mass (the factor on QuadParams.m)", mass)
+        positive("QuadParams.scaled: inertia (the factor on QuadParams.Ix, Iy, Iz)", inertia)
         return replace(
             self,
             m=self.m * mass,
@@ -218,34 +195,44 @@ class MPCConfig:
     euler_rates: EulerRates = "full"
 
     def __post_init__(self) -> None:
-        owner = "MPCConfig"
-        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)):
-            raise ValueError(f"MPCConfig.N must be an integer, got {self.N!r}")
-        if self.N < 1:
-            raise ValueError(f"MPCConfig.N must be >= 1, got {self.N!r}")
-        _check_positive(owner, "dt", self.dt)
-        _check_positive(owner, "dt_plant", self.dt_plant)
-        ratio = self.dt / self.dt_plant
+        integer("MPCConfig.N", self.N, minimum=1)
+        self._check_sampling()
+        self._check_weights()
+        self._check_bounds()
+        for name in ("cyl_steepness", "box_beta", "sdf_sharpness", "soft_penalty"):
+            positive(f"MPCConfig.{name}", getattr(self, name))
+        if not real("MPCConfig.box_M", self.box_M) > 1:
+            raise ValueError(f"MPCConfig.box_M must be > 1, got {self.box_M!r}")
+        for name in ("buffer_xy", "buffer_z"):
+            nonnegative(f"MPCConfig.{name}", getattr(self, name))
+        choice("MPCConfig.control_cost", self.control_cost, ControlCost)
+        choice("MPCConfig.box_form", self.box_form, BoxForm)
+        choice("MPCConfig.euler_rates", self.euler_rates, EulerRates)
+        for name in ("bound_s0", "soft"):
+            object.__setattr__(self, name, boolean(f"MPCConfig.{name}", getattr(self, name)))
+
+    def _check_sampling(self) -> None:
+        dt = positive("MPCConfig.dt", self.dt)
+        dt_plant = positive("MPCConfig.dt_plant", self.dt_plant)
+        ratio = dt / dt_plant
+        # dt / dt_plant is a float quotient: 0.3 / 0.1 is 2.9999999999999996, still whole.
         if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
             raise ValueError(
                 f"MPCConfig.dt = {self.dt!r} must be a whole multiple of "
                 f"MPCConfig.dt_plant = {self.dt_plant!r}"
             )
-        for name, length in (("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)):
-            vec = _as_vector(owner, name, getattr(self, name), length)
-            bad = [v for v in vec if v < 0]
-            if bad:
-                raise ValueError(f"MPCConfig.{name} must be >= 0, got {bad[0]!r} in {vec}")
-            object.__setattr__(self, name, vec)
+
+    def _check_weights(self) -> None:
+        for name, length in (("q_diag", N_STATES), ("r_diag", N_INPUTS), ("qf_diag", N_STATES)):
+            vec = vector(f"MPCConfig.{name}", getattr(self, name), length, minimum=0)
+            object.__setattr__(self, name, tuple(float(v) for v in vec))
+        # R must be positive definite, or the thrusts would be free in the cost.
         if min(self.r_diag) <= 0:
             raise ValueError(f"MPCConfig.r_diag must be > 0, got {self.r_diag}")
-        if self.control_cost not in ("absolute", "hover_deviation"):
-            raise ValueError(
-                "MPCConfig.control_cost must be 'absolute' or 'hover_deviation', "
-                f"got {self.control_cost!r}"
-            )
-        lower = _as_vector(owner, "state_lower", self.state_lower, 12)
-        upper = _as_vector(owner, "state_upper", self.state_upper, 12)
+
+    def _check_bounds(self) -> None:
+        lower = tuple(float(v) for v in vector("MPCConfig.state_lower", self.state_lower, N_STATES))
+        upper = tuple(float(v) for v in vector("MPCConfig.state_upper", self.state_upper, N_STATES))
         for i, (lo, hi) in enumerate(zip(lower, upper, strict=True)):
             if not lo < hi:
                 raise ValueError(
@@ -253,31 +240,13 @@ class MPCConfig:
                 )
         object.__setattr__(self, "state_lower", lower)
         object.__setattr__(self, "state_upper", upper)
-        _check_finite(owner, "thrust_min", self.thrust_min)
-        _check_finite(owner, "thrust_max", self.thrust_max)
+        real("MPCConfig.thrust_min", self.thrust_min)
+        real("MPCConfig.thrust_max", self.thrust_max)
         if not self.thrust_min < self.thrust_max:
             raise ValueError(
                 f"MPCConfig needs thrust_min < thrust_max, got {self.thrust_min!r} >= "
                 f"{self.thrust_max!r}"
             )
-        for name in ("cyl_steepness", "box_beta", "sdf_sharpness", "soft_penalty"):
-            _check_positive(owner, name, getattr(self, name))
-        _check_finite(owner, "box_M", self.box_M)
-        if not self.box_M > 1:
-            raise ValueError(f"MPCConfig.box_M must be > 1, got {self.box_M!r}")
-        for name in ("buffer_xy", "buffer_z"):
-            _check_finite(owner, name, getattr(self, name))
-            if getattr(self, name) < 0:
-                raise ValueError(f"MPCConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.box_form not in ("seed", "sdf"):
-            raise ValueError(f"MPCConfig.box_form must be 'seed' or 'sdf', got {self.box_form!r}")
-        if self.euler_rates not in ("full", "small_angle"):
-            raise ValueError(
-                f"MPCConfig.euler_rates must be 'full' or 'small_angle', got {self.euler_rates!r}"
-            )
-        for name in ("bound_s0", "soft"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"MPCConfig.{name} must be a bool, got {getattr(self, name)!r}")
 
     @property
     def plant_steps(self) -> int:

@@ -14,30 +14,17 @@ straight line from the start passes through an obstacle, which makes avoidance m
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dynamics import N_STATES, POS, hover_state
+from ._validate import instance, integer, nonnegative, positive, state, vector
+from .dynamics import POS, hover_state
 from .obstacles import Box, Cylinder, Obstacle, clearance, grown
 from .params import MPCConfig
 
 __all__ = ["Scenario", "get", "names", "segment_hits"]
-
-
-def _state(value, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"Scenario.{name} must be 12 numbers, got {value!r}") from None
-    if arr.shape != (N_STATES,):
-        raise ValueError(f"Scenario.{name} must have shape ({N_STATES},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"Scenario.{name} must be finite, got {arr.tolist()}")
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,13 +59,10 @@ class Scenario:
     buffer_z: float = field(default=MPCConfig.buffer_z)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str):
-            raise ValueError(f"Scenario.name must be a str, got {self.name!r}")
-        object.__setattr__(self, "start", _state(self.start, "start"))
-        object.__setattr__(self, "target", _state(self.target, "target"))
-        if isinstance(self.obstacles, (Cylinder, Box)) or not isinstance(
-            self.obstacles, Iterable
-        ):
+        instance("Scenario.name", self.name, str)
+        object.__setattr__(self, "start", state("Scenario.start", self.start))
+        object.__setattr__(self, "target", state("Scenario.target", self.target))
+        if isinstance(self.obstacles, (Cylinder, Box)) or not isinstance(self.obstacles, Iterable):
             raise ValueError(
                 f"Scenario.obstacles must be a tuple of Cylinder or Box, got {self.obstacles!r}"
             )
@@ -89,16 +73,9 @@ class Scenario:
                     f"Scenario.obstacles must hold Cylinder or Box, got {type(obs).__name__}"
                 )
         object.__setattr__(self, "obstacles", obstacles)
-        if isinstance(self.t_end, (bool, np.bool_)) or not isinstance(self.t_end, numbers.Real):
-            raise ValueError(f"Scenario.t_end must be a number of seconds, got {self.t_end!r}")
-        if not (math.isfinite(self.t_end) and self.t_end > 0):
-            raise ValueError(f"Scenario.t_end must be > 0, got {self.t_end!r}")
+        positive("Scenario.t_end", self.t_end)
         for name in ("buffer_xy", "buffer_z"):
-            value = getattr(self, name)
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not (
-                math.isfinite(value) and value >= 0
-            ):
-                raise ValueError(f"Scenario.{name} must be a finite number >= 0, got {value!r}")
+            nonnegative(f"Scenario.{name}", getattr(self, name))
         for which in ("start", "target"):
             point = getattr(self, which)[POS]
             for obs in obstacles:
@@ -124,8 +101,12 @@ class Scenario:
 
 
 def segment_hits(a, b, obstacles, samples: int = 2001) -> list[Obstacle]:
-    """The obstacles that the straight segment from point a to point b (3,) passes through."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    """The obstacles that the straight segment from point a to point b (3,) [m] passes through.
+
+    The segment is sampled at ``samples`` (>= 2) evenly spaced points, ends included.
+    """
+    a, b = vector("segment_hits: a", a, 3), vector("segment_hits: b", b, 3)
+    samples = integer("segment_hits: samples", samples, minimum=2)
     pts = a + np.linspace(0.0, 1.0, samples)[:, None] * (b - a)
     return [obs for obs in obstacles if np.min(clearance(pts, obs)) < 0]
 
@@ -133,76 +114,70 @@ def segment_hits(a, b, obstacles, samples: int = 2001) -> list[Obstacle]:
 _ORIGIN = hover_state(0.0, 0.0, 0.0)
 
 
-def _build() -> dict[str, Scenario]:
-    return {
-        s.name: s
-        for s in (
-            Scenario(
-                "three-pillars",
-                (
-                    Cylinder(3.0, 3.0, 0.2, 0.0, 1.5),
-                    Cylinder(4.5, 3.5, 0.2, 0.0, 2.5),
-                    Cylinder(5.0, 5.0, 1.0, 0.0, 1.1),
-                ),
-                _ORIGIN,
-                hover_state(6.0, 6.0, 2.0),
-                10.0,
-                seed_number=1,
-                description="Seed scenario 1: three pillars; the wide, low one can be overflown.",
-            ),
-            Scenario(
-                "two-pillars",
-                (Cylinder(3.0, 2.0, 0.3, 0.0, 2.0), Cylinder(5.0, 4.0, 0.4, 0.0, 1.8)),
-                _ORIGIN,
-                hover_state(6.0, 4.5, 1.5),
-                10.0,
-                seed_number=2,
-                description="Seed scenario 2: two tall pillars across the direct path.",
-            ),
-            Scenario(
-                "floating-pillar",
-                (
-                    Cylinder(2.0, 2.0, 0.25, 0.0, 1.0),
-                    Cylinder(4.0, 4.0, 0.35, 0.5, 2.2),
-                    Cylinder(3.0, 5.0, 0.2, 0.0, 1.7),
-                ),
-                _ORIGIN,
-                hover_state(6.0, 6.0, 1.0),
-                10.0,
-                seed_number=3,
-                description="Seed scenario 3: one pillar floats from 0.5 m to 2.2 m.",
-            ),
-            Scenario(
-                "crossing-walls",
-                (Box(3.75, 4.25, 2.0, 5.0, 1.4, 4.0), Box(2.0, 5.0, 3.75, 4.25, 1.4, 4.0)),
-                _ORIGIN,
-                hover_state(6.0, 6.0, 4.6),
-                12.0,
-                seed_number=4,
-                description=(
-                    "Seed scenario 4: two floating walls that cross at right angles; the "
-                    "target lies above their top, in the quadrant they close off."
-                ),
-            ),
-            Scenario(
-                "forest",
-                (
-                    Cylinder(1.5, 1.0, 0.3, 0.0, 3.0),
-                    Cylinder(3.0, 3.0, 0.35, 0.0, 3.0),
-                    Cylinder(1.8, 3.8, 0.3, 0.0, 3.0),
-                    Cylinder(4.2, 1.6, 0.3, 0.0, 3.0),
-                    Cylinder(4.6, 4.6, 0.3, 0.0, 3.0),
-                ),
-                _ORIGIN,
-                hover_state(6.0, 6.0, 1.5),
-                12.0,
-                description="Five tall pillars (the seed README's '5 cylinders'); no way over.",
-            ),
-        )
-    }
-
-
-_SCENARIOS = _build()
+_BUILT_IN = (
+    Scenario(
+        "three-pillars",
+        (
+            Cylinder(3.0, 3.0, 0.2, 0.0, 1.5),
+            Cylinder(4.5, 3.5, 0.2, 0.0, 2.5),
+            Cylinder(5.0, 5.0, 1.0, 0.0, 1.1),
+        ),
+        _ORIGIN,
+        hover_state(6.0, 6.0, 2.0),
+        10.0,
+        seed_number=1,
+        description="Seed scenario 1: three pillars; the wide, low one can be overflown.",
+    ),
+    Scenario(
+        "two-pillars",
+        (Cylinder(3.0, 2.0, 0.3, 0.0, 2.0), Cylinder(5.0, 4.0, 0.4, 0.0, 1.8)),
+        _ORIGIN,
+        hover_state(6.0, 4.5, 1.5),
+        10.0,
+        seed_number=2,
+        description="Seed scenario 2: two tall pillars across the direct path.",
+    ),
+    Scenario(
+        "floating-pillar",
+        (
+            Cylinder(2.0, 2.0, 0.25, 0.0, 1.0),
+            Cylinder(4.0, 4.0, 0.35, 0.5, 2.2),
+            Cylinder(3.0, 5.0, 0.2, 0.0, 1.7),
+        ),
+        _ORIGIN,
+        hover_state(6.0, 6.0, 1.0),
+        10.0,
+        seed_number=3,
+        description="Seed scenario 3: one pillar floats from 0.5 m to 2.2 m.",
+    ),
+    Scenario(
+        "crossing-walls",
+        (Box(3.75, 4.25, 2.0, 5.0, 1.4, 4.0), Box(2.0, 5.0, 3.75, 4.25, 1.4, 4.0)),
+        _ORIGIN,
+        hover_state(6.0, 6.0, 4.6),
+        12.0,
+        seed_number=4,
+        description=(
+            "Seed scenario 4: two floating walls that cross at right angles; the "
+            "target lies above their top, in the quadrant they close off."
+        ),
+    ),
+    Scenario(
+        "forest",
+        (
+            Cylinder(1.5, 1.0, 0.3, 0.0, 3.0),
+            Cylinder(3.0, 3.0, 0.35, 0.0, 3.0),
+            Cylinder(1.8, 3.8, 0.3, 0.0, 3.0),
+            Cylinder(4.2, 1.6, 0.3, 0.0, 3.0),
+            Cylinder(4.6, 4.6, 0.3, 0.0, 3.0),
+        ),
+        _ORIGIN,
+        hover_state(6.0, 6.0, 1.5),
+        12.0,
+        description="Five tall pillars (the seed README's '5 cylinders'); no way over.",
+    ),
+)
+_SCENARIOS = {s.name: s for s in _BUILT_IN}
 
 
 def names() -> tuple[str, ...]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import get_args
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -9,8 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from quadlab import dynamics, sizes
 from quadlab.dynamics import (
     ANG,
+    EULER_RATE_VARIANTS,
     INPUT_NAMES,
     PHI,
     POS,
@@ -28,6 +32,7 @@ from quadlab.dynamics import (
     X,
     Y,
     Z,
+    body_to_world,
     force_moments,
     hover_state,
     hover_thrust,
@@ -36,7 +41,7 @@ from quadlab.dynamics import (
     rotation_matrix,
 )
 from quadlab.integrators import make_rk4
-from quadlab.params import QuadParams
+from quadlab.params import EulerRates, QuadParams
 
 PARAMS = QuadParams()
 F_FULL = make_dynamics(PARAMS)
@@ -264,6 +269,39 @@ def test_rhs_uses_the_same_rotation_as_rotation_matrix():
         np.testing.assert_allclose(check(sv, rng.uniform(0, 15, 4)).full(), 0, atol=1e-12)
 
 
+@settings(max_examples=60, deadline=None)
+@given(phi=angle, theta=angle, psi=st.floats(-3.2, 3.2))
+def test_body_to_world_is_the_numeric_rotation(phi, theta, psi):
+    rot = body_to_world(np.array([phi, theta, psi]))
+    assert isinstance(rot, np.ndarray) and rot.shape == (3, 3)
+    ref = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()
+    np.testing.assert_allclose(rot, ref, atol=1e-12)
+    # The symbolic rotation, evaluated: the same to round-off.
+    np.testing.assert_allclose(rot, ca.DM(rotation_matrix(phi, theta, psi)).full(), atol=1e-15)
+
+
+def test_body_to_world_takes_the_angles_of_a_state():
+    s = state(phi=0.3, theta=-0.2, psi=1.1)
+    thrust_axis = body_to_world(s[ANG])[:, 2]
+    ds = sdot(s, np.full(4, HOVER))
+    # Hover thrust along the tilted body z axis: the acceleration is the rotated thrust minus g.
+    np.testing.assert_allclose(ds[VEL], thrust_axis * 4 * HOVER / PARAMS.m - [0, 0, PARAMS.g])
+
+
+@pytest.mark.parametrize(
+    ("angles", "message"),
+    [
+        ((0.1, 0.2), r"angles must have shape \(3,\), got \(2,\)"),
+        (np.zeros(12), r"angles must have shape \(3,\), got \(12,\)"),
+        ((0.1, np.nan, 0.0), r"angles must be finite, got \[0\.1, nan, 0\.0\]"),
+        ("level", r"angles must be a sequence of numbers, got 'level'"),
+    ],
+)
+def test_body_to_world_rejects_bad_angles(angles, message):
+    with pytest.raises(ValueError, match=message):
+        body_to_world(angles)
+
+
 def test_external_force_adds_to_the_acceleration():
     f = make_dynamics(PARAMS, disturbance=True)
     assert f.size_in(1) == (7, 1)
@@ -330,12 +368,39 @@ def test_euler_rate_variants_over_a_manoeuvre():
     assert _manoeuvre_gap(1e-2) == pytest.approx(10 * _manoeuvre_gap(1e-3), rel=0.01)
 
 
-def test_rhs_rejects_an_unknown_euler_rate_variant():
+def test_euler_rate_variants_are_the_literal_type():
+    assert EULER_RATE_VARIANTS == get_args(EulerRates) == ("full", "small_angle")
+    # Every variant builds, and each one gives a different model away from level flight.
+    s, a = state(phi=0.4, theta=-0.3, p=0.5, q=-0.2, r=0.8), np.full(4, HOVER)
+    rates = {v: tuple(sdot(s, a, make_dynamics(PARAMS, v))[ANG]) for v in EULER_RATE_VARIANTS}
+    assert len(set(rates.values())) == len(EULER_RATE_VARIANTS)
+
+
+@pytest.mark.parametrize("bad", ["exact", "Full", "", None, 1])
+def test_rhs_rejects_an_unknown_euler_rate_variant(bad):
     s, a = ca.SX.sym("s", 12), ca.SX.sym("a", 4)
+    listed = ", ".join(repr(v) for v in get_args(EulerRates))
+    with pytest.raises(ValueError, match=rf"euler_rates must be one of {listed}, got {bad!r}"):
+        rhs(s, a, PARAMS, euler_rates=bad)
     with pytest.raises(ValueError, match="euler_rates"):
-        rhs(s, a, PARAMS, euler_rates="exact")
-    with pytest.raises(ValueError, match="euler_rates"):
-        make_dynamics(PARAMS, euler_rates="Full")
+        make_dynamics(PARAMS, euler_rates=bad)
+
+
+def test_model_builders_refuse_other_parameter_objects():
+    for build in (make_dynamics, hover_thrust):
+        with pytest.raises(ValueError, match=r"params must be a QuadParams, got dict"):
+            build({"m": 0.5})
+
+
+@pytest.mark.parametrize(("name", "value"), [("x", np.nan), ("z", "1.0"), ("psi", True)])
+def test_hover_state_rejects_a_bad_coordinate(name, value):
+    with pytest.raises(ValueError, match=rf"hover_state: {name} must be"):
+        hover_state(**{name: value})
+
+
+def test_sizes_have_one_home():
+    assert (sizes.N_STATES, sizes.N_INPUTS) == (len(STATE_NAMES), len(INPUT_NAMES)) == (12, 4)
+    assert "N_STATES" not in dynamics.__all__ and "N_INPUTS" not in dynamics.__all__
 
 
 def test_make_dynamics_defaults_to_the_seed_parameters():

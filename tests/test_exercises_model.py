@@ -142,7 +142,7 @@ L, C = PARAMS.arm, PARAMS.c_yaw
 )
 def test_force_moments_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
     fb = check_force_moments(answer)
-    assert not fb.ok
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, *MOMENTS)
 
@@ -189,7 +189,7 @@ def test_rk4_order_right_answers_pass(answer):
 )
 def test_rk4_order_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
     fb = check_rk4_order(answer)
-    assert not fb.ok
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     text = fb.message.lower()
     assert "4" not in text and "four" not in text and "fourth" not in text

@@ -87,7 +87,8 @@ def test_problem_size_right_answers_pass(answer):
 )
 def test_problem_size_wrong_answers_get_hints(n_w, n_g, keyword):
     fb = check_problem_size(n_w, n_g)
-    assert not fb.ok and keyword in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, N_W, N_G)
 
 
@@ -124,16 +125,32 @@ def test_the_graded_answer_is_what_the_flight_shows(flight):
     assert check_active_constraint(f" {name.upper()} ").ok
     for other in set(STATE_NAMES) - active:
         fb = check_active_constraint(other)
-        assert not fb.ok
+        assert not fb.ok and fb.message.startswith("Not yet. Hint:")
         assert_hides(fb, name)
 
 
-@pytest.mark.parametrize("answer", ["a1", "thrust", "altitude", "speed"])
-def test_active_constraint_names_that_are_not_states_get_hints(flight, answer):
+@pytest.mark.parametrize(
+    ("answer", "keyword"),
+    [
+        ("vy", "velocity bound"),
+        ("vz", "velocity bound"),
+        ("z", "well inside"),
+        ("theta", "well inside"),
+        ("x", "well inside"),
+        (STATE_NAMES.index("vz"), "velocity bound"),
+        ("a1", "inputs"),
+        ("thrust", "inputs"),
+        ("altitude", "STATE_NAMES"),
+        ("speed", "STATE_NAMES"),
+    ],
+)
+def test_active_constraint_wrong_answers_get_hints(flight, answer, keyword):
     sol, controller = flight
     (name,) = active_states(sol, controller.config)
+    assert answer not in (name, STATE_NAMES.index(name))
     fb = check_active_constraint(answer)
-    assert not fb.ok and fb.message.startswith("Not yet")
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, name)
 
 
@@ -180,7 +197,8 @@ def test_hover_control_cost_right_answers_pass(answer):
 )
 def test_hover_control_cost_wrong_answers_get_hints(answer, keyword):
     fb = check_hover_control_cost(answer)
-    assert not fb.ok and keyword in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, HOVER_COST, round(HOVER_COST, 1), round(HOVER_COST))
 
 

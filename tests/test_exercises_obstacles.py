@@ -294,7 +294,7 @@ def test_beta_for_margin_arguments_are_checked():
         check_beta_for_margin(100.0, M=1.0)
 
 
-@pytest.mark.parametrize("answer", [EXCESS, round(EXCESS, 3), EXCESS + 0.0008])
+@pytest.mark.parametrize("answer", [EXCESS, round(EXCESS, 3), 1.02 * EXCESS, 0.98 * EXCESS])
 def test_sdf_corner_excess_right_answers_pass(answer):
     assert_right(check_sdf_corner_excess(answer))
 
@@ -303,14 +303,29 @@ def test_sdf_corner_excess_right_answers_pass(answer):
     ("answer", "keyword"),
     [
         (0.0, "smooth max"),
+        (1 / CONFIG.sdf_sharpness, "length scale"),
         (math.log(6) / CONFIG.sdf_sharpness, "six faces"),
         (math.log(2) / CONFIG.sdf_sharpness, "edge"),
+        (3 / CONFIG.sdf_sharpness, "logarithm"),
+        (math.log10(3) / CONFIG.sdf_sharpness, "natural"),
         (math.log(3), "divide"),
         (0.05, "log sum exp"),
+        (1.06 * EXCESS, "log sum exp"),
     ],
 )
 def test_sdf_corner_excess_wrong_answers_get_a_hint(answer, keyword):
     assert_hint(check_sdf_corner_excess(answer), EXCESS, keyword)
+
+
+@pytest.mark.parametrize("kappa", [20.0, 100.0, 400.0])
+def test_sdf_corner_excess_tells_the_answer_from_one_over_kappa(kappa):
+    # 1/kappa is 9 % below the excess at any sharpness: the check's window must exclude it.
+    config = CONFIG.with_(sdf_sharpness=kappa)
+    box = Box(0.0, 1.0, 0.0, 1.0, 1.0, 2.0)
+    h = field(box_sdf_constraint, box, config)
+    right = float(h(1.0 + config.buffer_xy, 1.0 + config.buffer_xy, 2.0 + config.buffer_z))
+    assert_right(check_sdf_corner_excess(right, config))
+    assert_hint(check_sdf_corner_excess(1 / kappa, config), right, "length scale")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -336,7 +351,7 @@ def test_none_asks_for_an_answer(check):
 @pytest.mark.parametrize("check", CHECKS)
 @pytest.mark.parametrize("bad", ["0.7", True, float("nan"), math.inf, [0.7, 0.8], object()])
 def test_answers_of_the_wrong_kind_raise(check, bad):
-    with pytest.raises(ValueError, match="must be a"):
+    with pytest.raises(ValueError, match=r"must be (a real number|finite), got"):
         check(bad)
 
 
@@ -345,7 +360,7 @@ def test_bad_problem_arguments_raise():
         check_switch_height(1.0, cylinder="pillar")
     with pytest.raises(ValueError, match="edge must be"):
         check_switch_height(1.0, edge="side")
-    with pytest.raises(ValueError, match="config must be an MPCConfig"):
+    with pytest.raises(ValueError, match=r"config must be an? MPCConfig"):
         check_seed_box_margin(0.7, config={"box_M": 20})
     with pytest.raises(ValueError, match="steepness must be > 0"):
         check_switch_width(0.04, steepness=-1.0)

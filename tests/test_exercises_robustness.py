@@ -100,7 +100,8 @@ def test_mismatch_thrust_right(answer):
 )
 def test_mismatch_thrust_wrong_gets_a_hint(answer, keyword):
     fb = check_mismatch_thrust(answer)
-    assert not fb.ok and keyword in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, THRUST)
 
 
@@ -140,7 +141,8 @@ def test_wind_tilt_right(answer):
 )
 def test_wind_tilt_wrong_gets_a_hint(answer, keyword):
     fb = check_wind_tilt(answer)
-    assert not fb.ok and keyword in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, TILT, math.degrees(TILT))
 
 
@@ -176,14 +178,33 @@ def test_infeasible_states_right_in_any_spelling(infeasible_labels):
         assert check_infeasible_states(answer).ok, answer
 
 
-def test_infeasible_states_wrong_gets_a_hint(infeasible_labels):
+@pytest.mark.parametrize(
+    ("mistake", "keywords"),
+    [
+        ("one-feasible-too-many", ["inside every bound"]),
+        ("one-missed", ["missed"]),
+        ("none", ["missed"]),
+        ("all", ["inside every bound"]),
+        ("the-complement", ["inside every bound", "missed"]),
+        ("swap-one", ["inside every bound", "missed"]),
+    ],
+)
+def test_infeasible_states_wrong_gets_a_hint(infeasible_labels, mistake, keywords):
     feasible = set(BOUND_STATES) - infeasible_labels
-    too_many = check_infeasible_states(infeasible_labels | {sorted(feasible)[0]})
-    assert not too_many.ok and "inside every bound" in too_many.message
-    too_few = check_infeasible_states(set(sorted(infeasible_labels)[1:]))
-    assert not too_few.ok and "missed" in too_few.message
-    for fb in (too_many, too_few, check_infeasible_states(set())):
-        assert not any(f"'{k}'" in fb.message for k in BOUND_STATES)
+    answer = {
+        "one-feasible-too-many": infeasible_labels | {min(feasible)},
+        "one-missed": infeasible_labels - {min(infeasible_labels)},
+        "none": set(),
+        "all": set(BOUND_STATES),
+        "the-complement": feasible,
+        "swap-one": (infeasible_labels - {min(infeasible_labels)}) | {min(feasible)},
+    }[mistake]
+    fb = check_infeasible_states(answer)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert all(k in fb.message for k in keywords)
+    # Neither the labels nor how many are right.
+    assert not any(f"'{k}'" in fb.message or f" {k} " in fb.message for k in BOUND_STATES)
+    assert str(len(infeasible_labels)) not in fb.message
 
 
 @pytest.mark.parametrize("bad", [3, ["A", 2], "AZ"])
@@ -209,7 +230,8 @@ def test_exact_penalty_right(penalty_threshold):
 )
 def test_exact_penalty_wrong_gets_a_hint(penalty_threshold, factor, keyword):
     fb = check_exact_penalty(factor * penalty_threshold)
-    assert not fb.ok and keyword in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
     assert_hides(fb, penalty_threshold, round(penalty_threshold))
 
 

@@ -115,8 +115,14 @@ def test_solves_per_flight_follows_t_end_and_config():
 
 @pytest.mark.parametrize(
     ("answer", "keyword"),
-    [(0.1, "upside down"), (100, "one second"), (20, "horizon"), (11, "intervals"), (3, "dt"),
-     (0, "positive")],
+    [
+        (0.1, "upside down"),
+        (100, "one second"),
+        (20, "horizon"),
+        (11, "intervals"),
+        (3, "dt"),
+        (0, "positive"),
+    ],
 )
 def test_plant_steps_wrong_answers(answer, keyword):
     fb = check_plant_steps_per_solve(answer)
@@ -147,12 +153,20 @@ def test_shift_index_matches_the_shifted_warm_start():
 
 
 @pytest.mark.parametrize(
-    ("answer", "keyword"), [(0, "previous"), (10, "dt_plant"), (19, "last rows"), (3, "nodes"),
-                            (1.5, "whole"), (-1, "whole")],
+    ("answer", "keyword"),
+    [
+        (0, "previous"),
+        (10, "dt_plant"),
+        (19, "last rows"),
+        (3, "nodes"),
+        (1.5, "whole"),
+        (-1, "whole"),
+    ],
 )
 def test_shift_index_wrong_answers(answer, keyword):
     fb = check_shift_index(answer)
-    assert not fb.ok and keyword in fb.message
+    assert_hint_hides(fb, 1)
+    assert keyword in fb.message
 
 
 # ---------------------------------------------------------------------------------------------
@@ -160,9 +174,10 @@ def test_shift_index_wrong_answers(answer, keyword):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_substep_error_ratio_matches_a_measurement():
+def measured_substep_ratio(dt: float) -> float:
+    """(error of one RK4 step of dt) / (error of ten of dt/10), on a manoeuvre."""
     f = make_dynamics(QuadParams())
-    one, ten, ref = (make_rk4(f, 0.1, n) for n in (1, 10, 1000))
+    one, ten, ref = (make_rk4(f, dt, n) for n in (1, 10, 1000))
     s = hover_state(0, 0, 1)
     s[3:6] = (0.3, -0.2, 0.1)
     s[9:12] = (2.0, -1.5, 0.5)
@@ -170,16 +185,51 @@ def test_substep_error_ratio_matches_a_measurement():
     exact = np.asarray(ref(s, a)).ravel()
     e1 = np.linalg.norm(np.asarray(one(s, a)).ravel() - exact)
     e10 = np.linalg.norm(np.asarray(ten(s, a)).ravel() - exact)
-    measured = e1 / e10
-    assert 10**3.5 < measured < 10**4.5
+    return float(e1 / e10)
+
+
+def test_substep_error_ratio_matches_a_measurement():
+    measured = measured_substep_ratio(0.1)
+    assert 1e4 / 2 < measured < 1e4 * 2  # 10 substeps of an order-4 method: 10**4
     assert_right(check_substep_error_ratio(measured))
     assert_right(check_substep_error_ratio(1e4))
 
 
+def test_measured_substep_ratio_tends_to_ten_to_the_order():
+    # The local error of one step is C h**5: one step of dt against ten of dt/10 gives
+    # 10**5 / 10 = 10**4 as dt -> 0, the centre of the check's window.
+    ratios = [measured_substep_ratio(dt) for dt in (0.1, 0.05, 0.025, 0.0125)]
+    gaps = np.abs(np.log10(ratios) - 4)
+    assert np.all(np.diff(gaps) < 0) and gaps[-1] < 0.01
+
+
+@pytest.mark.parametrize("answer", [1e4, 10_000, np.float64(1e4), 1.5e4, 6e3, 1.9e4])
+def test_substep_error_ratio_right_answers_pass(answer):
+    assert_right(check_substep_error_ratio(answer))
+
+
 @pytest.mark.parametrize(
     ("answer", "keyword"),
-    [(10, "first-order"), (1e5, "add up"), (1e-4, "Upside down"), (100, "h**p"), (0, "positive"),
-     (-1e4, "positive")],
+    [
+        # The gains of other orders over ten substeps, 10**p.
+        (10, "first-order"),
+        (100, "second-order"),
+        (1000, "third-order"),
+        (1e5, "add up"),
+        # Confusions of the order with the gain, and of ten substeps with halving, 2**p.
+        (4, "order itself"),
+        (40, "exponent"),
+        (16, "halved"),
+        (2, "halving"),
+        (8, "halving"),
+        (32, "halving"),
+        # Neither: the generic hint.
+        (3e3, "h**p"),
+        (4e4, "h**p"),
+        (1e-4, "Upside down"),
+        (0, "positive"),
+        (-1e4, "positive"),
+    ],
 )
 def test_substep_error_ratio_wrong_answers(answer, keyword):
     fb = check_substep_error_ratio(answer)

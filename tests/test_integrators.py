@@ -194,16 +194,19 @@ def test_stepper_takes_the_input_size_from_f():
 
 
 @pytest.mark.parametrize("make", [make_rk4, make_euler])
-@pytest.mark.parametrize("dt", [0.0, -0.1, float("nan")])
-def test_integrators_reject_bad_dt(make, dt):
-    with pytest.raises(ValueError, match="dt"):
+@pytest.mark.parametrize(
+    ("dt", "rule"),
+    [(0.0, "> 0"), (-0.1, "> 0"), (float("nan"), "finite"), ("0.1", "a real number")],
+)
+def test_integrators_reject_bad_dt(make, dt, rule):
+    with pytest.raises(ValueError, match=rf"dt must be {rule}, got {dt!r}"):
         make(oscillator(), dt)
 
 
 @pytest.mark.parametrize("make", [make_rk4, make_euler])
 @pytest.mark.parametrize("substeps", [0, -2, 1.5, True, "2"])
 def test_integrators_reject_bad_substeps(make, substeps):
-    with pytest.raises(ValueError, match="substeps"):
+    with pytest.raises(ValueError, match=r"substeps must be (an integer|>= 1), got"):
         make(oscillator(), 0.1, substeps=substeps)
 
 

@@ -503,6 +503,14 @@ def test_numpy_numbers_are_accepted():
     assert FLOATING.floating
 
 
+@pytest.mark.parametrize("obstacle", [FLOATING, Box(0.0, 1.0, 0.0, 1.0, 0.0, 1.0)])
+@pytest.mark.parametrize(("which", "value"), [("buffer_xy", -0.01), ("buffer_z", math.nan)])
+def test_grown_refuses_a_negative_or_nan_buffer(obstacle, which, value):
+    buffers = {"buffer_xy": 0.1, "buffer_z": 0.1, which: value}
+    with pytest.raises(ValueError, match=rf"grown: {which} must be"):
+        grown(obstacle, **buffers)
+
+
 def test_clearance_and_grown_reject_other_types():
     for func, args in ((clearance, ([0.0, 0.0, 0.0], "pillar")), (grown, ("pillar", 0.1, 0.1))):
         with pytest.raises(ValueError, match="Cylinder or a Box"):

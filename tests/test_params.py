@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 import math
+from typing import get_args
 
 import numpy as np
 import pytest
 
-from quadlab.params import SEED_STATE_LOWER, SEED_STATE_UPPER, MPCConfig, QuadParams
+from quadlab import params
+from quadlab.params import (
+    SEED_STATE_LOWER,
+    SEED_STATE_UPPER,
+    BoxForm,
+    ControlCost,
+    EulerRates,
+    MPCConfig,
+    QuadParams,
+)
+from quadlab.sizes import N_INPUTS, N_STATES
 
 NAN = float("nan")
 
@@ -143,7 +154,8 @@ def test_mpc_config_rejects_negative_weight(name, length):
 @pytest.mark.parametrize(("name", "length"), [("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)])
 @pytest.mark.parametrize("delta", [-1, 1])
 def test_mpc_config_rejects_wrong_length_weights(name, length, delta):
-    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}.*length"):
+    pattern = rf"MPCConfig\.{name} must have shape \({length},\), got \({length + delta},\)"
+    with pytest.raises(ValueError, match=pattern):
         MPCConfig(**{name: (1.0,) * (length + delta)})
 
 
@@ -178,7 +190,8 @@ def test_mpc_config_rejects_inverted_state_bounds():
 
 @pytest.mark.parametrize("name", ["state_lower", "state_upper"])
 def test_mpc_config_rejects_wrong_length_state_bounds(name):
-    with pytest.raises(ValueError, match=rf"MPCConfig\.{name}.*length"):
+    pattern = rf"MPCConfig\.{name} must have shape \(12,\), got \(11,\)"
+    with pytest.raises(ValueError, match=pattern):
         MPCConfig(**{name: (0.0,) * 11})
 
 
@@ -232,3 +245,37 @@ def test_structure_key_ignores_tuning_but_not_structure():
     assert c.structure_key() == c.with_(q_diag=(1.0,) * 12, control_cost="absolute").structure_key()
     assert c.structure_key() != c.with_(N=25).structure_key()
     assert c.structure_key() != c.with_(euler_rates="small_angle").structure_key()
+
+
+@pytest.mark.parametrize(
+    ("name", "literal"),
+    [("control_cost", ControlCost), ("box_form", BoxForm), ("euler_rates", EulerRates)],
+)
+def test_variant_fields_accept_exactly_the_names_of_their_literal_type(name, literal):
+    allowed = get_args(literal)
+    assert len(allowed) >= 2
+    for value in allowed:
+        assert getattr(MPCConfig(**{name: value}), name) == value
+    listed = ", ".join(repr(v) for v in allowed)
+    with pytest.raises(ValueError, match=rf"MPCConfig\.{name} must be one of {listed}, got 'x'"):
+        MPCConfig(**{name: "x"})
+
+
+@pytest.mark.parametrize("name", ["bound_s0", "soft"])
+def test_flags_are_stored_as_python_bools(name):
+    c = MPCConfig(**{name: np.True_})
+    assert getattr(c, name) is True
+    assert c.structure_key() == MPCConfig(**{name: True}).structure_key()
+
+
+@pytest.mark.parametrize(("factor", "value"), [("mass", 0.0), ("inertia", NAN), ("mass", "2")])
+def test_scaled_names_the_bad_factor_and_its_value(factor, value):
+    with pytest.raises(ValueError, match=rf"QuadParams\.scaled: {factor} .* got {value!r}"):
+        QuadParams().scaled(**{factor: value})
+
+
+def test_sizes_are_not_part_of_the_parameters_api():
+    assert not {"N_STATES", "N_INPUTS"} & set(params.__all__)
+    # The vector fields are sized by quadlab.sizes.
+    c = MPCConfig()
+    assert len(c.q_diag) == len(c.state_lower) == N_STATES and len(c.r_diag) == N_INPUTS

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from quadlab import scenarios
-from quadlab.dynamics import N_STATES, POS, hover_state
+from quadlab.dynamics import POS, hover_state
 from quadlab.obstacles import Box, Cylinder, clearance, grown
 from quadlab.scenarios import Scenario, segment_hits
+from quadlab.sizes import N_STATES
 
 NAN = float("nan")
 PILLAR = Cylinder(2.0, 0.0, 0.3, 0.0, 1.5)
@@ -126,6 +127,23 @@ def test_segment_hits_finds_what_the_line_crosses_and_nothing_else():
     assert segment_hits(low, low, ()) == []
 
 
+A, B = [0.0, 0.0, 1.0], [1.0, 0.0, 1.0]
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "samples", "message"),
+    [
+        ([0.0, 0.0], B, 11, r"segment_hits: a must have shape \(3,\), got \(2,\)"),
+        (A, [1.0, np.nan, 1.0], 11, r"segment_hits: b must be finite"),
+        (A, B, 1, r"segment_hits: samples must be >= 2, got 1"),
+        (A, B, 10.5, r"segment_hits: samples must be an integer, got 10\.5"),
+    ],
+)
+def test_segment_hits_names_a_bad_argument(a, b, samples, message):
+    with pytest.raises(ValueError, match=message):
+        segment_hits(a, b, (PILLAR,), samples)
+
+
 # ---------------------------------------------------------------------------------------------
 # Checks at the door
 # ---------------------------------------------------------------------------------------------
@@ -191,15 +209,17 @@ def test_start_or_target_that_is_not_finite_is_refused(which, bad):
         make(**{which: state})
 
 
-@pytest.mark.parametrize("t_end", [0.0, -1.0, NAN, math.inf])
-def test_non_positive_or_non_finite_t_end_is_refused(t_end):
-    with pytest.raises(ValueError, match=r"Scenario\.t_end must be > 0"):
+@pytest.mark.parametrize(
+    ("t_end", "rule"), [(0.0, "> 0"), (-1.0, "> 0"), (NAN, "finite"), (math.inf, "finite")]
+)
+def test_non_positive_or_non_finite_t_end_is_refused(t_end, rule):
+    with pytest.raises(ValueError, match=rf"Scenario\.t_end must be {rule}, got {t_end!r}"):
         make(t_end=t_end)
 
 
 @pytest.mark.parametrize("t_end", ["10", None, True, [1.0, 2.0]])
 def test_t_end_that_is_not_a_number_is_refused(t_end):
-    with pytest.raises(ValueError, match=r"Scenario\.t_end must be a number"):
+    with pytest.raises(ValueError, match=r"Scenario\.t_end must be a real number, got"):
         make(t_end=t_end)
 
 

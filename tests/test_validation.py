@@ -9,11 +9,14 @@ message must contain. None of them may surface as a CasADi ``RuntimeError``, a n
 from __future__ import annotations
 
 import math
+import traceback
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+import quadlab
 from quadlab import scenarios
 from quadlab.dynamics import hover_state, make_dynamics
 from quadlab.integrators import make_rk4
@@ -24,6 +27,7 @@ from quadlab.scenarios import Scenario
 from quadlab.simulate import Plant, Push, SimResult, Wind, closed_loop
 
 NAN, INF = math.nan, math.inf
+PACKAGE = Path(quadlab.__file__).resolve().parent
 HOVER = hover_state(0.0, 0.0, 1.0)
 GOAL = hover_state(2.0, 0.0, 1.0)
 PILLAR = Cylinder(3.0, 3.0, 0.3, 0.0, 2.0)
@@ -182,7 +186,7 @@ CASES = [
     (
         "config-qf-length",
         lambda c: MPCConfig(qf_diag=(1.0,) * 11),
-        r"MPCConfig\.qf_diag must have length 12, got shape \(11,\)",
+        r"MPCConfig\.qf_diag must have shape \(12,\), got \(11,\)",
     ),
     (
         "config-state-bounds-inverted",
@@ -311,12 +315,12 @@ CASES = [
     (
         "scenario-t-end-text",
         lambda c: Scenario("s", (), HOVER, GOAL, "10"),
-        r"Scenario\.t_end must be a number of seconds, got '10'",
+        r"Scenario\.t_end must be a real number, got '10'",
     ),
     (
         "scenario-buffer-negative",
         lambda c: Scenario("s", (PILLAR,), HOVER, GOAL, 5.0, buffer_xy=-0.1),
-        r"Scenario\.buffer_xy must be .* >= 0, got -0\.1",
+        r"Scenario\.buffer_xy must be >= 0, got -0\.1",
     ),
     (
         "scenario-obstacle-bare",
@@ -502,7 +506,7 @@ CASES = [
     (
         "rk4-dt-zero",
         lambda c: make_rk4(make_dynamics(QuadParams()), 0.0),
-        r"dt must be a finite number > 0, got 0\.0",
+        r"dt must be > 0, got 0\.0",
     ),
 ]
 
@@ -515,11 +519,9 @@ def test_bad_input_raises_a_value_error_that_names_it(ctx, call, pattern):
     # own "unknown option" line, which is the useful part).
     if "rejected its options" not in str(info.value):
         assert "casadi" not in str(info.value).lower()
-
-
-def test_there_are_many_distinct_bad_inputs():
-    ids = [i for i, _, _ in CASES]
-    assert len(set(ids)) == len(ids) >= 25
+    # Raised by quadlab's own check, not by numpy or CasADi tripping over the value further in.
+    origin = Path(traceback.extract_tb(info.tb)[-1].filename).resolve()
+    assert PACKAGE in origin.parents, f"raised in {origin}"
 
 
 def test_the_good_file_still_loads(ctx):

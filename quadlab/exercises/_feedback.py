@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .._validate import real
 
 
 @dataclass(frozen=True)
@@ -36,30 +37,25 @@ FILL_IN = Feedback(False, "Replace None with your answer, then run this cell aga
 
 
 def as_number(answer, what: str) -> float:
-    """A single finite number from the student's answer, or ``ValueError`` naming ``what``."""
-    # Strings parse as floats in numpy ("1.2" -> 1.2), so reject them before converting.
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value):
-        raise ValueError(f"{what} must be a single finite number, got {answer!r}")
-    return float(value)
+    """A single finite number from the student's answer, or ``ValueError`` naming ``what``.
+
+    Strings and bools are refused (``"1.2"`` or ``True`` is a typing slip, not an answer); a
+    0-d numpy array, as a numpy reduction may return, counts as its number.
+    """
+    if isinstance(answer, np.ndarray) and answer.shape == ():
+        answer = answer[()]
+    return real(what, answer)
 
 
 def as_count(answer, what: str) -> int:
-    """A single whole number from the student's answer, or ``ValueError`` naming ``what``."""
-    if isinstance(answer, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{what} must be a whole number, got a {type(answer).__name__}")
-    try:
-        value = np.asarray(answer, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a whole number, got a {type(answer).__name__}") from exc
-    if value.shape != () or not math.isfinite(value) or value != round(float(value)):
-        raise ValueError(f"{what} must be a single whole number, got {answer!r}")
-    return round(float(value))
+    """A single whole number from the student's answer, or ``ValueError`` naming ``what``.
+
+    A float that is a whole number (``20.0``) counts as that number.
+    """
+    value = as_number(answer, what)
+    if not value.is_integer():
+        raise ValueError(f"{what} must be a whole number, got {answer!r}")
+    return int(value)
 
 
 def close(a: float, b: float, rtol: float, atol: float = 1e-9) -> bool:

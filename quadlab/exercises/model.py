@@ -13,10 +13,10 @@ Two kinds of answer are not graded:
 
 from __future__ import annotations
 
-import numpy as np
-
+from .._validate import instance, vector
 from ..dynamics import force_moments, hover_thrust
 from ..params import QuadParams
+from ..sizes import N_INPUTS
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
@@ -34,15 +34,6 @@ __all__ = [
 
 FORCE_MOMENT_THRUSTS = (1.0, 2.0, 3.0, 1.5)
 """The rotor thrusts ``(a1, a2, a3, a4)`` [N] of the force-moment exercise in notebook 01."""
-
-
-def _as_vector(answer, length: int, what: str) -> np.ndarray:
-    if isinstance(answer, (str, bytes)) or not hasattr(answer, "__iter__"):
-        raise ValueError(f"{what} must be a sequence of {length} numbers")
-    items = list(answer)
-    if len(items) != length:
-        raise ValueError(f"{what} must have {length} entries, got {len(items)}")
-    return np.array([_as_number(v, f"each entry of {what}") for v in items])
 
 
 def _first_match(value: float, traps: list[tuple[float, str]], rtol: float) -> str | None:
@@ -76,7 +67,7 @@ def check_hover_thrust(answer: float | None, params: QuadParams | None = None) -
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The hover thrust")
-    params = QuadParams() if params is None else params
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     right = hover_thrust(params)
     rtol = 5e-3
     if _close(value, right, rtol):
@@ -141,50 +132,62 @@ def check_force_moments(
     ValueError
         If ``answer`` or ``thrusts`` is not a sequence of 4 finite numbers.
     """
-    a = _as_vector(thrusts, 4, "thrusts")
+    a = vector("thrusts", thrusts, N_INPUTS)
     if answer is None:
         return _FILL_IN
-    f1, roll, pitch, yaw = _as_vector(answer, 4, "The answer (f1, roll, pitch, yaw)")
-    params = QuadParams() if params is None else params
+    f1, roll, pitch, yaw = (
+        float(v) for v in vector("The answer (f1, roll, pitch, yaw)", answer, 4)
+    )
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     f1_right, roll_right, pitch_right, yaw_right = (float(v) for v in force_moments(a, params))
-    L, c = params.arm, params.c_yaw
-    seed_kd = 0.008  # the seed README text's drag-torque coefficient
-
     hints = []
     if not _close(f1, f1_right, 2e-3):
         hints.append("The total thrust f1 is the sum of the four rotor thrusts.")
+    hints += _roll_pitch_hints((roll, pitch), (roll_right, pitch_right), params.arm)
+    hints.append(_yaw_hint(yaw, yaw_right, params.c_yaw))
+    hints = [h for h in hints if h]
+    return verdict(not hints, " ".join(hints))
+
+
+def _roll_pitch_hints(answer, right, arm: float) -> list[str | None]:
+    """Hints for the (roll, pitch) answer against the right (roll, pitch) [N m]."""
+    (roll, pitch), (roll_right, pitch_right) = answer, right
     swapped = roll_right != pitch_right and all(
         _close(v, r, 2e-3) for v, r in ((roll, pitch_right), (pitch, roll_right))
     )
     if swapped:
-        hints.append("Roll and pitch look swapped: roll turns about body x, pitch about body y.")
-    else:
-        for name, value, right, side in (
-            ("Roll", roll, roll_right, "rotors 2 and 3 sit on the +y (left) side."),
-            ("Pitch", pitch, pitch_right, "rotors 3 and 4 sit at the rear (-x)."),
-        ):
-            traps = [
-                (right, ""),
-                (-right, f"{name} has the wrong sign: {side}"),
-                (right / L, f"{name} is missing its lever arm L (QuadParams.arm)."),
-            ]
-            hints.append(_moment_hint(name, value, traps))
-    yaw_traps = [
-        (yaw_right, ""),
+        return ["Roll and pitch look swapped: roll turns about body x, pitch about body y."]
+    hints = []
+    for name, value, right_value, side in (
+        ("Roll", roll, roll_right, "rotors 2 and 3 sit on the +y (left) side."),
+        ("Pitch", pitch, pitch_right, "rotors 3 and 4 sit at the rear (-x)."),
+    ):
+        traps = [
+            (right_value, ""),
+            (-right_value, f"{name} has the wrong sign: {side}"),
+            (right_value / arm, f"{name} is missing its lever arm L (QuadParams.arm)."),
+        ]
+        hints.append(_moment_hint(name, value, traps))
+    return hints
+
+
+def _yaw_hint(yaw: float, right: float, c_yaw: float) -> str | None:
+    """A hint for the yaw moment [N m], or None when it is right."""
+    seed_kd = 0.008  # the seed README text's drag-torque coefficient
+    traps = [
+        (right, ""),
         (
-            -yaw_right,
+            -right,
             "Yaw has the wrong sign: the course follows the seed README, "
             "c_yaw (a1 - a2 + a3 - a4), not the seed code.",
         ),
-        (yaw_right / c, "Yaw is missing its drag-torque coefficient c_yaw."),
+        (right / c_yaw, "Yaw is missing its drag-torque coefficient c_yaw."),
         (
-            yaw_right * seed_kd / c,
+            right * seed_kd / c_yaw,
             "Yaw uses the README text's Kd; the course uses QuadParams.c_yaw.",
         ),
     ]
-    hints.append(_moment_hint("Yaw", yaw, yaw_traps))
-    hints = [h for h in hints if h]
-    return verdict(not hints, " ".join(hints))
+    return _moment_hint("Yaw", yaw, traps)
 
 
 _ORDER_HINTS: dict[int, str] = {

@@ -10,10 +10,10 @@ answer, and an answer of the wrong kind (a bool, NaN, a list where a number belo
 
 from __future__ import annotations
 
-import numpy as np
-
+from .._validate import instance, integer
 from ..dynamics import INPUT_NAMES, STATE_NAMES, hover_thrust
-from ..params import N_INPUTS, N_STATES, MPCConfig, QuadParams
+from ..params import MPCConfig, QuadParams
+from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
@@ -63,8 +63,7 @@ def check_problem_size(n_w, n_g, N: int = 20) -> Feedback:
     ValueError
         If an answer is not a whole number (or None), or N < 1.
     """
-    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-        raise ValueError(f"N must be an integer >= 1, got {N!r}")
+    integer("N", N, minimum=1)
     if n_w is None or n_g is None:
         return _FILL_IN
     w = _as_count(n_w, "n_w")
@@ -106,16 +105,13 @@ def check_problem_size(n_w, n_g, N: int = 20) -> Feedback:
 
 def _state_index(answer) -> int | None:
     """The state index the answer names, or None for a name that is not a state."""
-    if isinstance(answer, (bool, np.bool_)):
-        raise ValueError("The answer must be a state name such as 'z', got a bool")
-    if isinstance(answer, (int, np.integer)):
-        if not 0 <= answer < N_STATES:
-            raise ValueError(f"A state index must be in 0..{N_STATES - 1}, got {answer!r}")
-        return int(answer)
-    if not isinstance(answer, str):
-        raise ValueError(f"The answer must be a state name such as 'z', got {answer!r}")
-    name = answer.strip().lower().replace("_", "").replace(" ", "")
-    return STATE_NAMES.index(name) if name in STATE_NAMES else None
+    if isinstance(answer, str):
+        name = answer.strip().lower().replace("_", "").replace(" ", "")
+        return STATE_NAMES.index(name) if name in STATE_NAMES else None
+    index = integer("The answer, a state name such as 'z' or its index,", answer, minimum=0)
+    if index >= N_STATES:
+        raise ValueError(f"A state index must be in 0..{N_STATES - 1}, got {answer!r}")
+    return index
 
 
 def check_active_constraint(answer) -> Feedback:
@@ -193,8 +189,8 @@ def check_hover_control_cost(
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The control cost")
-    params = QuadParams() if params is None else params
-    config = MPCConfig() if config is None else config
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
+    config = MPCConfig() if config is None else instance("config", config, MPCConfig)
     a_h = hover_thrust(params)
     r_sum = float(sum(config.r_diag))
     right = config.N * r_sum * a_h**2

@@ -11,7 +11,9 @@ wrong answer.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
+from .._validate import choice, instance, positive, real
 from ..obstacles import Cylinder
 from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
@@ -24,6 +26,7 @@ from ._feedback import as_number as _as_number
 __all__ = [
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
+    "SwitchEdge",
     "check_beta_for_margin",
     "check_rim_radius",
     "check_sdf_corner_excess",
@@ -39,12 +42,12 @@ EXERCISE_FLOATING = Cylinder(4.0, 4.0, 0.35, 0.5, 2.2)
 """The floating cylinder of notebook 03's exercises (the seed's scenario 3)."""
 
 
+SwitchEdge = Literal["top", "bottom"]
+"""The two height switches of a cylinder constraint (a standing cylinder has the top one only)."""
+
+
 def _config(config: MPCConfig | None) -> MPCConfig:
-    if config is None:
-        return MPCConfig()
-    if not isinstance(config, MPCConfig):
-        raise ValueError(f"config must be an MPCConfig, got {type(config).__name__}")
-    return config
+    return MPCConfig() if config is None else instance("config", config, MPCConfig)
 
 
 def _grade(value: float, right: float, tol: float, traps, fallback: str) -> Feedback:
@@ -70,7 +73,7 @@ def check_switch_height(
     answer: float | None,
     cylinder: Cylinder = EXERCISE_CYLINDER,
     config: MPCConfig | None = None,
-    edge: str = "top",
+    edge: SwitchEdge = "top",
 ) -> Feedback:
     """Check the height at which the cylinder constraint's switch is half on.
 
@@ -95,10 +98,8 @@ def check_switch_height(
         If ``answer`` is not a finite number (or None), or ``edge="bottom"`` for a standing
         cylinder.
     """
-    if not isinstance(cylinder, Cylinder):
-        raise ValueError(f"cylinder must be a Cylinder, got {type(cylinder).__name__}")
-    if edge not in ("top", "bottom"):
-        raise ValueError(f"edge must be 'top' or 'bottom', got {edge!r}")
+    instance("cylinder", cylinder, Cylinder)
+    choice("edge", edge, SwitchEdge)
     if edge == "bottom" and not cylinder.floating:
         raise ValueError("a standing cylinder has no bottom switch; use edge='top'")
     if answer is None:
@@ -143,9 +144,7 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
     -------
     Feedback
     """
-    k = _as_number(steepness, "steepness")
-    if not k > 0:
-        raise ValueError(f"steepness must be > 0, got {k!r}")
+    k = positive("steepness", steepness)
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The band's width")
@@ -185,8 +184,7 @@ def check_rim_radius(
     -------
     Feedback
     """
-    if not isinstance(cylinder, Cylinder):
-        raise ValueError(f"cylinder must be a Cylinder, got {type(cylinder).__name__}")
+    instance("cylinder", cylinder, Cylinder)
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The radius")
@@ -268,12 +266,10 @@ def check_beta_for_margin(
     -------
     Feedback
     """
-    margin = _as_number(margin, "margin")
-    M = _as_number(M, "M")
-    if not margin > 0:
-        raise ValueError(f"margin must be > 0, got {margin!r}")
-    if not M > 1:
+    margin = positive("margin", margin)
+    if not real("M", M) > 1:
         raise ValueError(f"M must be > 1, got {M!r}")
+    M = float(M)
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "beta")
@@ -299,7 +295,8 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
     ----------
     answer : float or None
         h minus the exact max of the face distances [m], at a corner of the buffered box where
-        three faces meet. Accepted within 1 mm.
+        three faces meet. Accepted within 3 % (relative): tight enough to tell ln(3)/kappa from
+        1/kappa, which differ by 10 %.
     config : MPCConfig, optional
         ``sdf_sharpness``; default ``MPCConfig()``.
 
@@ -314,12 +311,19 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
     right = math.log(3) / kappa
     traps = [
         (0.0, "At a corner several terms of the sum are equal; the smooth max is above the max."),
+        (
+            1 / kappa,
+            "1/kappa is the smoothing's length scale, not the excess: evaluate the sum at the "
+            "corner, where several of its terms are equal.",
+        ),
         (math.log(6) / kappa, "That bound counts all six faces; at a corner how many are zero?"),
         (math.log(2) / kappa, "That is an edge, where two faces meet."),
+        (3 / kappa, "Three terms are exp(0) = 1: their sum goes through the logarithm."),
+        (math.log10(3) / kappa, "Use the natural logarithm: the sum is of exp terms."),
         (math.log(3), "Divide by the sharpness, and give the excess in metres."),
     ]
     fallback = (
         "At the corner three face distances are 0 and three are large and negative: evaluate "
         "(1/kappa) log sum exp(kappa e_i)."
     )
-    return _grade(value, right, 1e-3, traps, fallback)
+    return _grade(value, right, 0.03 * right, traps, fallback)

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from .._validate import instance
 from ..dynamics import PHI, THETA, VX, VZ, X, Z, hover_state, hover_thrust
 from ..obstacles import Cylinder
 from ..params import MPCConfig, QuadParams
@@ -89,7 +90,7 @@ def check_mismatch_thrust(answer, params: QuadParams | None = None) -> Feedback:
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The thrust")
-    params = QuadParams() if params is None else params
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     nominal = hover_thrust(params)
     right = MISMATCH_MASS * nominal
     rtol = 5e-3
@@ -135,7 +136,7 @@ def check_wind_tilt(answer, params: QuadParams | None = None) -> Feedback:
     if answer is None:
         return _FILL_IN
     value = abs(_as_number(answer, "The tilt"))
-    params = QuadParams() if params is None else params
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
     ratio = WIND_FORCE / (params.m * params.g)
     right = math.atan(ratio)
     rtol = 5e-3

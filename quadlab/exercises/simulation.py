@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from .._validate import instance, positive
 from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
@@ -32,10 +33,7 @@ def _is(value: float, target: float) -> bool:
 
 
 def _check_config(config: MPCConfig | None) -> MPCConfig:
-    config = MPCConfig() if config is None else config
-    if not isinstance(config, MPCConfig):
-        raise ValueError(f"config must be an MPCConfig, got {type(config).__name__}")
-    return config
+    return MPCConfig() if config is None else instance("config", config, MPCConfig)
 
 
 def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feedback:
@@ -104,9 +102,9 @@ def check_solves_per_flight(
     Feedback
     """
     config = _check_config(config)
-    t_end = _as_number(t_end, "t_end")
+    t_end = positive("t_end", t_end)
     samples = t_end / config.dt
-    if t_end <= 0 or abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
+    if abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
         raise ValueError(f"t_end must be a positive multiple of dt = {config.dt}, got {t_end!r}")
     if answer is None:
         return _FILL_IN
@@ -179,13 +177,54 @@ def check_shift_index(answer) -> Feedback:
     return verdict(False, "How many of the plan's nodes has time advanced since it was made?")
 
 
+_SUBSTEPS = 10
+"""Plant substeps per NMPC interval in the exercise: dt / dt_plant of the default MPCConfig."""
+
+_RK4_ORDER = 4
+
+# A measured ratio scatters around the asymptotic one (notebook 05 measures it on a flight); a
+# factor of 2 either way keeps the neighbouring orders, a decade away, out.
+_RATIO_FACTOR = 2.0
+
+
+def _ratio_traps() -> list[tuple[float, str]]:
+    """(wrong ratio, hint) pairs: the factors of other orders, and of halving the step."""
+    traps = [
+        (
+            _SUBSTEPS,
+            "That would hold for a first-order method. RK4's error shrinks far faster "
+            "than the step.",
+        ),
+        (_SUBSTEPS**2, "That is a second-order method's gain, like the midpoint rule's."),
+        (_SUBSTEPS**3, "That is a third-order method's gain: one power of the step short."),
+        (
+            _SUBSTEPS ** (_RK4_ORDER + 1),
+            "Each substep's local error is that much smaller, but "
+            "the plant takes ten substeps, and their errors add up.",
+        ),
+        (
+            _SUBSTEPS * _RK4_ORDER,
+            "The order is an exponent, not a factor: the error goes like h**p.",
+        ),
+        (_RK4_ORDER, "That is the order itself; the question asks how much smaller the error is."),
+        (
+            2**_RK4_ORDER,
+            "That is RK4's gain when the step is halved; here the substeps are ten times shorter.",
+        ),
+    ]
+    halving = "That is 2**p, the gain of halving the step; here the substeps are ten times shorter."
+    traps += [(2**p, halving) for p in (1, 3, 5)]
+    return traps
+
+
 def check_substep_error_ratio(answer) -> Feedback:
     """Check the factor by which 10 RK4 substeps of dt/10 shrink the error of one RK4 step of dt.
 
     The NMPC predicts with one RK4 step of dt = 0.1 s; the plant takes ten of 0.01 s. The
     question asks for the ratio (one-step error) / (ten-substep error) over one interval, for
-    small dt. Any answer within a factor of about 3 (half a decade) of the asymptotic ratio
-    passes, since a measured ratio scatters around it.
+    small dt. An answer within a factor of 2 of the asymptotic ratio passes, since a measured
+    ratio scatters around it; the ratios of the neighbouring orders lie a decade away and get a
+    hint, as do the gains of halving the step (2**p).
 
     Parameters
     ----------
@@ -200,23 +239,14 @@ def check_substep_error_ratio(answer) -> Feedback:
     value = _as_number(answer, "The ratio")
     if value <= 0:
         return verdict(False, "A ratio of two error sizes is positive.")
-    decades = math.log10(value)
-    if abs(decades - 4) <= 0.5:
+    right = float(_SUBSTEPS**_RK4_ORDER)
+    if abs(math.log(value / right)) <= math.log(_RATIO_FACTOR):
         return verdict(True, "")
-    if decades < 0:
+    if value < 1:
         return verdict(False, "Upside down: the one-step error is the larger of the two.")
-    if abs(decades - 1) <= 0.5:
-        return verdict(
-            False,
-            "That would hold for a first-order method. RK4's error shrinks far "
-            "faster than the step.",
-        )
-    if abs(decades - 5) <= 0.5:
-        return verdict(
-            False,
-            "Each substep's local error is that much smaller, but the plant "
-            "takes ten substeps, and their errors add up.",
-        )
+    for trap, hint in _ratio_traps():
+        if abs(value - trap) <= 0.05 * trap:
+            return verdict(False, hint)
     return verdict(
         False,
         "RK4's error over a fixed interval scales like h**p for its order p; "
