@@ -1,12 +1,14 @@
 """The benchmark: every solver configuration flies every scenario in one process and one run.
 
-A configuration is a named recipe that builds a controller for a scenario's obstacles. The
-benchmark flies each (configuration, scenario) pair in closed loop and reports, per flight,
-the solve success rate, the median / 95th percentile / worst solve time against the 0.1 s
-sampling budget, the total compute, whether the target was reached, the minimum true
-clearance, the build time, the closed-loop cost and the largest dynamics defect of the plans;
-and, for the timing figures, the speed-up over ``seed-like`` in the same run. It also reports
-the process's peak resident memory and whether memory grows from one flight to the next.
+A configuration is a preset of :mod:`quadlab.presets`, a named recipe that builds a controller
+for a scenario's obstacles; each flight gets a fresh one. The benchmark flies each
+(configuration, scenario) pair in closed loop and reports, per flight, the solve success rate,
+the median / 95th percentile / worst solve time against the 0.1 s sampling budget, the total
+compute, whether the target was reached, the minimum true clearance, the build time, the
+closed-loop cost and the largest dynamics defect of the plans; and, for the timing figures, the
+speed-up over ``seed-like`` in the same run. It also reports the process's peak resident memory
+and whether memory grows from one flight to the next. :func:`quadlab.plotting.plot_solve_times`
+draws the solve times of a run.
 
 Timings depend on the machine and its load: compare ratios within one run, not absolute times
 across runs. No test asserts on them.
@@ -21,33 +23,29 @@ import platform
 import resource
 import shutil
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import cache
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from .dynamics import hover_thrust, make_dynamics
+from . import presets, scenarios
+from .dynamics import make_dynamics
 from .integrators import make_rk4
-from .nmpc import NMPC
-from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
-from .rti import RTIController
+from .nmpc import stage_cost
+from .params import QuadParams
+from .presets import Preset
 from .scenarios import Scenario
-from .scenarios import get as get_scenario
-from .scenarios import names as scenario_names
 from .simulate import SimResult, closed_loop
 
 __all__ = [
     "BASELINE",
     "BUDGET",
-    "CONFIGS",
-    "DEFAULT_CONFIGS",
-    "FATROP_OPTIONS",
-    "SEED_IPOPT_OPTIONS",
-    "TUNED_IPOPT_OPTIONS",
-    "BenchConfig",
+    "TIMING_FIELDS",
+    "YARDSTICK",
     "BenchResult",
     "BenchRow",
     "MemoryCheck",
@@ -56,141 +54,15 @@ __all__ = [
     "max_dynamics_defect",
     "memory_check",
     "peak_rss_mb",
-    "plot_solve_times",
     "run_bench",
 ]
 
 BUDGET = 0.1  # s, the NMPC's sampling time: a solve must finish within it
 _MEMORY_T_END = 3.0  # s, flight time of the memory check's flights
 BASELINE = "seed-like"
-
-# The seed code's IPOPT options. Our NMPC defaults (tol 1e-6, adaptive mu, max_iter 200) are
-# overridden with IPOPT's own defaults, which the seed ran with. max_cpu_time makes a result
-# depend on the machine's speed; it is the seed's choice and stays.
-SEED_IPOPT_OPTIONS: dict = {
-    "ipopt.max_iter": 800,
-    "ipopt.tol": 1e-8,
-    "ipopt.mu_strategy": "monotone",
-    "ipopt.acceptable_tol": 1e-8,
-    "ipopt.acceptable_obj_change_tol": 1e-7,
-    "ipopt.warm_start_init_point": "yes",
-    "ipopt.constr_viol_tol": 1e-4,
-    "ipopt.max_cpu_time": 60.0,
-}
-
-# Options on top of the NMPC's defaults (tol 1e-6, adaptive mu, warm_start_init_point yes).
-# None: on the five scenarios, none of warm_start_bound_push / mult_bound_push of 1e-3 and
-# 1e-6, the probing and loqo mu oracles, monotone mu from 1e-2..1e-4, mu_init 1e-2, tol 1e-4, a
-# loose acceptable_tol or the limited-memory Hessian beat them on the worst solve (loqo had a
-# lower median once); the small pushes slow the cold first solve most, whose guess is far off.
-TUNED_IPOPT_OPTIONS: dict = {}
-
-FATROP_OPTIONS: dict = {}
-
-
-@dataclass(frozen=True)
-class BenchConfig:
-    """A named solver configuration of the benchmark.
-
-    Parameters
-    ----------
-    name : str
-    description : str
-        One line for the table's legend.
-    build : callable
-        ``build(scenario) -> controller`` for :func:`quadlab.simulate.closed_loop`.
-    needs : str
-        An executable that must be on the PATH (e.g. ``"gcc"``); without it the configuration
-        is skipped with a note in its rows.
-    """
-
-    name: str
-    description: str
-    build: Callable[[Scenario], object]
-    needs: str = ""
-
-
-def _seed_config(bound_s0: bool) -> MPCConfig:
-    return MPCConfig(bound_s0=bound_s0, control_cost="absolute", **SEED_CODE_WEIGHTS)
-
-
-def _seed_like(scenario: Scenario) -> NMPC:
-    return NMPC(
-        QuadParams(), _seed_config(True), scenario.obstacles,
-        solver_options=SEED_IPOPT_OPTIONS, warm_start="previous", cold_guess="zeros",
-    )
-
-
-def _seed_free_s0(scenario: Scenario) -> NMPC:
-    return NMPC(
-        QuadParams(), _seed_config(False), scenario.obstacles,
-        solver_options=SEED_IPOPT_OPTIONS, warm_start="previous", cold_guess="zeros",
-    )
-
-
-def _default(scenario: Scenario) -> NMPC:
-    return NMPC(QuadParams(), MPCConfig(), scenario.obstacles, solver_options=TUNED_IPOPT_OPTIONS)
-
-
-def _fatrop(scenario: Scenario) -> NMPC:
-    return NMPC(
-        QuadParams(), MPCConfig(), scenario.obstacles, solver="fatrop",
-        solver_options=FATROP_OPTIONS,
-    )
-
-
-def _rti(scenario: Scenario) -> RTIController:
-    return RTIController(QuadParams(), MPCConfig(), scenario.obstacles, qpsol="hpipm")
-
-
-def _ipopt_jit(scenario: Scenario) -> NMPC:
-    return NMPC(
-        QuadParams(), MPCConfig(), scenario.obstacles, solver_options=TUNED_IPOPT_OPTIONS,
-        jit=True,
-    )
-
-
-CONFIGS: dict[str, BenchConfig] = {
-    c.name: c
-    for c in (
-        BenchConfig(
-            "seed-like",
-            "the seed: its IPOPT options and weights, a'Ra, s_0 bounded, previous-solution "
-            "warm start, zero first guess",
-            _seed_like,
-        ),
-        BenchConfig(
-            "seed-free-s0",
-            "seed-like, but the measured s_0 is left out of the state bounds",
-            _seed_free_s0,
-        ),
-        BenchConfig(
-            "default",
-            "the course's setup: IPOPT with the NMPC's default options, shifted warm start "
-            "with multipliers, s_0 free, hover-deviation cost",
-            _default,
-        ),
-        BenchConfig(
-            "fatrop",
-            "fatrop (structure-exploiting interior point) on the stage-wise layout, "
-            "shifted warm start",
-            _fatrop,
-        ),
-        BenchConfig(
-            "rti",
-            "real-time iteration: one Gauss-Newton SQP step per sample, QP by hpipm",
-            _rti,
-        ),
-        BenchConfig(
-            "ipopt-jit",
-            "default, with the NLP's functions compiled by gcc (the build takes minutes)",
-            _ipopt_jit,
-            needs="gcc",
-        ),
-    )
-}
-
-DEFAULT_CONFIGS = ("seed-like", "default", "fatrop", "rti")
+"""The preset that the speed-ups are measured against."""
+YARDSTICK = "default"
+"""The preset whose NLP stage cost measures every flight's closed-loop cost."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -198,24 +70,35 @@ DEFAULT_CONFIGS = ("seed-like", "default", "fatrop", "rti")
 # ---------------------------------------------------------------------------------------------
 
 
-def closed_loop_cost(
-    result: SimResult, config: MPCConfig | None = None, params: QuadParams | None = None
-) -> float:
+def closed_loop_cost(result: SimResult, yardstick=None) -> float:
     """The sum of stage costs of the flown trajectory, sampled at the NMPC's instants.
 
-    ``sum_k (s_k - s_r)' Q (s_k - s_r) + (a_k - a_ref)' R (a_k - a_ref)`` over the solve times,
-    with the plant's true state s_k and the thrust a_k applied from that sample on. One
-    yardstick for every controller: the weights and control-cost mode of ``config`` (default
-    ``MPCConfig()``, whatever the controller itself was tuned with).
+    ``sum_k stage_cost(s_k - s_r, a_k - a_ref, q, r)`` (:func:`quadlab.nmpc.stage_cost`) over the
+    solve times, with the plant's true state s_k and the thrust a_k applied from that sample on.
+
+    Parameters
+    ----------
+    result : SimResult
+    yardstick : NMPC or RTIController, optional
+        The controller whose NLP stage cost measures the flight: the diagonals q (12,) and
+        r (4,) of its config and its ``control_reference()`` a_ref (4,) [N]. Default: the
+        :data:`YARDSTICK` preset without obstacles, so that every controller is measured alike,
+        whatever it was tuned with.
     """
-    config = MPCConfig() if config is None else config
-    params = QuadParams() if params is None else params
+    yardstick = _yardstick() if yardstick is None else yardstick
+    q = np.asarray(yardstick.config.q_diag, dtype=float)
+    r = np.asarray(yardstick.config.r_diag, dtype=float)
+    a_ref = np.asarray(yardstick.control_reference(), dtype=float)
     stride = round(result.dt / (result.t[1] - result.t[0])) if len(result.t) > 1 else 1
     idx = np.arange(0, len(result.t) - 1, stride)
-    e = result.states[idx] - result.target
-    a_ref = hover_thrust(params) if config.control_cost == "hover_deviation" else 0.0
-    u = result.controls[idx] - a_ref
-    return float(np.sum(e**2 * np.array(config.q_diag)) + np.sum(u**2 * np.array(config.r_diag)))
+    costs = stage_cost(result.states[idx] - result.target, result.controls[idx] - a_ref, q, r)
+    return float(np.sum(costs))
+
+
+@cache
+def _yardstick():
+    # Built once per process: the stage cost needs no obstacles, and a build takes a while.
+    return presets.build(YARDSTICK)
 
 
 def max_dynamics_defect(result: SimResult, params: QuadParams | None = None, euler_rates="full"):
@@ -285,11 +168,11 @@ def memory_check(config: str = "default", scenario: str = "two-pillars", flights
     resident memory after each flight."""
     if flights < 2:
         raise ValueError(f"flights must be >= 2 to compare, got {flights!r}")
-    cfg = _config(config)
-    sc = get_scenario(scenario)
+    preset = presets.get(config)
+    sc = scenarios.get(scenario)
     rss = []
     for _ in range(flights):
-        controller = cfg.build(sc)
+        controller = presets.build(preset.name, sc.obstacles)
         closed_loop(controller, sc, t_end=t_end)
         del controller
         gc.collect()
@@ -351,13 +234,9 @@ def _stats(times: np.ndarray, warm: np.ndarray) -> dict:
     }
 
 
-def _config(name: str) -> BenchConfig:
-    try:
-        return CONFIGS[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown configuration {name!r}; valid names are: {', '.join(CONFIGS)}"
-        ) from None
+def _missing(preset: Preset) -> bool:
+    """Whether the executable the preset needs is missing from the PATH."""
+    return bool(preset.needs) and shutil.which(preset.needs) is None
 
 
 class _CpuTimed:
@@ -374,22 +253,23 @@ class _CpuTimed:
     def __getattr__(self, name):
         return getattr(self._controller, name)
 
-    def solve(self, s0, s_ref, warm_start=None):
+    def solve(self, *args, **kwargs):
         t0 = time.process_time()
-        sol = self._controller.solve(s0, s_ref, warm_start)
+        sol = self._controller.solve(*args, **kwargs)
         self.cpu_times.append(time.process_time() - t0)
         return sol
 
 
-def _fly(cfg: BenchConfig, sc: Scenario, t_end: float | None) -> tuple[BenchRow, SimResult | None]:
-    if cfg.needs and shutil.which(cfg.needs) is None:
-        return BenchRow(cfg.name, sc.name, note=f"skipped: no {cfg.needs} on the PATH"), None
+def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, SimResult | None]:
+    """Fly one scenario with a fresh controller of the preset: its row, and the flight."""
+    if _missing(preset):
+        return BenchRow(preset.name, sc.name, note=f"skipped: no {preset.needs} on the PATH"), None
     t0 = time.perf_counter()
     try:
-        controller = cfg.build(sc)
+        controller = presets.build(preset.name, sc.obstacles)
     except ValueError as exc:
         note = f"build failed: {str(exc).splitlines()[0]}"
-        return BenchRow(cfg.name, sc.name, note=note), None
+        return BenchRow(preset.name, sc.name, note=note), None
     build_time = getattr(controller, "build_time", time.perf_counter() - t0)
     timed = _CpuTimed(controller)
     result = closed_loop(timed, sc, t_end=t_end)
@@ -397,7 +277,7 @@ def _fly(cfg: BenchConfig, sc: Scenario, t_end: float | None) -> tuple[BenchRow,
     times = np.asarray(result.solve_time, dtype=float)
     cpu = np.asarray(timed.cpu_times)
     row = BenchRow(
-        cfg.name,
+        preset.name,
         sc.name,
         n_solves=s.n_solves,
         success_rate=s.success_rate,
@@ -446,10 +326,11 @@ def _pooled(config: str, rows: Sequence[BenchRow]) -> BenchRow:
     )
 
 
-_RATIO_FIELDS = (
+TIMING_FIELDS = (
     "solve_median", "solve_p95", "solve_max", "solve_max_warm", "solve_total", "cpu_median",
     "cpu_max",
 )
+"""The :class:`BenchRow` statistics that the machine's speed sets, each with a speed-up."""
 
 
 @dataclass(frozen=True)
@@ -491,8 +372,8 @@ class BenchResult:
 
     def speedup(self, config: str, scenario: str = "all", statistic: str = "solve_max") -> float:
         """``seed-like``'s value of a timing statistic over this configuration's (same run)."""
-        if statistic not in _RATIO_FIELDS:
-            raise ValueError(f"statistic must be one of {_RATIO_FIELDS}, got {statistic!r}")
+        if statistic not in TIMING_FIELDS:
+            raise ValueError(f"statistic must be one of {TIMING_FIELDS}, got {statistic!r}")
         if BASELINE not in self.configs:
             return float("nan")
         base = getattr(self.row(BASELINE, scenario), statistic)
@@ -524,7 +405,7 @@ class BenchResult:
                 f" {r.min_clearance:7.3f} {r.closed_loop_cost:8.0f} {r.max_defect:8.1e}"
             )
             if timing:
-                ratios = [self.speedup(r.config, r.scenario, f) for f in _RATIO_FIELDS]
+                ratios = [self.speedup(r.config, r.scenario, f) for f in TIMING_FIELDS]
                 line += (
                     f" {1e3 * r.solve_median:7.1f} {1e3 * r.solve_p95:7.1f}"
                     f" {1e3 * r.solve_max:8.1f} {1e3 * r.solve_max_warm:8.1f}"
@@ -547,7 +428,7 @@ class BenchResult:
             "x ...: seed-like's value / this configuration's (speed-up), same run.",
         ]
         for name in self.configs:
-            parts.append(f"  {name}: {CONFIGS[name].description}")
+            parts.append(f"  {name}: {presets.describe(name)}")
         if self.memory is not None:
             m = self.memory
             parts.append(
@@ -581,12 +462,12 @@ class BenchResult:
             else:
                 d["solve_times"] = [round(t, 6) for t in r.solve_times]
                 d["cpu_times"] = [round(t, 6) for t in r.cpu_times]
-            d["speedup"] = {f: self.speedup(r.config, r.scenario, f) for f in _RATIO_FIELDS} if (
+            d["speedup"] = {f: self.speedup(r.config, r.scenario, f) for f in TIMING_FIELDS} if (
                 r.n_solves and BASELINE in self.configs and self.row(BASELINE, r.scenario).n_solves
             ) else {}
             rows.append(d)
         return clean({
-            "configs": {name: CONFIGS[name].description for name in self.configs},
+            "configs": {name: presets.describe(name) for name in self.configs},
             "scenarios": list(self.scenarios),
             "budget_s": BUDGET,
             "baseline": BASELINE,
@@ -617,6 +498,31 @@ def _nproc() -> int:
         return os.cpu_count() or 1
 
 
+def _scenarios(names: Iterable[str] | None) -> list[Scenario]:
+    """The scenarios of these names (None: every built-in one)."""
+    return [scenarios.get(n) for n in (scenarios.names() if names is None else names)]
+
+
+def _fly_all(
+    chosen: Sequence[Preset], scs: Sequence[Scenario], t_end: float | None, progress: bool,
+    keep_results: bool,
+) -> tuple[list[BenchRow], dict]:
+    """Every (preset, scenario) flight in order: the rows, and the kept SimResults."""
+    rows: list[BenchRow] = []
+    results: dict = {}
+    bar = tqdm(total=len(chosen) * len(scs), disable=not progress, desc="bench", unit="flight")
+    for preset in chosen:
+        for sc in scs:
+            bar.set_postfix_str(f"{preset.name} / {sc.name}")
+            row, flown = _fly(preset, sc, t_end)
+            rows.append(row)
+            if keep_results and flown is not None:
+                results[preset.name, sc.name] = flown
+            bar.update(1)
+    bar.close()
+    return rows, results
+
+
 def run_bench(
     scenarios: Iterable[str] | None = None,
     configs: Iterable[str] | None = None,
@@ -632,7 +538,7 @@ def run_bench(
     scenarios : iterable of str, optional
         Default: every built-in scenario.
     configs : iterable of str, optional
-        Names from :data:`CONFIGS`; default :data:`DEFAULT_CONFIGS`.
+        Preset names (:func:`quadlab.presets.names`); default :data:`quadlab.presets.COMPARED`.
     t_end : float, optional
         Flight time [s] for every scenario; default each scenario's own.
     memory_flights : int
@@ -643,32 +549,19 @@ def run_bench(
     keep_results : bool
         Keep every flight's SimResult in ``BenchResult.results``.
     """
-    scenarios = tuple(scenario_names() if scenarios is None else scenarios)
-    configs = tuple(DEFAULT_CONFIGS if configs is None else configs)
-    if not scenarios or not configs:
+    scs = _scenarios(scenarios)
+    configs = tuple(presets.COMPARED if configs is None else configs)
+    if not scs or not configs:
         raise ValueError("run_bench needs at least one scenario and one configuration")
-    cfgs = [_config(c) for c in configs]
-    scs = [get_scenario(s) for s in scenarios]
+    chosen = [presets.get(c) for c in configs]
     t0 = time.perf_counter()
-    rows: list[BenchRow] = []
-    results: dict = {}
-    bar = tqdm(total=len(cfgs) * len(scs), disable=not progress, desc="bench", unit="flight")
-    for cfg in cfgs:
-        for sc in scs:
-            bar.set_postfix_str(f"{cfg.name} / {sc.name}")
-            row, flown = _fly(cfg, sc, t_end)
-            rows.append(row)
-            if keep_results and flown is not None:
-                results[cfg.name, sc.name] = flown
-            bar.update(1)
-    bar.close()
-    pooled = [_pooled(c.name, [r for r in rows if r.config == c.name]) for c in cfgs]
+    rows, results = _fly_all(chosen, scs, t_end, progress, keep_results)
+    pooled = [_pooled(p.name, [r for r in rows if r.config == p.name]) for p in chosen]
     memory = None
-    if memory_flights:
-        which = configs[1] if len(configs) > 1 else configs[0]
-        if not (CONFIGS[which].needs and shutil.which(CONFIGS[which].needs) is None):
-            # Short flights suffice to see a leak; the full ones were flown above.
-            memory = memory_check(which, scs[0].name, memory_flights, t_end or _MEMORY_T_END)
+    which = chosen[1] if len(chosen) > 1 else chosen[0]
+    if memory_flights and not _missing(which):
+        # Short flights suffice to see a leak; the full ones were flown above.
+        memory = memory_check(which.name, scs[0].name, memory_flights, t_end or _MEMORY_T_END)
     return BenchResult(
         rows=tuple(rows + pooled),
         configs=configs,
@@ -679,35 +572,3 @@ def run_bench(
         wall_time=time.perf_counter() - t0,
         results=results,
     )
-
-
-def plot_solve_times(result: BenchResult, budget: float = BUDGET):
-    """The distribution of solve times of each configuration (all scenarios pooled) against
-    the sampling budget: a box plot (whiskers at the 5th and 95th percentiles) and the
-    empirical distribution function. Returns a matplotlib Figure."""
-    from matplotlib.figure import Figure
-
-    names = [c for c in result.configs if result.row(c).n_solves]
-    data = [1e3 * np.asarray(result.row(c).solve_times) for c in names]
-    fig = Figure(figsize=(10, 4), dpi=80, layout="constrained")
-    ax_box, ax_cdf = fig.subplots(1, 2)
-    if data:
-        ax_box.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 3})
-        ax_box.set_xticks(range(1, len(names) + 1), names, rotation=20)
-    for name, times in zip(names, data, strict=True):
-        x = np.sort(times)
-        ax_cdf.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=name)
-    for ax in (ax_box, ax_cdf):
-        ax.grid(True, which="both", alpha=0.3)
-    ax_box.set_yscale("log")
-    ax_box.axhline(1e3 * budget, color="crimson", ls="--", label=f"budget {1e3 * budget:.0f} ms")
-    ax_box.set_ylabel("solve time [ms]")
-    ax_box.set_title("solve times, all scenarios (whiskers: 5-95 %)")
-    ax_box.legend(loc="upper right")
-    ax_cdf.set_xscale("log")
-    ax_cdf.axvline(1e3 * budget, color="crimson", ls="--", label="budget")
-    ax_cdf.set_xlabel("solve time [ms]")
-    ax_cdf.set_ylabel("fraction of solves at or below")
-    ax_cdf.set_title(f"distribution ({result.nproc} cores)")
-    ax_cdf.legend(loc="best", fontsize="small")
-    return fig

@@ -13,37 +13,40 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from . import bench
-from .scenarios import get as get_scenario
-from .scenarios import names as scenario_names
+from . import _validate, presets, scenarios
 
 __all__ = ["build_parser", "main"]
 
 DEFAULT_SCENARIO = "three-pillars"
+RUN_PRESET = "default"
+"""The preset ``run`` flies: the course's recommended setup."""
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return value
+def _argument(option: str, parse: Callable[[str], object], kind: str, check: Callable) -> Callable:
+    """An argparse type for ``option``: ``parse`` the text (``kind`` says what it must be), then
+    ``check`` the value with a :mod:`quadlab._validate` function. Either failure becomes
+    argparse's usage error (exit code 2) naming the option and the value."""
+
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be {kind}, got {text!r}") from None
+        try:
+            return check(option, value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return convert
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
+_t_end = _argument("--t-end", float, "a number of seconds", _validate.positive)
+_memory_flights = _argument(
+    "--memory-flights", int, "an integer", lambda option, n: _validate.integer(option, n, minimum=0)
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,12 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="fly scenarios in closed loop and write their figures")
     which = run.add_mutually_exclusive_group()
     which.add_argument(
-        "--scenario", choices=scenario_names(), default=DEFAULT_SCENARIO, metavar="NAME",
+        "--scenario", choices=scenarios.names(), default=DEFAULT_SCENARIO, metavar="NAME",
         help=f"the scenario to fly (default {DEFAULT_SCENARIO}; one of: "
-        f"{', '.join(scenario_names())})",
+        f"{', '.join(scenarios.names())})",
     )
     which.add_argument("--all", action="store_true", help="fly every scenario")
-    run.add_argument("--t-end", type=_positive_seconds, default=None, metavar="S",
+    run.add_argument("--t-end", type=_t_end, default=None, metavar="S",
                      help="flight time [s] (default: each scenario's own)")
     run.add_argument("--out", type=Path, default=Path("figures"), metavar="DIR",
                      help="where to write the PNGs (default: figures)")
@@ -71,14 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the scenarios")
 
     b = sub.add_parser("bench", help="benchmark solver configurations on the scenarios")
-    b.add_argument("--scenarios", nargs="+", choices=scenario_names(), default=None,
-                   metavar="NAME", help=f"default: all ({', '.join(scenario_names())})")
-    b.add_argument("--configs", nargs="+", choices=tuple(bench.CONFIGS), default=None,
-                   metavar="NAME", help=f"default: {' '.join(bench.DEFAULT_CONFIGS)} (all: "
-                   f"{', '.join(bench.CONFIGS)})")
-    b.add_argument("--t-end", type=_positive_seconds, default=None, metavar="S",
+    b.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
+                   metavar="NAME", help=f"default: all ({', '.join(scenarios.names())})")
+    b.add_argument("--configs", nargs="+", choices=presets.names(), default=None,
+                   metavar="NAME", help=f"default: {' '.join(presets.COMPARED)} (all: "
+                   f"{', '.join(presets.names())})")
+    b.add_argument("--t-end", type=_t_end, default=None, metavar="S",
                    help="flight time [s] of every scenario (default: each scenario's own)")
-    b.add_argument("--memory-flights", type=_positive_int, default=3, metavar="K",
+    b.add_argument("--memory-flights", type=_memory_flights, default=3, metavar="K",
                    help="identical flights for the memory-growth check (0: skip; default 3)")
     b.add_argument("--json", type=Path, default=Path("figures/bench.json"), metavar="PATH",
                    help="where to write the results (default: figures/bench.json)")
@@ -97,8 +100,8 @@ def _plural(noun: str, n: int) -> str:
 
 def _cmd_scenarios() -> int:
     print(f"{'name':16s} {'seed':>4s}  obstacles  description")
-    for name in scenario_names():
-        sc = get_scenario(name)
+    for name in scenarios.names():
+        sc = scenarios.get(name)
         kinds: dict[str, int] = {}
         for obs in sc.obstacles:
             kind = type(obs).__name__.lower()
@@ -119,14 +122,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .plotting import plot_controls, plot_flight_3d, plot_states
     from .simulate import closed_loop
 
-    names = scenario_names() if args.all else (args.scenario,)
+    names = scenarios.names() if args.all else (args.scenario,)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in names:
-        sc = get_scenario(name)
-        # The benchmark's "default": the course's recommended setup.
-        controller = bench.CONFIGS["default"].build(sc)
+        sc = scenarios.get(name)
+        controller = presets.build(RUN_PRESET, sc.obstacles)
         result = closed_loop(controller, sc, t_end=args.t_end, progress=not args.no_progress)
         summary = result.summary()
         rows.append((name, summary))
@@ -156,6 +158,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    # Imported here: ``run`` needs neither the benchmark nor its figure.
+    from . import bench
+    from .plotting import plot_solve_times
+
     # Solver failures are part of what the benchmark measures; their log lines are noise here.
     logging.getLogger("quadlab").setLevel(logging.ERROR)
     result = bench.run_bench(
@@ -170,7 +176,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"results written to {result.save_json(args.json)}")
     if args.plot is not None:
         args.plot.parent.mkdir(parents=True, exist_ok=True)
-        bench.plot_solve_times(result).savefig(args.plot, dpi=80)
+        plot_solve_times(result).savefig(args.plot, dpi=80)
         print(f"figure written to {args.plot}")
     return 0
 

@@ -1,9 +1,10 @@
 """Figures of closed-loop flights: the path among the obstacles, the states, the thrusts, the
-solver's statistics, the clearance, and an animation.
+solver's statistics, the clearance, and an animation; and the solve times of a benchmark run.
 
-Every function takes a :class:`~quadlab.simulate.SimResult` and returns a matplotlib ``Figure``
-(or, for the animation, a ``FuncAnimation``). Figures are made with ``plt.figure`` so that
-Jupyter's inline backend shows them; follow a call with ``plt.show()`` to show the figure once.
+Every flight function takes a :class:`~quadlab.simulate.SimResult` and returns a matplotlib
+``Figure`` (or, for the animation, a ``FuncAnimation``). Figures are made with ``plt.figure`` so
+that Jupyter's inline backend shows them; follow a call with ``plt.show()`` to show the figure
+once. :func:`plot_solve_times` takes a :class:`~quadlab.bench.BenchResult`.
 
 The artists that stand for obstacles and reference lines carry a ``gid`` (see the ``GID_*``
 constants), so that tests and callers can find them.
@@ -11,27 +12,32 @@ constants), so that tests and callers can find them.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FuncAnimation
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from ._validate import integer, positive
 from .dynamics import (
+    ANG,
     INPUT_NAMES,
-    PHI,
     POS,
-    PSI,
     STATE_NAMES,
     STATE_UNITS,
-    THETA,
     X,
     Y,
     Z,
+    body_to_world,
     hover_thrust,
 )
 from .params import MPCConfig, QuadParams
 from .simulate import SimResult
+
+if TYPE_CHECKING:  # the benchmark is not imported to draw a flight
+    from .bench import BenchResult
 
 __all__ = [
     "GID_BOX",
@@ -48,6 +54,7 @@ __all__ = [
     "plot_clearance",
     "plot_controls",
     "plot_flight_3d",
+    "plot_solve_times",
     "plot_solver_stats",
     "plot_states",
 ]
@@ -166,8 +173,7 @@ def plot_flight_3d(
         one per cylinder), boxes translucent cuboids (gid ``GID_BOX``); the axes have equal
         scale.
     """
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+    every = integer("every", every, minimum=1)
     if ax is None:
         fig, ax = _new_3d_axes()
     else:
@@ -275,8 +281,7 @@ def plot_solver_stats(result: SimResult, budget: float = 0.1) -> Figure:
         Two panels. The budget line has gid ``GID_BUDGET``; failed solves are red crosses and
         solves where the controller fell back on its previous plan are ringed.
     """
-    if not (np.isfinite(budget) and budget > 0):
-        raise ValueError(f"budget must be > 0 seconds, got {budget!r}")
+    budget = positive("budget", budget)
     t = result.solve_t
     failed = ~result.success
     fallback = result.fallback
@@ -348,14 +353,7 @@ def plot_clearance(
 
 def _body_cross(state: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """The two arms (2, 2, 3) and the thrust axis (2, 3) of the vehicle at this state [m]."""
-    phi, theta, psi = state[PHI], state[THETA], state[PSI]
-    cph, sph, cth, sth, cps, sps = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                                    np.cos(psi), np.sin(psi))
-    rot = np.array([
-        [cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph],
-        [sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph],
-        [-sth, cth * sph, cth * cph],
-    ])
+    rot = np.asarray(body_to_world(state[ANG]), dtype=float)
     # Rotors sit at (+-L, +-L) in the body frame: arm 1-3 and arm 2-4 cross at the centre.
     arms_body = size * np.array([[[1, -1, 0], [-1, 1, 0]], [[1, 1, 0], [-1, -1, 0]]]) / np.sqrt(2)
     arms = state[POS] + arms_body @ rot.T
@@ -384,10 +382,8 @@ def animate_flight(result: SimResult, frames: int = 60, dpi: int = 60) -> FuncAn
 
 
 def _animation(result: SimResult, frames: int, dpi: int) -> tuple[Figure, FuncAnimation]:
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 2:
-        raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
-    if not dpi > 0:
-        raise ValueError(f"dpi must be > 0, got {dpi!r}")
+    frames = integer("frames", frames, minimum=2)
+    dpi = positive("dpi", dpi)
     fig = plt.figure(figsize=(5.0, 4.0), dpi=dpi)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92)
     ax = fig.add_subplot(projection="3d")
@@ -439,3 +435,51 @@ def animation_html(result: SimResult, frames: int = 60, dpi: int = 60) -> str:
         return anim.to_jshtml()
     finally:
         plt.close(fig)
+
+
+# -- benchmark ------------------------------------------------------------------------------------
+
+
+def plot_solve_times(result: BenchResult, budget: float = 0.1) -> Figure:
+    """The distribution of solve times of each configuration (all scenarios pooled) against
+    the sampling budget.
+
+    Parameters
+    ----------
+    result : BenchResult
+        A run of :func:`quadlab.bench.run_bench`; configurations that did not fly are left out.
+    budget : float
+        Time available per solve [s], > 0; the NMPC's sampling time by default.
+
+    Returns
+    -------
+    Figure
+        A box plot (whiskers at the 5th and 95th percentiles) and the empirical distribution
+        function, both in milliseconds on log scales, with the budget drawn in each.
+    """
+    budget = positive("budget", budget)
+    names = [c for c in result.configs if result.row(c).n_solves]
+    data = [1e3 * np.asarray(result.row(c).solve_times) for c in names]
+    fig = Figure(figsize=(10, 4), dpi=80, layout="constrained")
+    ax_box, ax_cdf = fig.subplots(1, 2)
+    if data:
+        ax_box.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 3})
+        ax_box.set_xticks(range(1, len(names) + 1), names, rotation=20)
+    for name, times in zip(names, data, strict=True):
+        x = np.sort(times)
+        ax_cdf.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=name)
+    for ax in (ax_box, ax_cdf):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_box.set_yscale("log")
+    ax_box.axhline(1e3 * budget, color="crimson", ls="--", label=f"budget {1e3 * budget:.0f} ms",
+                   gid=GID_BUDGET)
+    ax_box.set_ylabel("solve time [ms]")
+    ax_box.set_title("solve times, all scenarios (whiskers: 5-95 %)")
+    ax_box.legend(loc="upper right")
+    ax_cdf.set_xscale("log")
+    ax_cdf.axvline(1e3 * budget, color="crimson", ls="--", label="budget", gid=GID_BUDGET)
+    ax_cdf.set_xlabel("solve time [ms]")
+    ax_cdf.set_ylabel("fraction of solves at or below")
+    ax_cdf.set_title(f"distribution ({result.nproc} cores)")
+    ax_cdf.legend(loc="best", fontsize="small")
+    return fig

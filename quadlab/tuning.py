@@ -9,7 +9,8 @@ ipywidgets. The split follows the NLP:
   A new structure builds a new solver once; :class:`ControllerCache` keeps it for when the same
   structure comes back.
 
-:func:`retune` flies one closed-loop flight with both, and :func:`flight_metrics` condenses it.
+:func:`fly_tuned` flies one closed-loop flight with both, and :func:`flight_metrics` condenses it.
+(``NMPC.retune`` is the other half: it changes a built controller's weights and nothing else.)
 """
 
 from __future__ import annotations
@@ -22,13 +23,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dynamics import ANG, POS, RATE, VEL
+from . import presets, scenarios
+from ._validate import choice, instance, integer, nonnegative, positive, real
+from .dynamics import ANG, POS, RATE, VEL, X, Y, Z
 from .nmpc import NMPC
 from .obstacles import Cylinder
-from .params import ControlCost, MPCConfig, QuadParams
-from .scenarios import Scenario, names
-from .scenarios import get as get_scenario
+from .params import BoxForm, ControlCost, MPCConfig, QuadParams
+from .scenarios import Scenario
 from .simulate import REACH_POSITION_TOL, REACH_SPEED_TOL, SimResult, closed_loop
+from .sizes import N_INPUTS
 
 __all__ = [
     "BUFFER_MAX",
@@ -39,8 +42,8 @@ __all__ = [
     "Structure",
     "Weights",
     "flight_metrics",
+    "fly_tuned",
     "metrics_table",
-    "retune",
 ]
 
 N_MIN, N_MAX = 5, 40
@@ -50,19 +53,12 @@ the default speeds, longer ones make every rebuild and solve slow for little gai
 BUFFER_MAX = 0.5
 """Largest safety buffer the tuning tools accept [m]."""
 
+TUNED_PRESET = "default"
+"""The preset the cache builds: the course's NMPC, whose weights are NLP parameters."""
+
 _DEFAULT = MPCConfig()
 BASE_QF = _DEFAULT.qf_diag
 """The terminal weight that ``Weights.qf_scale`` multiplies: the default ``MPCConfig.qf_diag``."""
-
-
-def _number(owner: str, name: str, value) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise ValueError(f"{owner}.{name} must be a real number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -102,26 +98,15 @@ class Weights:
 
     def __post_init__(self) -> None:
         for name in ("q_pos", "q_att", "q_vel", "q_rate", "qf_scale"):
-            value = _number("Weights", name, getattr(self, name))
-            if value < 0:
-                raise ValueError(f"Weights.{name} must be >= 0, got {value!r}")
-            object.__setattr__(self, name, value)
-        r = _number("Weights", "r", self.r)
-        if not r > 0:
-            raise ValueError(f"Weights.r must be > 0, got {r!r}")
-        object.__setattr__(self, "r", r)
-        if self.control_cost not in ("hover_deviation", "absolute"):
-            raise ValueError(
-                "Weights.control_cost must be 'hover_deviation' or 'absolute', "
-                f"got {self.control_cost!r}"
-            )
+            object.__setattr__(self, name, nonnegative(f"Weights.{name}", getattr(self, name)))
+        object.__setattr__(self, "r", positive("Weights.r", self.r))
+        choice("Weights.control_cost", self.control_cost, ControlCost)
 
     @classmethod
     def from_config(cls, config: MPCConfig) -> Weights:
         """The grouped weights nearest a config's: each group's mean, and the mean ratio of
         ``qf_diag`` to :data:`BASE_QF` (exact for configs whose groups are uniform)."""
-        if not isinstance(config, MPCConfig):
-            raise ValueError(f"config must be an MPCConfig, got {type(config).__name__}")
+        instance("config", config, MPCConfig)
         q = np.asarray(config.q_diag)
         return cls(
             q_pos=float(q[POS].mean()),
@@ -185,35 +170,31 @@ class Structure:
     cyl_steepness: float = _DEFAULT.cyl_steepness
     buffer_xy: float = _DEFAULT.buffer_xy
     buffer_z: float = _DEFAULT.buffer_z
-    box_form: str = _DEFAULT.box_form
+    box_form: BoxForm = _DEFAULT.box_form
 
     def __post_init__(self) -> None:
-        if self.scenario not in names():
+        if self.scenario not in scenarios.names():
             raise ValueError(
-                f"Structure.scenario must be one of {', '.join(names())}; got {self.scenario!r}"
+                f"Structure.scenario must be one of {', '.join(scenarios.names())}; "
+                f"got {self.scenario!r}"
             )
-        if isinstance(self.N, (bool, np.bool_)) or not isinstance(self.N, (int, np.integer)):
-            raise ValueError(f"Structure.N must be an integer, got {self.N!r}")
-        if not N_MIN <= self.N <= N_MAX:
+        n = integer("Structure.N", self.N)
+        if not N_MIN <= n <= N_MAX:
             raise ValueError(f"Structure.N must be in [{N_MIN}, {N_MAX}], got {self.N!r}")
-        object.__setattr__(self, "N", int(self.N))
-        steep = _number("Structure", "cyl_steepness", self.cyl_steepness)
-        if not steep > 0:
-            raise ValueError(f"Structure.cyl_steepness must be > 0, got {steep!r}")
+        object.__setattr__(self, "N", n)
+        steep = positive("Structure.cyl_steepness", self.cyl_steepness)
         object.__setattr__(self, "cyl_steepness", steep)
         for name in ("buffer_xy", "buffer_z"):
-            value = _number("Structure", name, getattr(self, name))
+            value = real(f"Structure.{name}", getattr(self, name))
             if not 0 <= value <= BUFFER_MAX:
                 raise ValueError(f"Structure.{name} must be in [0, {BUFFER_MAX}], got {value!r}")
             object.__setattr__(self, name, value)
-        if self.box_form not in ("seed", "sdf"):
-            raise ValueError(f"Structure.box_form must be 'seed' or 'sdf', got {self.box_form!r}")
+        choice("Structure.box_form", self.box_form, BoxForm)
 
     @classmethod
     def from_config(cls, config: MPCConfig, scenario: str = "three-pillars") -> Structure:
         """The structure of a config (its N, smoothing, buffers and box form) for a scenario."""
-        if not isinstance(config, MPCConfig):
-            raise ValueError(f"config must be an MPCConfig, got {type(config).__name__}")
+        instance("config", config, MPCConfig)
         return cls(
             scenario=scenario,
             N=config.N,
@@ -225,7 +206,7 @@ class Structure:
 
     def get_scenario(self) -> Scenario:
         """The scenario flown."""
-        return get_scenario(self.scenario)
+        return scenarios.get(self.scenario)
 
     def apply(self, config: MPCConfig) -> MPCConfig:
         """A copy of ``config`` with this horizon, smoothing and buffers."""
@@ -271,15 +252,9 @@ class ControllerCache:
     _store: OrderedDict = field(default_factory=OrderedDict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.params, QuadParams):
-            raise ValueError(f"ControllerCache.params must be a QuadParams, got {self.params!r}")
-        if not isinstance(self.config, MPCConfig):
-            raise ValueError(f"ControllerCache.config must be an MPCConfig, got {self.config!r}")
-        if isinstance(self.max_size, bool) or not isinstance(self.max_size, int) or (
-            self.max_size < 1
-        ):
-            raise ValueError(f"ControllerCache.max_size must be an integer >= 1, got "
-                             f"{self.max_size!r}")
+        instance("ControllerCache.params", self.params, QuadParams)
+        instance("ControllerCache.config", self.config, MPCConfig)
+        self.max_size = integer("ControllerCache.max_size", self.max_size, minimum=1)
 
     def _key(self, structure: Structure) -> tuple:
         # The scenario names the obstacle set; the config's structure key covers the rest.
@@ -293,16 +268,16 @@ class ControllerCache:
 
     def controller(self, structure: Structure, weights: Weights) -> NMPC:
         """The controller for this structure (built now if it is new), retuned to ``weights``."""
-        if not isinstance(structure, Structure):
-            raise ValueError(f"structure must be a Structure, got {type(structure).__name__}")
-        if not isinstance(weights, Weights):
-            raise ValueError(f"weights must be a Weights, got {type(weights).__name__}")
+        instance("structure", structure, Structure)
+        instance("weights", weights, Weights)
         key = self._key(structure)
         self.last_built = key not in self._store
         if self.last_built:
             config = weights.apply(structure.apply(self.config))
             t0 = time.perf_counter()
-            self._store[key] = NMPC(self.params, config, structure.get_scenario().obstacles)
+            self._store[key] = presets.build(
+                TUNED_PRESET, structure.get_scenario().obstacles, self.params, config
+            )
             self.last_build_time = time.perf_counter() - t0
             self.builds += 1
             while len(self._store) > self.max_size:
@@ -313,7 +288,7 @@ class ControllerCache:
         return controller
 
 
-def retune(
+def fly_tuned(
     cache: ControllerCache,
     weights: Weights,
     structure: Structure,
@@ -337,8 +312,7 @@ def retune(
     -------
     SimResult
     """
-    if not isinstance(cache, ControllerCache):
-        raise ValueError(f"cache must be a ControllerCache, got {type(cache).__name__}")
+    instance("cache", cache, ControllerCache)
     controller = cache.controller(structure, weights)
     return closed_loop(controller, structure.get_scenario(), t_end=t_end)
 
@@ -394,9 +368,9 @@ class FlightMetrics:
 
 def flight_metrics(result: SimResult) -> FlightMetrics:
     """Condense a flight into the numbers that tuning trades against each other."""
-    if not isinstance(result, SimResult):
-        raise ValueError(f"result must be a SimResult, got {type(result).__name__}")
-    pos, vel = result.states[:, POS], result.states[:, VEL]
+    instance("result", result, SimResult)
+    s = result.states
+    pos, vel = s[:, POS], s[:, VEL]
     err = np.linalg.norm(pos - result.target[POS], axis=1)
     speed = np.linalg.norm(vel, axis=1)
     settled = (err < REACH_POSITION_TOL) & (speed < REACH_SPEED_TOL)
@@ -405,14 +379,14 @@ def flight_metrics(result: SimResult) -> FlightMetrics:
     first = 0 if unsettled.size == 0 else unsettled[-1] + 1
     t_reach = float(result.t[first]) if first < len(result.t) else float("nan")
     jumps = np.abs(np.diff(result.controls[:-1], axis=0)) if len(result.controls) > 2 else (
-        np.zeros((1, 4))
+        np.zeros((1, N_INPUTS))
     )
     overflown = tuple(
         i
         for i, obs in enumerate(result.obstacles)
         if isinstance(obs, Cylinder)
         and np.any(
-            (np.hypot(pos[:, 0] - obs.cx, pos[:, 1] - obs.cy) < obs.r) & (pos[:, 2] >= obs.z_max)
+            (np.hypot(s[:, X] - obs.cx, s[:, Y] - obs.cy) < obs.r) & (s[:, Z] >= obs.z_max)
         )
     )
     summary = result.summary()
@@ -421,7 +395,7 @@ def flight_metrics(result: SimResult) -> FlightMetrics:
         t_reach=t_reach,
         min_clearance=summary.min_clearance,
         max_thrust_rate=float(jumps.max()) / result.dt,
-        max_altitude=float(np.max(pos[:, 2])),
+        max_altitude=float(np.max(s[:, Z])),
         overflown=overflown,
         success_rate=summary.success_rate,
     )
@@ -434,7 +408,6 @@ def metrics_table(rows: Mapping[str, FlightMetrics]) -> str:
     width = max(len(str(name)) for name in rows)
     lines = [f"{'':{width}} {FlightMetrics.header()}"]
     for name, metrics in rows.items():
-        if not isinstance(metrics, FlightMetrics):
-            raise ValueError(f"row {name!r} must be a FlightMetrics, got {type(metrics).__name__}")
+        instance(f"row {name!r}", metrics, FlightMetrics)
         lines.append(f"{name:{width}} {metrics.row()}")
     return "\n".join(lines)

@@ -1,7 +1,7 @@
 """The live tuning panel: sliders for the weights, the horizon and the obstacle smoothing.
 
 A thin view over :mod:`quadlab.tuning`. Every change of a control re-flies the scenario with
-:func:`quadlab.tuning.retune` and redraws the flight, the thrusts and a summary line. Weight
+:func:`quadlab.tuning.fly_tuned` and redraws the flight, the thrusts and a summary line. Weight
 changes retune the cached solver; structural changes (scenario, N, smoothing, buffer) build a new
 one, once per structure. The status line says which happened and how long the redraw took.
 
@@ -31,7 +31,7 @@ from .tuning import (
     Structure,
     Weights,
     flight_metrics,
-    retune,
+    fly_tuned,
 )
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,59 @@ def summary_line(result: SimResult) -> str:
 
 def _clip(value: float, lo: float, hi: float) -> float:
     return min(max(value, lo), hi)
+
+
+def _controls(weights: Weights, config: MPCConfig, scenario: str) -> dict:
+    """The panel's controls by the field they set, at the start values, clipped to their ranges."""
+    slider_style = {"description_width": "90px"}
+    layout = w.Layout(width="330px")
+    controls: dict = {}
+    for name, label, lo, hi in _LOG_SLIDERS:
+        controls[name] = w.FloatLogSlider(
+            value=_clip(getattr(weights, name), 10**lo, 10**hi),
+            base=10, min=lo, max=hi, step=0.1, description=label, readout_format=".3g",
+            continuous_update=False, style=slider_style, layout=layout,
+        )
+    controls["control_cost"] = w.ToggleButtons(
+        options=[("hover deviation", "hover_deviation"), ("absolute (seed)", "absolute")],
+        value=weights.control_cost, description="R weighs", style=slider_style,
+    )
+    controls["N"] = w.IntSlider(
+        value=int(_clip(config.N, N_MIN, N_MAX)), min=N_MIN, max=N_MAX, description="horizon N",
+        continuous_update=False, style=slider_style, layout=layout,
+    )
+    lo, hi = _STEEPNESS_RANGE
+    controls["cyl_steepness"] = w.FloatLogSlider(
+        value=_clip(config.cyl_steepness, 10**lo, 10**hi), base=10, min=lo, max=hi, step=0.1,
+        description="steepness k", readout_format=".3g", continuous_update=False,
+        style=slider_style, layout=layout,
+    )
+    for name, label in (("buffer_xy", "buffer xy [m]"), ("buffer_z", "buffer z [m]")):
+        controls[name] = w.FloatSlider(
+            value=_clip(getattr(config, name), 0.0, _BUFFER_SLIDER_MAX), min=0.0,
+            max=_BUFFER_SLIDER_MAX, step=0.01, description=label, readout_format=".2f",
+            continuous_update=False, style=slider_style, layout=layout,
+        )
+    controls["scenario"] = w.Dropdown(
+        options=list(names()), value=scenario, description="scenario", style=slider_style,
+        layout=layout,
+    )
+    return controls
+
+
+def _arranged(controls: dict, status: w.HTML, output: w.Output) -> w.VBox:
+    """The weights beside the structure, then the control-cost toggle, the status, the output."""
+    weights_box = w.VBox(
+        [w.HTML("<b>Weights</b> (NLP parameters: no rebuild)")]
+        + [controls[name] for name, *_ in _LOG_SLIDERS]
+    )
+    structure_box = w.VBox(
+        [w.HTML("<b>Structure</b> (a new NLP, built once)")]
+        + [controls[k] for k in ("scenario", "N", "cyl_steepness", "buffer_xy", "buffer_z")]
+    )
+    return w.VBox(
+        [w.HBox([weights_box, structure_box]), controls["control_cost"], status, output]
+    )
 
 
 class TuningPanel:
@@ -136,56 +189,11 @@ class TuningPanel:
         self.redraw_times: list[float] = []
         self.rebuild_times: list[float] = []
 
-        slider_style = {"description_width": "90px"}
-        layout = w.Layout(width="330px")
-        controls: dict = {}
-        for name, label, lo, hi in _LOG_SLIDERS:
-            controls[name] = w.FloatLogSlider(
-                value=_clip(getattr(weights, name), 10**lo, 10**hi),
-                base=10, min=lo, max=hi, step=0.1, description=label, readout_format=".3g",
-                continuous_update=False, style=slider_style, layout=layout,
-            )
-        controls["control_cost"] = w.ToggleButtons(
-            options=[("hover deviation", "hover_deviation"), ("absolute (seed)", "absolute")],
-            value=weights.control_cost, description="R weighs", style=slider_style,
-        )
-        controls["N"] = w.IntSlider(
-            value=int(_clip(config.N, N_MIN, N_MAX)), min=N_MIN, max=N_MAX, description="horizon N",
-            continuous_update=False, style=slider_style, layout=layout,
-        )
-        lo, hi = _STEEPNESS_RANGE
-        controls["cyl_steepness"] = w.FloatLogSlider(
-            value=_clip(config.cyl_steepness, 10**lo, 10**hi), base=10, min=lo, max=hi, step=0.1,
-            description="steepness k", readout_format=".3g", continuous_update=False,
-            style=slider_style, layout=layout,
-        )
-        for name, label in (("buffer_xy", "buffer xy [m]"), ("buffer_z", "buffer z [m]")):
-            controls[name] = w.FloatSlider(
-                value=_clip(getattr(config, name), 0.0, _BUFFER_SLIDER_MAX), min=0.0,
-                max=_BUFFER_SLIDER_MAX, step=0.01, description=label, readout_format=".2f",
-                continuous_update=False, style=slider_style, layout=layout,
-            )
-        controls["scenario"] = w.Dropdown(
-            options=list(names()), value=scenario, description="scenario", style=slider_style,
-            layout=layout,
-        )
-        self.controls = controls
+        self.controls = _controls(weights, config, scenario)
         self.status = w.HTML()
         self.output = w.Output()
-
-        weights_box = w.VBox(
-            [w.HTML("<b>Weights</b> (NLP parameters: no rebuild)")]
-            + [controls[name] for name, *_ in _LOG_SLIDERS]
-        )
-        structure_box = w.VBox(
-            [w.HTML("<b>Structure</b> (a new NLP, built once)")]
-            + [controls[k] for k in ("scenario", "N", "cyl_steepness", "buffer_xy", "buffer_z")]
-        )
-        self.widget = w.VBox(
-            [w.HBox([weights_box, structure_box]), controls["control_cost"], self.status,
-             self.output]
-        )
-        for control in controls.values():
+        self.widget = _arranged(self.controls, self.status, self.output)
+        for control in self.controls.values():
             control.observe(self._on_change, names="value")
         if fly:
             self.update()
@@ -252,7 +260,7 @@ class TuningPanel:
         rebuild = structure not in self.cache
         self._show(REBUILDING if rebuild else REUSING)
         try:
-            result = retune(self.cache, weights, structure, t_end=self.t_end)
+            result = fly_tuned(self.cache, weights, structure, t_end=self.t_end)
             self._draw(result)
         except Exception as exc:  # a view must keep working whatever the model does
             log.exception("tuning panel: flight failed")

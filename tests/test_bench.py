@@ -4,18 +4,18 @@ and the benchmark's report holds every configuration and scenario. No timing is 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from quadlab import bench
+from quadlab import bench, presets, scenarios
 from quadlab.dynamics import hover_state, make_dynamics
 from quadlab.integrators import make_rk4
-from quadlab.nmpc import NMPC
+from quadlab.nmpc import NMPC, WarmStart
 from quadlab.obstacles import Cylinder
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.rti import RTIController
-from quadlab.scenarios import get as get_scenario
 from quadlab.simulate import closed_loop
 
 SHORT = 1.0  # s of flight: ten NMPC samples
@@ -35,11 +35,11 @@ def defect(params, dt, X, U) -> float:
     )
 
 
-@pytest.fixture(scope="module", params=[c for c in bench.CONFIGS if c != "ipopt-jit"])
+@pytest.fixture(scope="module", params=[c for c in presets.names() if c != "ipopt-jit"])
 def short_flight(request):
     name = request.param
-    sc = get_scenario(SCENARIO)
-    controller = bench.CONFIGS[name].build(sc)
+    sc = scenarios.get(SCENARIO)
+    controller = presets.build(name, sc.obstacles)
     return name, controller, closed_loop(controller, sc, t_end=SHORT)
 
 
@@ -75,7 +75,7 @@ def test_plans_start_at_the_measured_state(short_flight):
 
 def test_bench_json_holds_every_configuration_and_scenario(tmp_path):
     scenarios = ("two-pillars", "floating-pillar")
-    configs = bench.DEFAULT_CONFIGS
+    configs = presets.COMPARED
     result = bench.run_bench(scenarios, configs, t_end=0.3, memory_flights=2)
     data = json.loads(result.save_json(tmp_path / "bench.json").read_text())
     pairs = {(r["config"], r["scenario"]) for r in data["rows"]}
@@ -94,8 +94,9 @@ def test_bench_json_holds_every_configuration_and_scenario(tmp_path):
     assert result.speedup(bench.BASELINE) == pytest.approx(1.0)
     assert "seed-like" in result.table() and "cpu med" in result.table()
     assert "med ms" not in result.table(timing=False)
-    fig = bench.plot_solve_times(result)
-    assert len(fig.axes) == 2
+    for name in configs:
+        assert data["configs"][name] == presets.describe(name)
+        assert presets.describe(name) in result.report()
 
 
 def test_pooled_row_adds_up_the_scenarios():
@@ -111,13 +112,48 @@ def test_pooled_row_adds_up_the_scenarios():
 
 
 def test_closed_loop_cost_is_zero_when_hovering_on_the_target():
-    sc = get_scenario(SCENARIO).with_target(hover_state(0.0, 0.0, 0.0))
+    sc = scenarios.get(SCENARIO).with_target(hover_state(0.0, 0.0, 0.0))
     result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=0.5)
     # zero up to the solver tolerance of the hover thrust
     assert bench.closed_loop_cost(result) == pytest.approx(0.0, abs=1e-4)
     # and it grows with the distance still to fly
-    far = closed_loop(NMPC(obstacles=sc.obstacles), get_scenario(SCENARIO), t_end=0.5)
+    far = closed_loop(NMPC(obstacles=sc.obstacles), scenarios.get(SCENARIO), t_end=0.5)
     assert bench.closed_loop_cost(far) > 100.0
+
+
+@pytest.fixture(scope="module")
+def seed_flight():
+    sc = scenarios.get(SCENARIO)
+    return closed_loop(presets.build("seed-like", sc.obstacles), sc, t_end=SHORT)
+
+
+def by_hand(result, q, r, a_ref) -> float:
+    """sum over the NMPC samples of e' Q e + (a - a_ref)' R (a - a_ref), written out here."""
+    total = 0.0
+    for t in result.solve_t:
+        k = int(np.argmin(np.abs(result.t - t)))  # the plant sample the solve was made at
+        e = result.states[k] - result.target
+        u = result.controls[k] - a_ref
+        total += sum(qi * ei**2 for qi, ei in zip(q, e, strict=True))
+        total += sum(ri * ui**2 for ri, ui in zip(r, u, strict=True))
+    return total
+
+
+def test_closed_loop_cost_measures_every_flight_with_the_default_weights(seed_flight):
+    # The seed-like controller weighs a'Ra with its own weights; the yardstick does not care.
+    config, params = MPCConfig(), QuadParams()
+    a_hover = params.m * params.g / 4
+    expected = by_hand(seed_flight, config.q_diag, config.r_diag, a_hover)
+    assert len(seed_flight.solve_t) == round(SHORT / config.dt)
+    assert bench.closed_loop_cost(seed_flight) == pytest.approx(expected, rel=1e-12)
+
+
+def test_closed_loop_cost_follows_its_yardstick(seed_flight):
+    seed = presets.build("seed-like")
+    config = seed.config
+    expected = by_hand(seed_flight, config.q_diag, config.r_diag, 0.0)  # a'Ra: a_ref = 0
+    assert bench.closed_loop_cost(seed_flight, seed) == pytest.approx(expected, rel=1e-12)
+    assert expected != pytest.approx(bench.closed_loop_cost(seed_flight), rel=1e-3)
 
 
 def test_unknown_configuration_lists_the_valid_ones():
@@ -154,12 +190,53 @@ def test_fatrop_accepts_the_stagewise_structure_and_agrees_with_ipopt():
     np.testing.assert_allclose(b.U, a.U, atol=1e-2)
 
 
+START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
+
+
 def test_rti_converges_to_the_nlp_solution_when_iterated():
-    start, target = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
-    exact = NMPC(solver_options={"ipopt.tol": 1e-10}).solve(start, target)
-    rti = RTIController(first_iterations=15).solve(start, target)
-    assert rti.success and rti.iterations == 15
+    exact = NMPC(solver_options={"ipopt.tol": 1e-10}).solve(START, TARGET)
+    rti = RTIController(first_iterations=15).solve(START, TARGET)
+    assert rti.success
     assert rti.cost == pytest.approx(exact.cost, rel=1e-6)
+
+
+class CountedSteps:
+    """Wraps an RTI controller's inner SQP solve: counts the steps taken, and can fail one."""
+
+    def __init__(self, rti: RTIController, fail_at: int | None = None) -> None:
+        self.solve, self.calls, self.fail_at = rti.nmpc.solve, 0, fail_at
+        rti.nmpc.solve = self
+
+    def __call__(self, *args, **kwargs):
+        self.calls += 1
+        sol = self.solve(*args, **kwargs)
+        if self.calls == self.fail_at:
+            sol = replace(sol, status="Infeasible_Problem_Detected", success=False)
+        return sol
+
+
+def test_rti_reports_the_sqp_steps_it_took():
+    rti = RTIController(first_iterations=3)
+    steps = CountedSteps(rti)
+    cold = rti.solve(START, TARGET)
+    assert steps.calls == cold.iterations == 3
+    # Three single steps chained by hand land on the same plan as the three of the cold solve.
+    one = RTIController(first_iterations=1)
+    chained = one.solve(START, TARGET)
+    for _ in range(2):
+        chained = one.solve(START, TARGET, WarmStart(chained.W, chained.lam_x, chained.lam_g))
+        assert chained.iterations == 1
+    np.testing.assert_allclose(cold.W, chained.W, rtol=0, atol=1e-8)
+    warm = rti.solve(START, TARGET, rti.next_warm_start(cold))
+    assert steps.calls == 4 and warm.iterations == 1
+
+
+def test_a_failed_rti_step_ends_the_solve_and_is_counted():
+    rti = RTIController(first_iterations=4)
+    steps = CountedSteps(rti, fail_at=2)
+    sol = rti.solve(START, TARGET)
+    assert steps.calls == sol.iterations == 2
+    assert not sol.success and sol.status == "Infeasible_Problem_Detected"
 
 
 @pytest.mark.parametrize(

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 
+from quadlab import presets
 from quadlab.cli import main
 from quadlab.scenarios import names
 
@@ -55,6 +58,42 @@ def test_bad_arguments_exit_with_code_2(argv, capsys):
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert "usage:" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--t-end", "-1"], "--t-end must be > 0, got -1.0"),
+        (["run", "--t-end", "nan"], "--t-end must be finite"),
+        (["run", "--t-end", "soon"], "--t-end must be a number of seconds, got 'soon'"),
+        (["bench", "--memory-flights", "-2"], "--memory-flights must be >= 0, got -2"),
+        (["bench", "--memory-flights", "2.5"], "--memory-flights must be an integer, got '2.5'"),
+    ],
+)
+def test_bad_numbers_are_named_with_their_value(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert message in capsys.readouterr().err
+
+
+def test_bench_offers_every_preset(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "--configs", "nope"])
+    err = capsys.readouterr().err
+    assert all(name in err for name in presets.names())
+
+
+def test_run_flies_the_default_preset_without_the_benchmark(tmp_path):
+    # A fresh interpreter: in this one the tests have imported the benchmark already.
+    code = (
+        "import sys; from quadlab.cli import main; "
+        f"main(['run', '--scenario', 'two-pillars', '--t-end', '0.2', '--out', {str(tmp_path)!r},"
+        " '--no-progress']); "
+        "print(sorted(m for m in sys.modules if m.startswith('quadlab')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded = out.stdout.strip().splitlines()[-1]
+    assert "quadlab.presets" in loaded and "quadlab.bench" not in loaded
 
 
 def test_unknown_scenario_message_lists_the_valid_names(capsys):

@@ -6,7 +6,7 @@ import pytest
 
 from quadlab import exercises
 from quadlab.exercises import FOREST_MARGIN, FOREST_T_LIMIT, Feedback, check_forest_weights
-from quadlab.tuning import ControllerCache, Structure, Weights, flight_metrics, retune
+from quadlab.tuning import ControllerCache, Structure, Weights, flight_metrics, fly_tuned
 
 # Fast and clear of the pillars: a lighter velocity weight, and a buffer above the margin so
 # that the corners cut between the nodes stay outside it.
@@ -47,10 +47,10 @@ def test_a_bad_buffer_raises():
 
 
 def test_the_default_weights_are_too_slow_and_too_close(default_verdict):
-    flight = flight_metrics(retune(ControllerCache(), Weights(), Structure("forest")))
+    flight = flight_metrics(fly_tuned(ControllerCache(), Weights(), Structure("forest")))
     assert flight.reached and flight.t_reach > FOREST_T_LIMIT
     assert 0 < flight.min_clearance < FOREST_MARGIN
-    assert not default_verdict.ok
+    assert not default_verdict.ok and default_verdict.message.startswith("Not yet. Hint:")
     assert "limit" in default_verdict.message and "margin" in default_verdict.message
     assert f"{flight.t_reach:.1f} s" in default_verdict.message
 
@@ -62,13 +62,28 @@ def test_a_good_answer_passes():
 
 def test_the_good_answer_fails_a_tighter_limit():
     fb = check_forest_weights(GOOD, buffer_xy=GOOD_BUFFER, t_limit=2.0)
-    assert not fb.ok and "limit" in fb.message and "margin" not in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert "limit" in fb.message and "margin" not in fb.message
+
+
+def test_the_good_weights_with_the_default_buffer_cut_the_corners():
+    fb = check_forest_weights(GOOD)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert "margin" in fb.message and "buffer" in fb.message and "limit" not in fb.message
+
+
+def test_no_buffer_hits_a_pillar_and_says_why():
+    fb = check_forest_weights(GOOD, buffer_xy=0.0)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert "hit a pillar" in fb.message and "every solve succeeded" in fb.message
+    assert "0.00 m buffer" in fb.message
 
 
 def test_a_flight_that_never_settles_says_so():
     # The seed's absolute control cost with a heavy R: the thrust stays short of hover.
     fb = check_forest_weights(Weights(r=100.0, control_cost="absolute"))
-    assert not fb.ok and "did not settle" in fb.message
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert "did not settle" in fb.message
 
 
 def test_hints_never_name_a_weight_value(default_verdict):

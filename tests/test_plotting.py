@@ -12,18 +12,19 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.animation import FuncAnimation
+from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from quadlab import MPCConfig, QuadParams, plotting
+from quadlab import MPCConfig, QuadParams, plotting, scenarios
+from quadlab.bench import BenchResult, BenchRow
 from quadlab.dynamics import POS, STATE_UNITS, Z, hover_state, hover_thrust
 from quadlab.nmpc import NMPC
 from quadlab.scenarios import Scenario
-from quadlab.scenarios import get as get_scenario
 from quadlab.simulate import closed_loop
 
 
 def fly(name: str, t_end: float):
-    scenario = get_scenario(name)
+    scenario = scenarios.get(name)
     return closed_loop(NMPC(QuadParams(), MPCConfig(), scenario.obstacles), scenario, t_end=t_end)
 
 
@@ -63,11 +64,22 @@ def test_flight_3d_draws_one_surface_per_cylinder_at_its_true_height(pillars):
     assert floating == 1
     # A top disc on every cylinder, and a bottom disc on the floating one.
     assert len(with_gid(ax, plotting.GID_CYLINDER_CAP)) == len(sides) + floating
-    faces = [getattr(s, "_faces", None) for s in sides]
-    if all(f is not None for f in faces):
-        z_ranges = sorted((float(f[..., 2].min()), float(f[..., 2].max())) for f in faces)
-        expected = sorted((float(z0), float(z1)) for z0, z1 in pillars.cylinders[:, 3:5])
-        np.testing.assert_allclose(z_ranges, expected)
+    # Seen from the side in orthographic projection, the screen's vertical is z alone: each
+    # side surface spans the projections of its cylinder's bottom and top.
+    ax.view_init(elev=0, azim=-90)
+    ax.set_proj_type("ortho")
+    fig.canvas.draw()
+    M = ax.get_proj()
+    drawn = sorted(
+        (float(v.min()), float(v.max()))
+        for v in (np.concatenate([p.vertices[:, 1] for p in s.get_paths()]) for s in sides)
+    )
+    expected = sorted(
+        tuple(float(v) for v in proj3d.proj_transform(
+            np.array([cx, cx]), np.array([cy, cy]), np.array([z0, z1]), M)[1])
+        for cx, cy, _, z0, z1 in pillars.cylinders
+    )
+    np.testing.assert_allclose(drawn, expected, rtol=0, atol=1e-9)
 
 
 def test_flight_3d_draws_one_cuboid_per_box(walls):
@@ -256,3 +268,53 @@ def test_animation_html_is_self_contained_and_closes_its_figure(pillars):
 def test_animation_rejects_bad_arguments(pillars, frames, dpi):
     with pytest.raises(ValueError):
         plotting.animate_flight(pillars, frames=frames, dpi=dpi)
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark solve times
+# ---------------------------------------------------------------------------------------------
+
+TIMES = {"seed-like": (0.02, 0.5, 0.09, 0.03), "rti": (0.004, 0.002, 0.003)}
+
+
+@pytest.fixture
+def bench_run():
+    """A benchmark run built by hand: two configurations flew, a third was skipped."""
+    rows = [
+        BenchRow(name, "all", n_solves=len(times), solve_times=times)
+        for name, times in TIMES.items()
+    ]
+    rows.append(BenchRow("ipopt-jit", "all", note="skipped: no gcc on the PATH"))
+    return BenchResult(
+        rows=tuple(rows), configs=("seed-like", "ipopt-jit", "rti"), scenarios=("two-pillars",),
+        memory=None, peak_rss_mb=100.0, nproc=2, wall_time=1.0,
+    )
+
+
+def test_solve_times_box_and_distribution_per_flown_configuration(bench_run):
+    fig = plotting.plot_solve_times(bench_run, budget=0.05)
+    ax_box, ax_cdf = fig.axes
+    assert [t.get_text() for t in ax_box.get_xticklabels()] == ["seed-like", "rti"]
+    assert ax_box.get_yscale() == "log" and ax_cdf.get_xscale() == "log"
+    steps = {ln.get_label(): ln for ln in ax_cdf.get_lines() if ln.get_gid() is None}
+    assert set(steps) == set(TIMES)
+    for name, times in TIMES.items():
+        x, y = steps[name].get_data()
+        np.testing.assert_allclose(x, 1e3 * np.sort(times))  # in ms
+        np.testing.assert_allclose(y, np.arange(1, len(times) + 1) / len(times))
+    (level,) = with_gid(ax_box, plotting.GID_BUDGET)
+    (edge,) = with_gid(ax_cdf, plotting.GID_BUDGET)
+    assert float(level.get_ydata()[0]) == pytest.approx(50.0)
+    assert float(edge.get_xdata()[0]) == pytest.approx(50.0)
+    assert "2 cores" in ax_cdf.get_title()
+
+
+def test_solve_times_default_budget_is_the_sampling_time(bench_run):
+    (level,) = with_gid(plotting.plot_solve_times(bench_run).axes[0], plotting.GID_BUDGET)
+    assert float(level.get_ydata()[0]) == pytest.approx(1e3 * MPCConfig().dt)
+
+
+@pytest.mark.parametrize("budget", [0.0, -1.0, float("inf")])
+def test_solve_times_rejects_a_bad_budget(bench_run, budget):
+    with pytest.raises(ValueError, match="budget"):
+        plotting.plot_solve_times(bench_run, budget=budget)

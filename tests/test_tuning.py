@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from quadlab import presets
 from quadlab.dynamics import POS, hover_state
 from quadlab.nmpc import build_count
 from quadlab.params import MPCConfig
@@ -20,8 +21,8 @@ from quadlab.tuning import (
     Structure,
     Weights,
     flight_metrics,
+    fly_tuned,
     metrics_table,
-    retune,
 )
 
 T_SHORT = 1.0  # s: ten NMPC solves, enough to see the weights act
@@ -34,7 +35,7 @@ def cache():
 
 @pytest.fixture(scope="module")
 def default_flight(cache):
-    return retune(cache, Weights(), Structure(), t_end=T_SHORT)
+    return fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,7 +131,7 @@ def test_structure_sets_the_structural_fields():
 def test_new_weights_do_not_build(cache, default_flight):
     builds, global_builds = cache.builds, build_count()
     w = Weights(q_pos=80.0, r=0.5, qf_scale=3.0, control_cost="absolute")
-    result = retune(cache, w, Structure(), t_end=T_SHORT)
+    result = fly_tuned(cache, w, Structure(), t_end=T_SHORT)
     assert cache.builds == builds and build_count() == global_builds
     assert not cache.last_built
     controller = cache.controller(Structure(), w)
@@ -142,13 +143,13 @@ def test_new_weights_do_not_build(cache, default_flight):
 def test_a_new_horizon_builds_once_and_is_reused(cache, default_flight):
     builds, global_builds = cache.builds, build_count()
     short = Structure(N=10)
-    result = retune(cache, Weights(), short, t_end=T_SHORT)
+    result = fly_tuned(cache, Weights(), short, t_end=T_SHORT)
     assert cache.last_built and cache.builds == builds + 1
     assert build_count() == global_builds + 1
     assert result.predictions.shape[1] == 10 + 1
-    retune(cache, Weights(r=10.0), short, t_end=T_SHORT)
-    retune(cache, Weights(), Structure(), t_end=T_SHORT)
-    retune(cache, Weights(), Structure(N=10), t_end=T_SHORT)
+    fly_tuned(cache, Weights(r=10.0), short, t_end=T_SHORT)
+    fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
+    fly_tuned(cache, Weights(), Structure(N=10), t_end=T_SHORT)
     assert cache.builds == builds + 1 and build_count() == global_builds + 1
     assert Structure(N=10) in cache
 
@@ -190,11 +191,26 @@ def test_bad_cache_arguments(kwargs):
         ControllerCache(**kwargs)
 
 
+def test_the_cache_builds_the_default_preset():
+    cache = ControllerCache(config=MPCConfig(buffer_z=0.1))
+    weights, structure = Weights(r=4.0), Structure("forest", N=10)
+    built = cache.controller(structure, weights)
+    recipe = presets.build(
+        "default", structure.get_scenario().obstacles, cache.params,
+        weights.apply(structure.apply(cache.config)),
+    )
+    assert built.config == recipe.config and built.solver_options == recipe.solver_options
+    assert (built.solver_name, built.warm_start_mode, built.cold_guess) == (
+        recipe.solver_name, recipe.warm_start_mode, recipe.cold_guess
+    )
+    assert built.obstacles == recipe.obstacles
+
+
 def test_controller_rejects_swapped_arguments(cache):
     with pytest.raises(ValueError, match="structure"):
         cache.controller(Weights(), Structure())
     with pytest.raises(ValueError, match="cache"):
-        retune(None, Weights(), Structure())
+        fly_tuned(None, Weights(), Structure())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -203,8 +219,8 @@ def test_controller_rejects_swapped_arguments(cache):
 
 
 def test_flights_start_cold_so_they_repeat(cache, default_flight):
-    retune(cache, Weights(r=20.0), Structure(), t_end=T_SHORT)
-    again = retune(cache, Weights(), Structure(), t_end=T_SHORT)
+    fly_tuned(cache, Weights(r=20.0), Structure(), t_end=T_SHORT)
+    again = fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
     np.testing.assert_allclose(again.states, default_flight.states, rtol=0, atol=1e-9)
 
 
@@ -217,7 +233,7 @@ def test_a_short_flight_heads_for_the_target(default_flight):
 
 
 def test_a_larger_r_flies_gentler_thrusts(cache, default_flight):
-    gentle = retune(cache, Weights(r=30.0), Structure(), t_end=T_SHORT)
+    gentle = fly_tuned(cache, Weights(r=30.0), Structure(), t_end=T_SHORT)
     assert flight_metrics(gentle).max_thrust_rate < flight_metrics(default_flight).max_thrust_rate
 
 

@@ -136,7 +136,7 @@ def test_a_failing_flight_shows_a_message_and_keeps_the_panel(panel, monkeypatch
     def broken(*args, **kwargs):
         raise RuntimeError("solver crashed")
 
-    monkeypatch.setattr(widgets, "retune", broken)
+    monkeypatch.setattr(widgets, "fly_tuned", broken)
     flights = panel.flights
     assert panel.update() is False
     assert "solver crashed" in panel.message and panel.flights == flights

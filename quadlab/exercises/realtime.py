@@ -7,7 +7,9 @@ answer of the wrong kind raises ``ValueError``.
 
 from __future__ import annotations
 
-from ..params import N_INPUTS, N_STATES
+from .._validate import positive
+from ..bench import TIMING_FIELDS
+from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
@@ -30,23 +32,29 @@ def check_budget_fraction(answer, solve_time: float, dt: float = 0.1) -> Feedbac
     dt : float
         The NMPC's sampling period [s], > 0.
     """
-    solve_time = _as_number(solve_time, "solve_time")
-    dt = _as_number(dt, "dt")
-    if solve_time <= 0 or dt <= 0:
-        raise ValueError(f"solve_time and dt must be > 0, got {solve_time!r} and {dt!r}")
+    solve_time = positive("solve_time", solve_time)
+    dt = positive("dt", dt)
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "answer")
     right = solve_time / dt
-    if abs(value - 100 * right) <= 1e-3 * 100 * right:
+    if _near(value, 100 * right):
         return verdict(False, "that is a percentage; give the fraction, a number near 0..1.")
-    if abs(value - 1 / right) <= 1e-3 / right:
+    if _near(value, 1 / right):
         return verdict(False, "you divided the period by the solve time; it is the other way.")
+    if _near(value, 1e3 * right) or _near(value, 1e-3 * right):
+        return verdict(
+            False, "one time is in milliseconds and the other in seconds; use one unit for both."
+        )
     return verdict(
-        abs(value - right) <= 1e-3 * right,
-        "both times must be in the same unit (seconds); the fraction is time used over time "
-        "available.",
+        _near(value, right),
+        "the fraction is the time one solve uses over the time available, the sampling period.",
     )
+
+
+def _near(value: float, target: float) -> bool:
+    """Within 0.1 % of ``target``: the rounding of a printed time, not a different answer."""
+    return abs(value - target) <= 1e-3 * abs(target)
 
 
 def check_stage_sizes(nx, nu, n_stages, N: int = 20) -> Feedback:
@@ -88,22 +96,56 @@ def check_which_is_fastest(answer, result, statistic: str = "solve_max") -> Feed
     answer : str or None
         A configuration name of that run.
     result : BenchResult
-        The run (:func:`quadlab.bench.run_bench`); its pooled rows decide.
+        The run (:func:`quadlab.bench.run_bench`); its pooled rows (scenario ``"all"``) decide.
     statistic : str
-        The row attribute compared, default ``"solve_max"`` (the worst case, what the budget
-        must hold).
+        The row attribute compared, one of :data:`quadlab.bench.TIMING_FIELDS`; default
+        ``"solve_max"`` (the worst case, what the budget must hold).
     """
-    flown = [c for c in result.configs if result.row(c).n_solves]
+    if statistic not in TIMING_FIELDS:
+        raise ValueError(f"statistic must be one of {', '.join(TIMING_FIELDS)}, got {statistic!r}")
     if answer is None:
         return _FILL_IN
     if not isinstance(answer, str):
         raise ValueError(f"answer must be a configuration name (a str), got {answer!r}")
+    flown = [c for c in result.configs if result.row(c).n_solves]
+    if not flown:
+        return Feedback(
+            False,
+            "No configuration of this run solved anything (the table's notes say why), so none "
+            "is fastest. Run the benchmark again with configurations that fly here.",
+        )
     if answer not in result.configs:
         return verdict(False, f"the run's configurations are: {', '.join(result.configs)}.")
-    best = min(flown, key=lambda c: getattr(result.row(c), statistic))
+    if answer not in flown:
+        return verdict(False, f"{answer} did not fly in this run: read the note in its row.")
+    return _fastest_verdict(answer, result, flown, statistic)
+
+
+def _fastest_verdict(answer: str, result, flown: list[str], statistic: str) -> Feedback:
+    """Right if ``answer`` has the smallest pooled ``statistic``, else the likeliest slip."""
+
+    def pooled(config: str) -> float:
+        return getattr(result.row(config), statistic)
+
+    best = min(flown, key=pooled)
+    if answer == best:
+        return verdict(True, "")
     by_median = min(flown, key=lambda c: result.row(c).solve_median)
-    if answer != best and answer == by_median and statistic != "solve_median":
+    if answer == by_median and statistic != "solve_median":
         return verdict(
             False, "that one is fastest in the median; the budget is about the worst case."
         )
-    return verdict(answer == best, "read the pooled ('all') rows of the table, column max ms.")
+    for scenario in result.scenarios:
+        rows = {
+            c: getattr(result.row(c, scenario), statistic)
+            for c in flown
+            if result.row(c, scenario).n_solves
+        }
+        if rows and min(rows, key=rows.get) == answer:
+            return verdict(
+                False,
+                f"that one is fastest on {scenario} alone; the question is about every "
+                "scenario together, the pooled ('all') rows.",
+            )
+    column = "max ms" if statistic == "solve_max" else statistic
+    return verdict(False, f"read the pooled ('all') rows of the table, column {column}.")

@@ -6,10 +6,10 @@ measured numbers, never with the weights that would do.
 
 from __future__ import annotations
 
-import math
-
+from .._validate import positive
 from ..params import MPCConfig
-from ..tuning import ControllerCache, Structure, Weights, flight_metrics, retune
+from ..simulate import SimResult
+from ..tuning import ControllerCache, FlightMetrics, Structure, Weights, flight_metrics, fly_tuned
 from ._feedback import Feedback, verdict
 
 __all__ = ["FOREST_MARGIN", "FOREST_T_LIMIT", "check_forest_weights"]
@@ -55,49 +55,62 @@ def check_forest_weights(
         If ``weights`` is not a ``Weights`` (or None), ``t_limit`` is not positive, or the buffer
         is out of range.
     """
-    if (
-        isinstance(t_limit, bool)
-        or not isinstance(t_limit, (int, float))
-        or not (math.isfinite(t_limit) and t_limit > 0)
-    ):
-        raise ValueError(f"t_limit must be a positive number of seconds, got {t_limit!r}")
+    t_limit = positive("t_limit", t_limit)
     if weights is None:
         return _FILL_IN
     if not isinstance(weights, Weights):
         raise ValueError(f"weights must be a quadlab.tuning.Weights, got {type(weights).__name__}")
     structure = Structure(scenario="forest", buffer_xy=buffer_xy)
-    result = retune(_CACHE, weights, structure)
+    result = fly_tuned(_CACHE, weights, structure)
     m = flight_metrics(result)
-    problems = []
-    if m.min_clearance <= 0:
-        problems.append(
-            f"The vehicle hit a pillar (clearance {m.min_clearance:.3f} m). With a buffer of "
-            f"{buffer_xy:.2f} m the NLP should keep it out: did solves fail "
-            f"({100 * m.success_rate:.0f} % succeeded)?"
-        )
-    elif m.min_clearance < FOREST_MARGIN:
-        problems.append(
-            f"The path came within {m.min_clearance:.3f} m of a pillar, inside the "
-            f"{FOREST_MARGIN:.2f} m margin. The NLP keeps only its nodes, one every "
-            f"{result.dt:.1f} s, out of the buffer; between the nodes a fast path cuts the "
-            "corner. The buffer is an argument of this check too."
-        )
-    if not m.reached:
-        final = result.summary()
-        problems.append(
-            f"The vehicle did not settle on the target by the end of the flight (final error "
-            f"{final.final_error:.2f} m, speed {final.final_speed:.2f} m/s). Look at what R "
-            "weighs, and at the weights that pull towards the target."
-        )
-    elif m.t_reach > t_limit:
-        problems.append(
-            f"It settled at {m.t_reach:.1f} s, later than the {t_limit:.1f} s limit. Which "
-            "weights pull towards the target, and which one holds the vehicle back whenever it "
-            "moves?"
-        )
+    problems = _clearance_problems(m, result, structure.buffer_xy)
+    problems += _settling_problems(m, result, t_limit)
     if problems:
         return verdict(False, " ".join(problems))
     return Feedback(
         True,
         f"Right. Settled at {m.t_reach:.1f} s with {m.min_clearance:.3f} m to the nearest pillar.",
     )
+
+
+def _clearance_problems(m: FlightMetrics, result: SimResult, buffer_xy: float) -> list[str]:
+    """What is wrong with the distance the flight kept from the pillars (nothing: [])."""
+    if m.min_clearance <= 0 and m.success_rate < 1:
+        return [
+            f"The vehicle hit a pillar (clearance {m.min_clearance:.3f} m). Only "
+            f"{100 * m.success_rate:.0f} % of the solves succeeded, and a failed solve flies "
+            "an old plan: weights that ask for less violent moves keep the NLP solvable."
+        ]
+    if m.min_clearance <= 0:
+        return [
+            f"The vehicle hit a pillar (clearance {m.min_clearance:.3f} m) although every solve "
+            f"succeeded. The NLP keeps only its nodes, one every {result.dt:.1f} s, out of the "
+            f"{buffer_xy:.2f} m buffer; between the nodes the path cuts the corner. The buffer "
+            "is an argument of this check too."
+        ]
+    if m.min_clearance < FOREST_MARGIN:
+        return [
+            f"The path came within {m.min_clearance:.3f} m of a pillar, inside the "
+            f"{FOREST_MARGIN:.2f} m margin. The NLP keeps only its nodes, one every "
+            f"{result.dt:.1f} s, out of the buffer; between the nodes a fast path cuts the "
+            "corner. The buffer is an argument of this check too."
+        ]
+    return []
+
+
+def _settling_problems(m: FlightMetrics, result: SimResult, t_limit: float) -> list[str]:
+    """What is wrong with when (or whether) the flight settled on the target (nothing: [])."""
+    if not m.reached:
+        final = result.summary()
+        return [
+            f"The vehicle did not settle on the target by the end of the flight (final error "
+            f"{final.final_error:.2f} m, speed {final.final_speed:.2f} m/s). Look at what R "
+            "weighs, and at the weights that pull towards the target."
+        ]
+    if m.t_reach > t_limit:
+        return [
+            f"It settled at {m.t_reach:.1f} s, later than the {t_limit:.1f} s limit. Which "
+            "weights pull towards the target, and which one holds the vehicle back whenever it "
+            "moves?"
+        ]
+    return []
