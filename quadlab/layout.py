@@ -105,12 +105,23 @@ class DecisionLayout:
 
     @classmethod
     def build(
-        cls, N: int, n_obs: int = 0, soft: bool = False, name: LayoutName = "seed"
+        cls,
+        N: int,
+        n_obs: int = 0,
+        soft: bool = False,
+        name: LayoutName = "seed",
+        soft_states: bool | None = None,
     ) -> DecisionLayout:
-        """Lay out W of multiple shooting for horizon N, n_obs obstacles and optional slacks."""
+        """Lay out W of multiple shooting for horizon N, n_obs obstacles and optional slacks:
+        obstacle slacks with ``soft``, state-bound slacks with ``soft_states`` (default: as
+        ``soft``)."""
         name = _validate.choice("layout", name, LayoutName)
-        if name == "stagewise" and soft:
-            raise ValueError("the 'stagewise' layout does not support soft constraints")
+        soft_states = soft if soft_states is None else soft_states
+        if name == "stagewise" and (soft or soft_states):
+            raise ValueError(
+                "the 'stagewise' layout does not support soft constraints: use "
+                "MPCConfig(soft=False, soft_states=False)"
+            )
         c = _Counter()
         if name == "seed":
             a = c.block((N, N_INPUTS))
@@ -122,20 +133,25 @@ class DecisionLayout:
                 a_rows.append(c.take(N_INPUTS))
             s_rows.append(c.take(N_STATES))
             a, s = np.array(a_rows), np.array(s_rows)
-        return cls._with_slacks(c, N, name, a, s, n_obs, soft)
+        return cls._with_slacks(c, N, name, a, s, n_obs, soft, soft_states)
 
     @classmethod
-    def single_shooting(cls, N: int, n_obs: int = 0, soft: bool = False) -> DecisionLayout:
+    def single_shooting(
+        cls, N: int, n_obs: int = 0, soft: bool = False, soft_states: bool | None = None
+    ) -> DecisionLayout:
         """Lay out W of single shooting: the thrusts, then the slacks; no states."""
         c = _Counter()
         a = c.block((N, N_INPUTS))
         s = np.zeros((N + 1, 0), dtype=int)
-        return cls._with_slacks(c, N, "seed", a, s, n_obs, soft)
+        soft_states = soft if soft_states is None else soft_states
+        return cls._with_slacks(c, N, "seed", a, s, n_obs, soft, soft_states)
 
     @classmethod
-    def _with_slacks(cls, c: _Counter, N, name, a, s, n_obs: int, soft: bool) -> DecisionLayout:
+    def _with_slacks(
+        cls, c: _Counter, N, name, a, s, n_obs: int, soft: bool, soft_states: bool
+    ) -> DecisionLayout:
         slack_obs = c.block((N, n_obs if soft else 0))
-        slack_state = c.block((N, N_STATES if soft else 0))
+        slack_state = c.block((N, N_STATES if soft_states else 0))
         return cls(N, name, a, s, slack_obs, slack_state, c.n)
 
     @property

@@ -31,9 +31,10 @@ import casadi as ca
 import numpy as np
 
 from . import _validate, dynamics
-from .dynamics import hover_thrust, make_dynamics
+from .dynamics import POS, PSI, VEL, Z, hover_thrust, make_dynamics
 from .integrators import make_rk4
 from .layout import ConstraintLayout, DecisionLayout, LayoutName, ParameterLayout, shift_rows
+from .lqr import LQR, hover_lqr
 from .obstacles import Box, Cylinder, Obstacle, constraint
 from .params import MPCConfig, QuadParams
 from .sizes import N_INPUTS
@@ -43,7 +44,7 @@ log = logging.getLogger(__name__)
 Transcription = Literal["multiple", "single"]
 WarmStartMode = Literal["shift", "previous", "none"]
 ColdGuess = Literal["hover", "zeros"]
-ControlLaw = Literal["nmpc", "shifted", "hold"]
+ControlLaw = Literal["nmpc", "nmpc-soft", "shifted", "lqr", "hold"]
 """Which law made a plan: a solve, the previous plan advanced one sample, or hover held."""
 
 __all__ = [
@@ -263,7 +264,7 @@ def build_nlp(
     traj = _decision_symbols(lay, play, F, multiple)
     g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
     J = _objective(traj)
-    penalty = _slack_penalty(traj) if config.soft else 0
+    penalty = _slack_penalty(traj) if config.soft or config.soft_states else 0
     lbw, ubw = _decision_bounds(lay, config, multiple)
     lbg, ubg = _constraint_bounds(glay, config)
     equality = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
@@ -289,12 +290,12 @@ def _layouts(
     config: MPCConfig, n_obs: int, multiple: bool, layout: LayoutName
 ) -> tuple[DecisionLayout, ConstraintLayout, ParameterLayout]:
     """The layouts of W, g and P. Soft bounds and single shooting write state bounds as rows."""
-    N = config.N
+    N, soft_states = config.N, config.soft or config.soft_states
     if multiple:
-        lay = DecisionLayout.build(N, n_obs, config.soft, layout)
+        lay = DecisionLayout.build(N, n_obs, config.soft, layout, soft_states)
     else:
-        lay = DecisionLayout.single_shooting(N, n_obs, config.soft)
-    state_rows = config.soft or not multiple
+        lay = DecisionLayout.single_shooting(N, n_obs, config.soft, soft_states)
+    state_rows = soft_states or not multiple
     glay = ConstraintLayout.build(N, n_obs, multiple, state_rows, stagewise=layout == "stagewise")
     return lay, glay, ParameterLayout.build(N)
 
@@ -331,7 +332,7 @@ def _constraint_rows(
         _dynamics_rows(rows, glay, traj, F)
     _obstacle_rows(rows, glay, traj, obstacles, config)
     if glay.state_lower.size:
-        _state_bound_rows(rows, glay, traj, config.soft)
+        _state_bound_rows(rows, glay, traj, config.soft or config.soft_states)
     return rows.vertcat()
 
 
@@ -398,7 +399,7 @@ def _decision_bounds(
     lbw, ubw = np.full(lay.size, -np.inf), np.full(lay.size, np.inf)
     lbw[lay.a], ubw[lay.a] = config.thrust_min, config.thrust_max
     s_lo, s_hi = np.array(config.state_lower), np.array(config.state_upper)
-    if multiple and not config.soft:
+    if multiple and not (config.soft or config.soft_states):
         first = 0 if config.bound_s0 else 1
         lbw[lay.s[first:]], ubw[lay.s[first:]] = s_lo, s_hi
     elif multiple and config.bound_s0:
@@ -450,9 +451,13 @@ class MPCSolution:
         Where W's and g's blocks sit (for the shift).
     max_slack : float
         Largest slack (0 for hard constraints): how far the soft constraints were violated.
-    law : {"nmpc", "shifted", "hold"}
-        Which law made this plan: a solve, the previous plan advanced one sample (see
-        :meth:`NMPC.fallback`), or hover thrust held at the measured state.
+    law : {"nmpc", "nmpc-soft", "shifted", "lqr", "hold"}
+        Which law made this plan: a solve, a solve of the soft-obstacle retry after a failed
+        hard one, the previous plan advanced one sample (see :meth:`NMPC.fallback`), the LQR
+        at hover rolled out over the horizon, or hover thrust held at the measured state (a
+        controller without an LQR).
+    age : int
+        Samples since the plan was made (0 for a fresh one; each :meth:`advanced` adds 1).
     """
 
     U: np.ndarray
@@ -469,6 +474,7 @@ class MPCSolution:
     glayout: ConstraintLayout = field(repr=False)
     max_slack: float = 0.0
     law: ControlLaw = "nmpc"
+    age: int = 0
 
     def __post_init__(self) -> None:
         _validate.choice("MPCSolution.law", self.law, ControlLaw)
@@ -486,7 +492,7 @@ class MPCSolution:
         warm = self.shifted()
         return replace(
             self, U=shift_rows(self.U), X=shift_rows(self.X), W=warm.W, lam_x=warm.lam_x,
-            lam_g=warm.lam_g, law="shifted",
+            lam_g=warm.lam_g, law="shifted", age=self.age + 1,
         )
 
 
@@ -515,6 +521,13 @@ class NMPC:
     jit : bool
         Compile the NLP's functions with the system gcc (see :func:`jit_options`). Off by
         default: the build then takes minutes instead of a second.
+    retry_soft : bool
+        When a solve with hard obstacle constraints fails, solve the same sample again with
+        the soft form (``MPCConfig.soft``) before any fallback. The soft twin is built at the
+        first failure. Default True.
+    max_shifted : int
+        After a failure, fly the shifted previous plan for at most this many samples, >= 0;
+        then (or at once, if the plan would fly into the floor) the LQR at hover. Default 3.
     """
 
     def __init__(
@@ -529,6 +542,8 @@ class NMPC:
         warm_start: WarmStartMode = "shift",
         cold_guess: ColdGuess = "hover",
         jit: bool = False,
+        retry_soft: bool = True,
+        max_shifted: int = 3,
     ) -> None:
         global _BUILDS
         self.params = _validate.instance(
@@ -547,6 +562,14 @@ class NMPC:
         self.solver_name = solver
         self.warm_start_mode = _validate.choice("warm_start", warm_start, WarmStartMode)
         self.cold_guess = _validate.choice("cold_guess", cold_guess, ColdGuess)
+        self.retry_soft = _validate.boolean("retry_soft", retry_soft)
+        self.max_shifted = _validate.integer("max_shifted", max_shifted, minimum=0)
+        self._twin_args = (solver, solver_options, transcription, layout, warm_start, cold_guess)
+        self._soft_twin: NMPC | None = None
+        self._lqr: LQR | None = None
+        self._lqr_psi: float | None = None
+        self._F = None
+        self._hold: np.ndarray | None = None
         _check_thrust_bounds(self.params, self.config)
         if layout is None:
             layout = "stagewise" if solver == "fatrop" else "seed"
@@ -628,6 +651,10 @@ class NMPC:
     ) -> MPCSolution:
         """Solve the NLP from the measured state s0 (12,) towards s_ref (12,).
 
+        When the hard-obstacle NLP fails and ``retry_soft`` is on, the same sample is solved
+        again with soft obstacle constraints; a success there comes back with
+        ``law="nmpc-soft"``, its wall time and iterations adding both attempts.
+
         Parameters
         ----------
         s0, s_ref : (12,) array_like
@@ -642,6 +669,43 @@ class NMPC:
         Never raises for a solver failure: the returned solution's ``success`` is False and its
         ``status`` says why. Bad input raises ``ValueError``.
         """
+        sol = self._solve_once(s0, s_ref, warm_start, d, a_ref)
+        if not sol.success and self._can_retry_soft():
+            sol = self._retry_soft(s0, s_ref, warm_start, d, a_ref, sol)
+        return sol
+
+    def _can_retry_soft(self) -> bool:
+        return (
+            self.retry_soft and bool(self.obstacles) and not self.config.soft
+            and self.nlp.layout.name == "seed"
+        )
+
+    def _retry_soft(self, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution) -> MPCSolution:
+        """The same sample with soft obstacles, from the hard solve's guess (no multipliers:
+        the soft NLP has more variables)."""
+        if self._soft_twin is None:
+            solver, options, transcription, layout, warm, cold = self._twin_args
+            self._soft_twin = NMPC(
+                self.params, self.config.with_(soft=True), self.obstacles, solver, options,
+                transcription, layout, warm, cold, retry_soft=False,
+            )
+            log.info("built the soft-obstacle twin in %.2f s", self._soft_twin.build_time)
+        twin = self._soft_twin
+        twin.config = self.config.with_(soft=True)  # the current weights
+        guess = None
+        if warm_start is not None:
+            guess = WarmStart(twin._pack(*self.nlp.layout.unpack(warm_start.W)))
+        sol = twin._solve_once(s0, s_ref, guess, d, a_ref)
+        log.info("hard solve failed (%s); soft retry: %s", failed.status, sol.status)
+        total = failed.solve_time + sol.solve_time
+        if not sol.success:
+            return replace(failed, solve_time=total)
+        return replace(
+            sol, law="nmpc-soft", solve_time=total, iterations=failed.iterations + sol.iterations
+        )
+
+    def _solve_once(self, s0, s_ref, warm_start, d, a_ref) -> MPCSolution:
+        """One call of the NLP solver."""
         s0 = _validate.state("s0", s0)
         s_ref = _validate.state("s_ref", s_ref)
         d = None if d is None else _validate.vector("d", d, 3)
@@ -694,7 +758,9 @@ class NMPC:
         return args
 
     # -- the plan when a solve fails, and the next guess -------------------------------------
-    def fallback(self, previous: MPCSolution | None, s0) -> MPCSolution:
+    def fallback(
+        self, previous: MPCSolution | None, s0, d=None, a_ref=None, s_ref=None
+    ) -> MPCSolution:
         """The plan to fly when a solve failed.
 
         Parameters
@@ -702,41 +768,92 @@ class NMPC:
         previous : MPCSolution or None
             The plan flown at the last sample.
         s0 : (12,) array
-            The measured state.
+            The measured (or estimated) state.
+        d : (3,) array, optional
+            The disturbance estimate [N], for the LQR's rollout.
+        a_ref : (4,) array, optional
+            The steady thrusts under d [N]: the LQR's trim (hover thrust if None).
+        s_ref : (12,) array, optional
+            The steady target state: the LQR holds its attitude (level if None).
 
         Returns
         -------
         MPCSolution
-            With a previous plan, that plan advanced one sample (``law="shifted"``, see
-            :meth:`MPCSolution.advanced`). Without one (None, or a ``"hold"`` plan), hover
-            thrust on every rotor with every state at s0 (``law="hold"``); its cost is nan.
+            The previous plan advanced one sample (``law="shifted"``, see
+            :meth:`MPCSolution.advanced`) while it is at most ``max_shifted`` samples old and
+            stays above the floor; otherwise the LQR at hover holding the position where it
+            took over, rolled out over the horizon on the model (``law="lqr"``). Its cost is
+            nan; the next solve is warm started from it, and the NMPC flies again as soon as
+            a solve succeeds.
         """
         s0 = _validate.state("s0", s0)
-        if previous is not None and previous.law != "hold":
-            return previous.advanced()
-        U, X = self._hover_plan(s0)
+        if previous is not None and previous.law in _SHIFTABLE and previous.age < self.max_shifted:
+            plan = previous.advanced()
+            # An open-loop plan must never fly the vehicle into the ground.
+            if np.min(plan.X[1:, Z]) >= 0:
+                return plan
+        if previous is None or previous.law != "lqr" or self._hold is None:
+            self._hold = _hold_point(s0, s_ref)
+        return self._lqr_plan(s0, d, a_ref)
+
+    def _lqr_plan(self, s0: np.ndarray, d, a_ref) -> MPCSolution:
+        """The LQR at hover around the hold point, rolled out over the horizon on the model."""
+        if self._lqr is None or self._lqr_psi != self._hold[PSI]:
+            self._lqr = hover_lqr(self.params, self.config, psi=self._hold[PSI])
+            self._lqr_psi = self._hold[PSI]
+            self._F = make_rk4(
+                make_dynamics(self.params, self.config.euler_rates, disturbance=True), self.dt
+            )
+        force = np.zeros(3) if d is None else np.asarray(d, dtype=float)
+        X = np.zeros((self.N + 1, s0.size))
+        U = np.zeros((self.N, N_INPUTS))
+        X[0] = s0
+        for k in range(self.N):
+            U[k] = self._lqr.control(X[k], self._hold, a_ref)
+            X[k + 1] = np.asarray(self._F(X[k], np.concatenate([U[k], force]))).ravel()
         nlp = self.nlp
         return MPCSolution(
-            U, X, float("nan"), "hold", False, 0, 0.0, self._pack(U, X),
-            np.zeros(nlp.n_w), np.zeros(nlp.n_g), nlp.layout, nlp.glayout, law="hold",
+            U, X, float("nan"), "lqr", False, 0, 0.0, self._pack(U, X),
+            np.zeros(nlp.n_w), np.zeros(nlp.n_g), nlp.layout, nlp.glayout, law="lqr",
         )
 
     def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
         """The guess for the solve after ``plan``.
 
-        A ``"shifted"`` plan is already advanced: its own W and multipliers. A ``"hold"`` plan
-        (or None) gives no guess: the next solve starts cold. A solved plan gives what the
-        warm-start mode says.
+        A ``"shifted"`` plan is already advanced: its own W and multipliers. An ``"lqr"`` plan
+        gives its rollout (no multipliers); a ``"hold"`` plan (or None) no guess. A plan of the
+        soft-obstacle twin is repacked into this NLP's layout, shifted, without multipliers. A
+        solved plan gives what the warm-start mode says.
         """
         if plan is None or plan.law == "hold":
             return None
-        if plan.law == "shifted":
-            return WarmStart(plan.W, plan.lam_x, plan.lam_g)
+        if plan.layout is not self.nlp.layout:
+            advanced = plan if plan.law == "shifted" else plan.advanced()
+            return WarmStart(self._pack(advanced.U, advanced.X))
+        if plan.law in ("shifted", "lqr"):
+            return WarmStart(plan.W, plan.lam_x if plan.law == "shifted" else None,
+                             plan.lam_g if plan.law == "shifted" else None)
         if self.warm_start_mode == "none":
             return None
         if self.warm_start_mode == "previous":
             return WarmStart(plan.W)
         return plan.shifted()
+
+
+_SHIFTABLE = ("nmpc", "nmpc-soft", "shifted")
+
+
+def _hold_point(s0: np.ndarray, s_ref) -> np.ndarray:
+    """Where the LQR holds: the current position and heading, at rest, with the steady
+    attitude of s_ref (level without one)."""
+    hold = np.zeros_like(s0)
+    hold[POS] = s0[POS]
+    hold[Z] = max(s0[Z], 0.0)
+    if s_ref is not None:
+        hold[dynamics.PHI], hold[dynamics.THETA] = s_ref[dynamics.PHI], s_ref[dynamics.THETA]
+    hold[PSI] = s0[PSI]
+    hold[VEL] = 0.0
+    return hold
 
 
 def _check_thrust_bounds(params: QuadParams, config: MPCConfig) -> None:

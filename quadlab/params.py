@@ -161,7 +161,14 @@ class MPCConfig:
         Apply the state bounds to the measured s_0 too, as the seed did. False by default: a
         plant that crosses a bound slightly would otherwise make the NLP infeasible.
     soft : bool
-        Soften obstacle and state constraints with slack variables and an exact L1 penalty.
+        Soften the obstacle constraints (and the state bounds) with slack variables and an
+        exact L1 penalty. False by default: obstacles stay hard, and a controller whose hard
+        solve fails retries the same sample with the soft form (:meth:`NMPC.solve`).
+    soft_states : bool
+        Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty. True by
+        default, so that no measured state (a plant pushed past the velocity bound by a gust,
+        say) ever makes the NLP infeasible. Structure-exploiting solvers on the stage-wise
+        layout (fatrop, the RTI's hpipm) need it False.
     soft_penalty : float
         Weight rho of the L1 penalty on the slacks, > 0. The penalty is exact (the soft plan
         equals the hard one whenever the hard one exists) only while rho exceeds the largest
@@ -191,6 +198,7 @@ class MPCConfig:
     buffer_z: float = 0.05
     bound_s0: bool = False
     soft: bool = False
+    soft_states: bool = True
     soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
 
@@ -208,7 +216,7 @@ class MPCConfig:
         choice("MPCConfig.control_cost", self.control_cost, ControlCost)
         choice("MPCConfig.box_form", self.box_form, BoxForm)
         choice("MPCConfig.euler_rates", self.euler_rates, EulerRates)
-        for name in ("bound_s0", "soft"):
+        for name in ("bound_s0", "soft", "soft_states"):
             object.__setattr__(self, name, boolean(f"MPCConfig.{name}", getattr(self, name)))
 
     def _check_sampling(self) -> None:

@@ -95,10 +95,13 @@ class Preset:
 def _seed(
     obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, bound_s0: bool
 ) -> NMPC:
-    config = config.with_(bound_s0=bound_s0, control_cost="absolute", **SEED_CODE_WEIGHTS)
+    # The seed's hard state bounds, and no soft-obstacle retry.
+    config = config.with_(
+        bound_s0=bound_s0, control_cost="absolute", soft_states=False, **SEED_CODE_WEIGHTS
+    )
     return NMPC(
         params, config, obstacles, solver_options=dict(SEED_IPOPT_OPTIONS),
-        warm_start="previous", cold_guess="zeros",
+        warm_start="previous", cold_guess="zeros", retry_soft=False,
     )
 
 
@@ -112,11 +115,12 @@ def _default(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMP
 
 
 def _fatrop(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
-    return NMPC(params, config, obstacles, solver="fatrop")
+    # The stage-wise layout fatrop needs has no slacks: hard state bounds.
+    return NMPC(params, config.with_(soft_states=False), obstacles, solver="fatrop")
 
 
 def _rti(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> RTIController:
-    return RTIController(params, config, obstacles, qpsol="hpipm")
+    return RTIController(params, config.with_(soft_states=False), obstacles, qpsol="hpipm")
 
 
 def _ipopt_jit(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:

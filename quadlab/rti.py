@@ -85,7 +85,8 @@ class RTIController:
     ----------
     params : QuadParams, optional
     config : MPCConfig, optional
-        Hard constraints only (``soft=False``) for the stage-wise layout hpipm needs.
+        Hard constraints only (``soft=False, soft_states=False``, the default here) for the
+        stage-wise layout hpipm needs.
     obstacles : iterable of Cylinder or Box
     qpsol : {"hpipm", "osqp", "qrqp"}
         The QP solver. hpipm (default) solves the stage-structured QP by a Riccati recursion.
@@ -106,7 +107,8 @@ class RTIController:
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
         first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
         params = QuadParams() if params is None else params
-        config = MPCConfig() if config is None else config
+        # The QP keeps the state bounds hard: hpipm's stage-wise layout has no slacks.
+        config = MPCConfig(soft_states=False) if config is None else config
         obstacles = tuple(obstacles)
         layout: LayoutName = "stagewise" if qpsol == "hpipm" else "seed"
         # The Hessian Function is built on its own copy of the NLP: it only has to agree with
@@ -187,15 +189,13 @@ class RTIController:
             log.info("RTI step failed: %s", sol.status)
         return replace(sol, success=ok, status=status, iterations=taken, solve_time=total_time)
 
-    def fallback(self, previous: MPCSolution | None, s0) -> MPCSolution:
+    def fallback(
+        self, previous: MPCSolution | None, s0, d=None, a_ref=None, s_ref=None
+    ) -> MPCSolution:
         """The plan to fly when a step failed (see :meth:`NMPC.fallback`)."""
-        return self.nmpc.fallback(previous, s0)
+        return self.nmpc.fallback(previous, s0, d, a_ref, s_ref)
 
     def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
         """The point the next QP is linearised at: a solved plan shifted with its multipliers,
-        a ``"shifted"`` plan as it is, and nothing after a ``"hold"`` plan (or None)."""
-        if plan is None or plan.law == "hold":
-            return None
-        if plan.law == "shifted":
-            return WarmStart(plan.W, plan.lam_x, plan.lam_g)
-        return plan.shifted()
+        a fallback plan as :meth:`NMPC.next_warm_start` gives it."""
+        return self.nmpc.next_warm_start(plan)

@@ -4,7 +4,9 @@ This is the seed's main program (its pseudo-code), made reusable. Each controlle
 named steps:
 
     y    = sensor.measure(s)                          # the true state plus seeded noise
-    plan = controller.solve(y, target, warm)          # or controller.fallback(previous, y)
+    s, d = estimator.update(y, a)                     # EKF on [s; d] (None: s = y, d = 0)
+    ref  = steady_target(target, d)                   # the (s_ref, a_ref) that d implies
+    plan = controller.solve(s, ref, warm, d)          # or controller.fallback(previous, s)
     warm = controller.next_warm_start(plan)
     a    = plan.U[0]                                  # held for dt / dt_plant plant steps
     log the sample; fly the plant steps, logging t, s and a
@@ -15,7 +17,8 @@ reaches into a plan's decision vector or multipliers.
 
 The plant may differ from the controller's model (:class:`Plant`: other parameters, the other
 Euler-rate model), feel a seeded wind (:class:`Wind`) and a deterministic shove (:class:`Push`),
-and hand the controller a noisy measurement. Every random draw is seeded.
+and hand the controller a noisy measurement. Every random draw is seeded. The floor is an
+obstacle: a plant that drops below z = 0 has crashed, and the flight ends there.
 """
 
 from __future__ import annotations
@@ -30,8 +33,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import scenarios
-from ._validate import choice, instance, integer, nonnegative, positive, seed, vector
-from .dynamics import POS, VEL, make_dynamics
+from ._validate import boolean, choice, instance, integer, nonnegative, positive, seed, vector
+from .dynamics import POS, VEL, VZ, Z, make_dynamics
+from .estimation import EKF, MHE, EstimatorKind, make_estimator, steady_target
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, min_clearance
 from .params import EulerRates, QuadParams
@@ -46,6 +50,8 @@ __all__ = ["Plant", "Push", "SimResult", "Summary", "Wind", "closed_loop", "make
 
 REACH_POSITION_TOL = 0.05  # m
 REACH_SPEED_TOL = 0.05  # m/s
+NMPC_LAWS = ("nmpc", "nmpc-soft")  # the laws that are a successful solve
+TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becomes an obstacle
 
 
 @dataclass(frozen=True)
@@ -202,6 +208,8 @@ class Summary:
     final_speed: float
     min_clearance: float
     collided: bool
+    crashed: bool
+    lost: bool
     success_rate: float
     n_solves: int
     n_fallbacks: int
@@ -210,8 +218,9 @@ class Summary:
     solve_max: float
 
     def __str__(self) -> str:
+        lost = "LOST " if self.lost else ""
         return (
-            f"reached={self.reached} final_error={self.final_error:.3f} m "
+            f"{lost}reached={self.reached} final_error={self.final_error:.3f} m "
             f"min_clearance={self.min_clearance:.3f} m success={100 * self.success_rate:.0f}% "
             f"solve median={1e3 * self.solve_median:.1f} ms p95={1e3 * self.solve_p95:.1f} ms "
             f"max={1e3 * self.solve_max:.1f} ms"
@@ -265,6 +274,16 @@ class SimResult:
         The control law that flew each sample: ``"nmpc"`` (the solve), ``"shifted"`` (the
         previous plan advanced one sample) or ``"hold"`` (no plan yet: hover thrust). None for
         a result built without it.
+    estimated : (M, 12) ndarray or None
+        The state the controller planned from: the estimator's estimate, or the measurement
+        without one. None for a result built without it.
+    disturbance : (M, 3) ndarray or None
+        The disturbance force the controller was handed at each sample [N]: the estimator's
+        estimate, 0 without one. None for a result built without it.
+    ending : str
+        Why the flight ended: ``"completed"`` (at t_end), ``"floor"`` (the plant dropped below
+        z = 0: a crash), ``"non-finite"`` (the state blew up) or ``"gave up"``
+        (``give_up_after`` failed solves in a row).
     """
 
     t: np.ndarray
@@ -287,6 +306,9 @@ class SimResult:
     dt: float = 0.1
     max_slack: np.ndarray | None = None
     law: np.ndarray | None = None
+    estimated: np.ndarray | None = None
+    disturbance: np.ndarray | None = None
+    ending: str = "completed"
 
     @property
     def obstacles(self) -> tuple:
@@ -308,12 +330,16 @@ class SimResult:
         finite = bool(np.all(np.isfinite(self.states)))
         clearance = float(np.min(self.clearance())) if finite else float("nan")
         times = self.solve_time if len(self.solve_time) else np.zeros(1)
+        crashed = self.ending == "floor" or bool(np.min(self.states[:, Z]) < 0)
         return Summary(
-            reached=finite and err < REACH_POSITION_TOL and speed < REACH_SPEED_TOL,
+            reached=finite and not crashed and err < REACH_POSITION_TOL
+            and speed < REACH_SPEED_TOL,
             final_error=err,
             final_speed=speed,
             min_clearance=clearance,
-            collided=not (clearance > 0),
+            collided=not (clearance > 0) or crashed,
+            crashed=crashed,
+            lost=crashed or self.ending != "completed" or not finite,
             success_rate=float(np.mean(self.success)) if len(self.success) else 0.0,
             n_solves=len(self.success),
             n_fallbacks=int(np.sum(self.fallback)),
@@ -364,10 +390,14 @@ class SimResult:
         _check_shapes(values, path)
         values["scenario"] = str(values["scenario"])
         values["dt"] = float(values["dt"])
+        if "ending" in values:
+            values["ending"] = str(values["ending"])
         return cls(**values)
 
 
-_OPTIONAL = ("max_slack", "law")  # fields a result may lack (None when built without them)
+# Fields a result may lack (None, or "completed" for ending, when built without them).
+_OPTIONAL = ("max_slack", "law", "estimated", "disturbance", "ending")
+_PER_SAMPLE = ("max_slack", "law")
 
 
 def _check_shapes(values: dict, path: Path) -> None:
@@ -397,9 +427,15 @@ def _check_shapes(values: dict, path: Path) -> None:
         "scenario": (),
         "dt": (),
     }
-    for name in _OPTIONAL:
+    for name in _PER_SAMPLE:
         if name in values:
             expected[name] = (M,)
+    if "disturbance" in values:
+        expected["disturbance"] = (M, 3)
+    if "estimated" in values:
+        expected["estimated"] = (M, N_STATES)
+    if "ending" in values:
+        expected["ending"] = ()
     expected["cylinders"] = (length("cylinders", 0, 2), 5)
     expected["boxes"] = (length("boxes", 0, 2), 6)
     for name, shape in expected.items():
@@ -409,7 +445,7 @@ def _check_shapes(values: dict, path: Path) -> None:
                 f"SimResult.load: {str(path)!r} has {name} of shape {got}, which does not fit "
                 "a saved result"
             )
-    text = ("status", "scenario", "law")
+    text = ("status", "scenario", "law", "ending")
     if any(values[name].dtype.kind != "U" for name in text if name in values):
         raise ValueError(f"SimResult.load: {str(path)!r} holds non-text status, scenario or law")
 
@@ -441,6 +477,10 @@ class _Run:
         Plant steps of the whole flight, >= 1.
     give_up_after : int or None
         Failed solves in a row that end the flight (None: never).
+    estimator : EKF, MHE or None
+        The disturbance estimator, reset for this flight (None: the nominal controller).
+    correct_target : bool
+        Hand the controller the steady (s_ref, a_ref) that the estimate implies.
     """
 
     scenario: scenarios.Scenario
@@ -449,6 +489,8 @@ class _Run:
     steps_per_solve: int
     n_steps: int
     give_up_after: int | None
+    estimator: EKF | MHE | None = None
+    correct_target: bool = True
 
     @property
     def times(self) -> np.ndarray:
@@ -456,7 +498,10 @@ class _Run:
         return np.arange(self.n_steps + 1) * self.dt_plant
 
 
-def _check_run(controller, scenario, t_end, dt_plant, plant, give_up_after) -> _Run:
+def _check_run(
+    controller, scenario, t_end, dt_plant, plant, give_up_after, estimator=None,
+    correct_target=True,
+) -> _Run:
     """The arguments of :func:`closed_loop`, checked, with their defaults filled in."""
     scenario = scenarios.get(scenario)
     _check_controller(controller)
@@ -475,7 +520,38 @@ def _check_run(controller, scenario, t_end, dt_plant, plant, give_up_after) -> _
     if give_up_after is not None:
         give_up_after = integer("give_up_after", give_up_after, minimum=1)
     plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
-    return _Run(scenario, plant, dt_plant, round(ratio), n_steps, give_up_after)
+    return _Run(
+        scenario, plant, dt_plant, round(ratio), n_steps, give_up_after,
+        _estimator(estimator, controller), boolean("correct_target", correct_target),
+    )
+
+
+def _estimator(estimator, controller) -> EKF | MHE | None:
+    """The estimator by name, built on the controller's model, or the one given, reset."""
+    if estimator is None:
+        return None
+    if isinstance(estimator, str):
+        kind = choice("estimator", estimator, EstimatorKind)
+        return make_estimator(
+            kind, controller.params, controller.dt, euler_rates=controller.config.euler_rates
+        )
+    instance("estimator", estimator, (EKF, MHE))
+    estimator.reset()
+    return estimator
+
+
+def _reference(run: _Run, controller, d: np.ndarray | None):
+    """The target and thrusts to hand the controller: the steady pair under d, or the plain
+    target (and hover thrust) without an estimate or without the correction."""
+    target = run.scenario.target
+    if d is None or not run.correct_target:
+        return target, None
+    try:
+        return steady_target(target, d, controller.params)
+    except ValueError:
+        # An estimate that cancels gravity (a transient, far from any real wind) has no upright
+        # steady state; aim at the plain target until the estimate settles.
+        return target, None
 
 
 class _Sensor:
@@ -502,6 +578,8 @@ def _solve_or_fall_back(
     previous: MPCSolution | None,
     warm: WarmStart | None,
     t: float,
+    d: np.ndarray | None = None,
+    a_ref: np.ndarray | None = None,
 ) -> tuple[MPCSolution, MPCSolution]:
     """One controller sample: solve from the measurement, or let the controller fall back.
 
@@ -517,6 +595,8 @@ def _solve_or_fall_back(
         The guess for this solve.
     t : float
         Time of the sample [s], for the log messages.
+    d, a_ref : ndarray or None
+        The disturbance estimate (3,) [N] and the steady thrusts (4,) [N] for the solve.
 
     Returns
     -------
@@ -524,14 +604,16 @@ def _solve_or_fall_back(
         What the solver returned, and the plan to fly: the solution itself when it is usable,
         else ``controller.fallback(previous, measured)``.
     """
-    sol = controller.solve(measured, target, warm)
+    if d is None:
+        sol = controller.solve(measured, target, warm)
+    else:
+        sol = controller.solve(measured, target, warm, d=d, a_ref=a_ref)
     if _usable(sol):
         return sol, sol
-    plan = controller.fallback(previous, measured)
-    if plan.law == "hold":
+    plan = controller.fallback(previous, measured, d, a_ref, target)
+    if plan.law in ("hold", "lqr"):
         log.warning(
-            "t=%.2f s: solve failed (%s) and there is no plan yet; holding hover thrust",
-            t, sol.status,
+            "t=%.2f s: solve failed (%s); flying the %s fallback", t, sol.status, plan.law,
         )
     else:
         log.warning("t=%.2f s: solve failed (%s); flying the shifted previous plan", t, sol.status)
@@ -540,7 +622,7 @@ def _solve_or_fall_back(
 
 _SAMPLE_ROWS = (
     "solve_t", "predictions", "planned_controls", "measured", "status", "success", "fallback",
-    "iterations", "solve_time", "cost", "max_slack", "law",
+    "iterations", "solve_time", "cost", "max_slack", "law", "estimated", "disturbance",
 )
 
 
@@ -552,9 +634,13 @@ class _FlightLog:
         self.states = np.zeros((run.n_steps + 1, N_STATES))
         self.controls = np.zeros((run.n_steps + 1, N_INPUTS))
         self.states[0] = run.scenario.start
+        self.ending = "completed"
+        self.airborne = bool(run.scenario.start[Z] > TAKE_OFF_HEIGHT)
         self._rows: dict[str, list] = {name: [] for name in _SAMPLE_ROWS}
 
-    def sample(self, t: float, measured, sol: MPCSolution, plan: MPCSolution) -> None:
+    def sample(
+        self, t: float, measured, sol: MPCSolution, plan: MPCSolution, s=None, d=None
+    ) -> None:
         """Log one controller sample: the solver's report and the plan that flew."""
         row = {
             "solve_t": t,
@@ -563,12 +649,14 @@ class _FlightLog:
             "measured": measured,
             "status": sol.status,
             "success": sol.success,
-            "fallback": plan.law != "nmpc",
+            "fallback": plan.law not in NMPC_LAWS,
             "iterations": sol.iterations,
             "solve_time": sol.solve_time,
             "cost": sol.cost,
             "max_slack": getattr(sol, "max_slack", 0.0),
             "law": plan.law,
+            "estimated": measured if s is None else s,
+            "disturbance": np.zeros(3) if d is None else d,
         }
         for name, value in row.items():
             self._rows[name].append(value)
@@ -604,14 +692,20 @@ class _FlightLog:
             dt=float(controller.dt),
             max_slack=np.asarray(rows["max_slack"], dtype=float),
             law=np.asarray(rows["law"], dtype=str),
+            estimated=stacked("estimated", N_STATES),
+            disturbance=stacked("disturbance", 3),
+            ending=self.ending,
         )
 
 
 def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar) -> int | None:
     """Fly the plant steps k0..k1-1 with the thrusts ``a`` (4,) held, logging each.
 
-    Returns the step at which the plant state stopped being finite (the flight ends there), or
-    None when every step went through.
+    Returns the step at which the flight ends, or None when every step went through: the step
+    before a state that is no longer finite, or the first state below the floor (z < 0) once
+    the vehicle has flown, which is a crash. ``record.ending`` says which. Before take-off the
+    floor carries the vehicle: the scenarios start on the ground, and a heavier plant must not
+    count as crashed while its thrust is still building up.
     """
     for k in range(k0, k1):
         record.controls[k] = a
@@ -621,9 +715,27 @@ def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar
             log.error(
                 "t=%.2f s: the plant state is no longer finite; the flight ends here", record.t[k]
             )
+            record.ending = "non-finite"
             return k
+        if s_next[Z] < 0 and not record.airborne:
+            # Resting on the floor: its reaction stops the sink, nothing else changes.
+            s_next[Z], s_next[VZ] = 0.0, max(s_next[VZ], 0.0)
+        record.airborne = record.airborne or s_next[Z] > TAKE_OFF_HEIGHT
         record.states[k + 1] = s_next
+        if s_next[Z] < 0:
+            log.error("t=%.2f s: the vehicle hit the floor; the flight ends here", record.t[k + 1])
+            record.ending = "floor"
+            return k + 1
     return None
+
+
+def _estimate(estimator, measured: np.ndarray, a_applied) -> tuple[np.ndarray, np.ndarray | None]:
+    """The state to plan from and the disturbance estimate: the estimator's, or the raw
+    measurement and None without one."""
+    if estimator is None:
+        return measured, None
+    est = estimator.update(measured, a_applied)
+    return est.s, est.d
 
 
 def _fly(controller, run: _Run, progress: bool) -> SimResult:
@@ -632,21 +744,27 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
     step = make_plant_step(run.plant, run.dt_plant)
     disturbance = run.plant.disturbance(run.times)
     sensor, record = _Sensor(run.plant), _FlightLog(run)
-    plan, warm, failed_in_a_row, last = None, None, 0, n
+    plan, warm, failed_in_a_row, last, a = None, None, 0, n, None
+    flying = bool(sc.start[Z] > TAKE_OFF_HEIGHT)
     with tqdm(total=n, disable=not progress, desc=sc.name, unit="step", leave=False) as bar:
         for k in range(0, n, run.steps_per_solve):
             t = record.t[k]
             measured = sensor.measure(record.states[k])
-            sol, plan = _solve_or_fall_back(controller, measured, sc.target, plan, warm, t)
-            record.sample(t, measured, sol, plan)
+            # On the floor, its reaction force would look like a disturbance: estimate from
+            # take-off on, starting afresh (a_applied None) at the first airborne sample.
+            s, d = _estimate(run.estimator if flying else None, measured, a if flying else None)
+            flying = flying or measured[Z] > TAKE_OFF_HEIGHT
+            s_ref, a_ref = _reference(run, controller, d)
+            sol, plan = _solve_or_fall_back(controller, s, s_ref, plan, warm, t, d, a_ref)
+            record.sample(t, measured, sol, plan, s, d)
             warm = controller.next_warm_start(plan)
             a = plan.U[0]
-            failed_in_a_row = 0 if plan.law == "nmpc" else failed_in_a_row + 1
+            failed_in_a_row = 0 if plan.law in NMPC_LAWS else failed_in_a_row + 1
             if run.give_up_after is not None and failed_in_a_row >= run.give_up_after:
                 log.error(
                     "t=%.2f s: %d failed solves in a row; the flight ends here", t, failed_in_a_row
                 )
-                last = k
+                record.ending, last = "gave up", k
                 break
             k_end = min(k + run.steps_per_solve, n)
             stopped = _plant_steps(step, record, disturbance, a, k, k_end, bar)
@@ -664,6 +782,8 @@ def closed_loop(
     plant: Plant | None = None,
     progress: bool = False,
     give_up_after: int | None = None,
+    estimator: EstimatorKind | EKF | MHE | None = "ekf",
+    correct_target: bool = True,
 ) -> SimResult:
     """Fly a scenario in closed loop.
 
@@ -688,6 +808,14 @@ def closed_loop(
         End the flight after this many failed solves in a row, >= 1: the controller has lost
         the vehicle, and flying a stale plan on would only waste time. Default: fly on to
         ``t_end`` whatever happens.
+    estimator : {"ekf", "mhe"}, EKF, MHE or None
+        The disturbance estimator (:mod:`quadlab.estimation`), built on the controller's model.
+        Default ``"ekf"``: offset-free control. ``None`` flies the nominal controller on the raw
+        measurement with d = 0, as notebooks 03-08 do.
+    correct_target : bool
+        Hand the controller the steady state and thrusts that hold the vehicle at the target
+        under the estimated d (:func:`quadlab.estimation.steady_target`). Default True; without
+        it the control cost pulls towards hover thrust and leaves an offset.
 
     Returns
     -------
@@ -705,5 +833,7 @@ def closed_loop(
     Every random draw (gusts, measurement noise) comes from a seeded generator, and IPOPT is
     deterministic, so the same inputs give bit-identical results apart from ``solve_time``.
     """
-    run = _check_run(controller, scenario, t_end, dt_plant, plant, give_up_after)
+    run = _check_run(
+        controller, scenario, t_end, dt_plant, plant, give_up_after, estimator, correct_target
+    )
     return _fly(controller, run, progress)
