@@ -36,7 +36,7 @@ from .integrators import make_rk4
 from .layout import ConstraintLayout, DecisionLayout, LayoutName, ParameterLayout, shift_rows
 from .lqr import LQR, hover_lqr
 from .obstacles import Box, Cylinder, Obstacle, constraint
-from .params import MPCConfig, QuadParams
+from .params import HoldWeights, MPCConfig, QuadParams
 from .sizes import N_INPUTS
 
 log = logging.getLogger(__name__)
@@ -617,11 +617,13 @@ class NMPC:
             return np.full(N_INPUTS, hover_thrust(self.params))
         return _validate.vector("a_ref", a_steady, N_INPUTS)
 
-    def parameters(self, s0, s_ref, d=None, a_ref=None) -> np.ndarray:
-        """The NLP parameter vector P for this state, target, disturbance and the weights."""
+    def parameters(self, s0, s_ref, d=None, a_ref=None, weights=None) -> np.ndarray:
+        """The NLP parameter vector P for this state, target, disturbance and the weights
+        (the config's, or those of ``weights``: a :class:`~quadlab.params.HoldWeights`)."""
         cfg = self.config
+        w = cfg if weights is None else _validate.instance("weights", weights, HoldWeights)
         return self.nlp.playout.pack(
-            s0=s0, s_ref=s_ref, q=cfg.q_diag, r=cfg.r_diag, qf=cfg.qf_diag,
+            s0=s0, s_ref=s_ref, q=w.q_diag, r=w.r_diag, qf=w.qf_diag,
             a_ref=self.control_reference(a_ref), rho=cfg.soft_penalty,
             d=np.zeros(3) if d is None else d,
         )
@@ -647,7 +649,7 @@ class NMPC:
 
     # -- solving ------------------------------------------------------------------------------
     def solve(
-        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None
+        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None, weights=None
     ) -> MPCSolution:
         """Solve the NLP from the measured state s0 (12,) towards s_ref (12,).
 
@@ -665,13 +667,15 @@ class NMPC:
         a_ref : (4,) array_like, optional
             The steady thrusts at s_ref under d [N], the reference of the ``"hover_deviation"``
             control cost; hover thrust if None.
+        weights : HoldWeights, optional
+            Weights for this solve instead of the config's (the closed loop's hold weights).
 
         Never raises for a solver failure: the returned solution's ``success`` is False and its
         ``status`` says why. Bad input raises ``ValueError``.
         """
-        sol = self._solve_once(s0, s_ref, warm_start, d, a_ref)
+        sol = self._solve_once(s0, s_ref, warm_start, d, a_ref, weights)
         if not sol.success and self._can_retry_soft():
-            sol = self._retry_soft(s0, s_ref, warm_start, d, a_ref, sol)
+            sol = self._retry_soft(s0, s_ref, warm_start, d, a_ref, sol, weights)
         return sol
 
     def _can_retry_soft(self) -> bool:
@@ -680,7 +684,9 @@ class NMPC:
             and self.nlp.layout.name == "seed"
         )
 
-    def _retry_soft(self, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution) -> MPCSolution:
+    def _retry_soft(
+        self, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution, weights=None
+    ) -> MPCSolution:
         """The same sample with soft obstacles, from the hard solve's guess (no multipliers:
         the soft NLP has more variables)."""
         if self._soft_twin is None:
@@ -695,7 +701,7 @@ class NMPC:
         guess = None
         if warm_start is not None:
             guess = WarmStart(twin._pack(*self.nlp.layout.unpack(warm_start.W)))
-        sol = twin._solve_once(s0, s_ref, guess, d, a_ref)
+        sol = twin._solve_once(s0, s_ref, guess, d, a_ref, weights)
         log.info("hard solve failed (%s); soft retry: %s", failed.status, sol.status)
         total = failed.solve_time + sol.solve_time
         if not sol.success:
@@ -704,7 +710,7 @@ class NMPC:
             sol, law="nmpc-soft", solve_time=total, iterations=failed.iterations + sol.iterations
         )
 
-    def _solve_once(self, s0, s_ref, warm_start, d, a_ref) -> MPCSolution:
+    def _solve_once(self, s0, s_ref, warm_start, d, a_ref, weights=None) -> MPCSolution:
         """One call of the NLP solver."""
         s0 = _validate.state("s0", s0)
         s_ref = _validate.state("s_ref", s_ref)
@@ -712,7 +718,7 @@ class NMPC:
         nlp = self.nlp
         if warm_start is not None:
             _check_warm_start(warm_start, nlp)
-        args = self._solver_args(s0, s_ref, warm_start, d, a_ref)
+        args = self._solver_args(s0, s_ref, warm_start, d, a_ref, weights)
         t0 = time.perf_counter()
         try:
             out = self.solver(**args)
@@ -740,12 +746,14 @@ class NMPC:
             nlp.layout, nlp.glayout, max_slack,
         )
 
-    def _solver_args(self, s0, s_ref, warm_start: WarmStart | None, d=None, a_ref=None) -> dict:
+    def _solver_args(
+        self, s0, s_ref, warm_start: WarmStart | None, d=None, a_ref=None, weights=None
+    ) -> dict:
         """The nlpsol call's arguments: the guess, P, the bounds and any multipliers."""
         nlp = self.nlp
         args = {
             "x0": self.initial_guess(s0) if warm_start is None else warm_start.W,
-            "p": self.parameters(s0, s_ref, d, a_ref),
+            "p": self.parameters(s0, s_ref, d, a_ref, weights),
             "lbx": nlp.lbw,
             "ubx": nlp.ubw,
             "lbg": nlp.lbg,

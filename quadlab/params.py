@@ -20,6 +20,7 @@ __all__ = [
     "BoxForm",
     "ControlCost",
     "EulerRates",
+    "HoldWeights",
     "MPCConfig",
     "QuadParams",
 ]
@@ -103,6 +104,42 @@ SEED_CODE_WEIGHTS = {
     "r_diag": (0.3,) * 4,
     "qf_diag": (1000.0, 1000.0, 1000.0, 2000.0, 2000.0, 2000.0) + (20.0,) * 3 + (5.0,) * 3,
 }
+
+
+@dataclass(frozen=True)
+class HoldWeights:
+    """Stiffer weights for holding the target, used once the vehicle is close to it.
+
+    Flying to the target wants gentle weights: stiff ones fly at the speed bound and cut the
+    corners between the NLP's nodes into the obstacle buffers. Holding the target against
+    gusts wants stiff ones: a gust that the estimator sees one sample late has to be met at
+    once. The closed loop switches to these weights (NLP parameters, so nothing is rebuilt)
+    while the estimated position is within ``radius`` of the target.
+
+    Parameters
+    ----------
+    radius : float
+        Distance to the target below which these weights apply [m], > 0.
+    q_diag : tuple of 12 float
+        Stage state weight, >= 0: position stiff, attitude and rates almost free.
+    r_diag : tuple of 4 float
+        Control weight [1/N^2], > 0.
+    qf_diag : tuple of 12 float
+        Terminal state weight, >= 0.
+    """
+
+    radius: float = 0.5
+    q_diag: tuple = (1000.0,) * 3 + (1.0,) * 3 + (50.0,) * 3 + (0.1,) * 3
+    r_diag: tuple = (0.1,) * 4
+    qf_diag: tuple = (10000.0,) * 3 + (1.0,) * 3 + (50.0,) * 3 + (0.1,) * 3
+
+    def __post_init__(self) -> None:
+        positive("HoldWeights.radius", self.radius)
+        for name, length in (("q_diag", N_STATES), ("r_diag", N_INPUTS), ("qf_diag", N_STATES)):
+            vec = vector(f"HoldWeights.{name}", getattr(self, name), length, minimum=0)
+            object.__setattr__(self, name, tuple(float(v) for v in vec))
+        if min(self.r_diag) <= 0:
+            raise ValueError(f"HoldWeights.r_diag must be > 0, got {self.r_diag}")
 
 
 @dataclass(frozen=True)

@@ -163,12 +163,12 @@ class RTIController:
         return self.nmpc.control_reference(a_steady)
 
     def solve(
-        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None
+        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None, weights=None
     ) -> MPCSolution:
         """One SQP step from the warm start (``first_iterations`` steps from a cold guess).
 
-        ``d`` and ``a_ref`` are the disturbance estimate and the steady thrusts, as in
-        :meth:`NMPC.solve`.
+        ``d``, ``a_ref`` and ``weights`` are the disturbance estimate, the steady thrusts and
+        the hold weights, as in :meth:`NMPC.solve`.
 
         The solution's ``success`` says that the QP was solved and the step is finite, its
         ``iterations`` counts the SQP steps taken (fewer than planned if one failed) and
@@ -177,7 +177,7 @@ class RTIController:
         planned = 1 if warm_start is not None else self.first_iterations
         total_time, ok, sol, taken = 0.0, False, None, 0
         while taken < planned:
-            sol = self.nmpc.solve(s0, s_ref, warm_start, d, a_ref)
+            sol = self.nmpc.solve(s0, s_ref, warm_start, d, a_ref, weights)
             taken += 1
             total_time += sol.solve_time
             ok = sol.status in _STEP_TAKEN and bool(np.all(np.isfinite(sol.W)))

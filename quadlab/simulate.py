@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import casadi as ca
 import numpy as np
@@ -38,7 +38,7 @@ from .dynamics import POS, VEL, VZ, Z, make_dynamics
 from .estimation import EKF, MHE, EstimatorKind, make_estimator, steady_target
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, min_clearance
-from .params import EulerRates, QuadParams
+from .params import EulerRates, HoldWeights, QuadParams
 from .sizes import N_INPUTS, N_STATES
 
 if TYPE_CHECKING:
@@ -50,6 +50,8 @@ __all__ = ["Plant", "Push", "SimResult", "Summary", "Wind", "closed_loop", "make
 
 REACH_POSITION_TOL = 0.05  # m
 REACH_SPEED_TOL = 0.05  # m/s
+HOLD = HoldWeights()
+"""The closed loop's default hold weights."""
 NMPC_LAWS = ("nmpc", "nmpc-soft")  # the laws that are a successful solve
 TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becomes an obstacle
 
@@ -481,6 +483,8 @@ class _Run:
         The disturbance estimator, reset for this flight (None: the nominal controller).
     correct_target : bool
         Hand the controller the steady (s_ref, a_ref) that the estimate implies.
+    hold : HoldWeights or None
+        The weights for holding the target, near it (None: the controller's own throughout).
     """
 
     scenario: scenarios.Scenario
@@ -491,6 +495,7 @@ class _Run:
     give_up_after: int | None
     estimator: EKF | MHE | None = None
     correct_target: bool = True
+    hold: HoldWeights | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -500,7 +505,7 @@ class _Run:
 
 def _check_run(
     controller, scenario, t_end, dt_plant, plant, give_up_after, estimator=None,
-    correct_target=True,
+    correct_target=True, hold=None,
 ) -> _Run:
     """The arguments of :func:`closed_loop`, checked, with their defaults filled in."""
     scenario = scenarios.get(scenario)
@@ -523,7 +528,15 @@ def _check_run(
     return _Run(
         scenario, plant, dt_plant, round(ratio), n_steps, give_up_after,
         _estimator(estimator, controller), boolean("correct_target", correct_target),
+        _hold(hold, estimator),
     )
+
+
+def _hold(hold, estimator) -> HoldWeights | None:
+    if isinstance(hold, str):
+        choice("hold", hold, Literal["auto"])
+        return HOLD if estimator is not None else None
+    return None if hold is None else instance("hold", hold, HoldWeights)
 
 
 def _estimator(estimator, controller) -> EKF | MHE | None:
@@ -580,6 +593,7 @@ def _solve_or_fall_back(
     t: float,
     d: np.ndarray | None = None,
     a_ref: np.ndarray | None = None,
+    weights: HoldWeights | None = None,
 ) -> tuple[MPCSolution, MPCSolution]:
     """One controller sample: solve from the measurement, or let the controller fall back.
 
@@ -597,6 +611,8 @@ def _solve_or_fall_back(
         Time of the sample [s], for the log messages.
     d, a_ref : ndarray or None
         The disturbance estimate (3,) [N] and the steady thrusts (4,) [N] for the solve.
+    weights : HoldWeights or None
+        Weights for this solve instead of the controller's own.
 
     Returns
     -------
@@ -604,10 +620,10 @@ def _solve_or_fall_back(
         What the solver returned, and the plan to fly: the solution itself when it is usable,
         else ``controller.fallback(previous, measured)``.
     """
-    if d is None:
+    if d is None and weights is None:
         sol = controller.solve(measured, target, warm)
     else:
-        sol = controller.solve(measured, target, warm, d=d, a_ref=a_ref)
+        sol = controller.solve(measured, target, warm, d=d, a_ref=a_ref, weights=weights)
     if _usable(sol):
         return sol, sol
     plan = controller.fallback(previous, measured, d, a_ref, target)
@@ -729,6 +745,14 @@ def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar
     return None
 
 
+def _hold_weights(run: _Run, s: np.ndarray) -> HoldWeights | None:
+    """The hold weights once the vehicle is within their radius of the target, else None."""
+    hold = run.hold
+    if hold is None or np.linalg.norm(s[POS] - run.scenario.target[POS]) >= hold.radius:
+        return None
+    return hold
+
+
 def _estimate(estimator, measured: np.ndarray, a_applied) -> tuple[np.ndarray, np.ndarray | None]:
     """The state to plan from and the disturbance estimate: the estimator's, or the raw
     measurement and None without one."""
@@ -755,7 +779,10 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
             s, d = _estimate(run.estimator if flying else None, measured, a if flying else None)
             flying = flying or measured[Z] > TAKE_OFF_HEIGHT
             s_ref, a_ref = _reference(run, controller, d)
-            sol, plan = _solve_or_fall_back(controller, s, s_ref, plan, warm, t, d, a_ref)
+            weights = _hold_weights(run, s)
+            sol, plan = _solve_or_fall_back(
+                controller, s, s_ref, plan, warm, t, d, a_ref, weights
+            )
             record.sample(t, measured, sol, plan, s, d)
             warm = controller.next_warm_start(plan)
             a = plan.U[0]
@@ -784,6 +811,7 @@ def closed_loop(
     give_up_after: int | None = None,
     estimator: EstimatorKind | EKF | MHE | None = "ekf",
     correct_target: bool = True,
+    hold: HoldWeights | Literal["auto"] | None = "auto",
 ) -> SimResult:
     """Fly a scenario in closed loop.
 
@@ -816,6 +844,11 @@ def closed_loop(
         Hand the controller the steady state and thrusts that hold the vehicle at the target
         under the estimated d (:func:`quadlab.estimation.steady_target`). Default True; without
         it the control cost pulls towards hover thrust and leaves an offset.
+    hold : HoldWeights, "auto" or None
+        Stiffer weights for holding the target against gusts, used while the vehicle is within
+        ``hold.radius`` of it. ``"auto"`` (the default): ``HoldWeights()`` (0.5 m) with an
+        estimator, None without one, so that ``estimator=None`` alone gives the nominal
+        controller of notebooks 03-08. None keeps the controller's own weights throughout.
 
     Returns
     -------
@@ -834,6 +867,7 @@ def closed_loop(
     deterministic, so the same inputs give bit-identical results apart from ``solve_time``.
     """
     run = _check_run(
-        controller, scenario, t_end, dt_plant, plant, give_up_after, estimator, correct_target
+        controller, scenario, t_end, dt_plant, plant, give_up_after, estimator, correct_target,
+        hold,
     )
     return _fly(controller, run, progress)

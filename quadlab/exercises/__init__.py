@@ -29,6 +29,12 @@ from .obstacles import (
     check_switch_height,
     check_switch_width,
 )
+from .offset_free import (
+    MASS_ERROR,
+    check_ekf_correct,
+    check_mass_disturbance,
+    check_observable_disturbances,
+)
 from .realtime import check_budget_fraction, check_stage_sizes, check_which_is_fastest
 from .robustness import (
     BOUND_STATES,
@@ -59,6 +65,7 @@ __all__ = [
     "FORCE_MOMENT_THRUSTS",
     "FOREST_MARGIN",
     "FOREST_T_LIMIT",
+    "MASS_ERROR",
     "MISMATCH_MASS",
     "PENALTY_PILLAR",
     "PENALTY_START",
@@ -68,13 +75,16 @@ __all__ = [
     "check_active_constraint",
     "check_beta_for_margin",
     "check_budget_fraction",
+    "check_ekf_correct",
     "check_exact_penalty",
     "check_force_moments",
     "check_forest_weights",
     "check_hover_control_cost",
     "check_hover_thrust",
     "check_infeasible_states",
+    "check_mass_disturbance",
     "check_mismatch_thrust",
+    "check_observable_disturbances",
     "check_plant_steps_per_solve",
     "check_problem_size",
     "check_rim_radius",
