@@ -128,10 +128,13 @@ class HoldWeights:
         Terminal state weight, >= 0.
     """
 
+    # Measured on two-pillars (notebook 09): stiffer position weights or a smaller R hold
+    # gusts tighter, but turn a 30 % lighter plant (a 43 % higher thrust gain than the model's)
+    # into a limit cycle; these hold it to 0.2 mm and 0.3 N gusts to 3-4 cm.
     radius: float = 0.5
-    q_diag: tuple = (1000.0,) * 3 + (1.0,) * 3 + (50.0,) * 3 + (0.1,) * 3
-    r_diag: tuple = (0.1,) * 4
-    qf_diag: tuple = (10000.0,) * 3 + (1.0,) * 3 + (50.0,) * 3 + (0.1,) * 3
+    q_diag: tuple = (500.0,) * 3 + (5.0,) * 3 + (50.0,) * 3 + (1.0,) * 3
+    r_diag: tuple = (0.3,) * 4
+    qf_diag: tuple = (5000.0,) * 3 + (5.0,) * 3 + (50.0,) * 3 + (1.0,) * 3
 
     def __post_init__(self) -> None:
         positive("HoldWeights.radius", self.radius)
