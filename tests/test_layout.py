@@ -2,7 +2,8 @@
 
 Each layout must use every position exactly once, pack and unpack must be inverse, and the
 receding-horizon shift must drop the first node and repeat the last. The expected sizes are
-counted here from the OCP (N thrust vectors, N+1 states, one slack per constraint softened).
+counted here from the OCP (N thrust vectors, N+1 states, one slack per constraint softened:
+n_obs per stage for the obstacles, 12 per stage for the state bounds).
 """
 
 from __future__ import annotations
@@ -20,18 +21,20 @@ obstacle_counts = st.integers(min_value=0, max_value=4)
 
 
 @st.composite
-def layout_specs(draw) -> tuple[str, int, int, bool]:
-    """(kind, N, n_obs, soft) of any W layout: seed (hard or soft), stage-wise (hard) or single
-    shooting."""
+def layout_specs(draw) -> tuple[str, int, int, bool, bool | None]:
+    """(kind, N, n_obs, soft, soft_states) of any W layout: seed (hard or soft), stage-wise
+    (hard) or single shooting; soft_states None means "as soft"."""
     kind = draw(st.sampled_from(["seed", "stagewise", "single"]))
     soft = draw(st.booleans()) and kind != "stagewise"
-    return kind, draw(horizons), draw(obstacle_counts), soft
+    states = [None, False] if kind == "stagewise" else [None, False, True]
+    soft_states = draw(st.sampled_from(states))
+    return kind, draw(horizons), draw(obstacle_counts), soft, soft_states
 
 
-def build(kind: str, N: int, n_obs: int, soft: bool) -> DecisionLayout:
+def build(kind: str, N: int, n_obs: int, soft: bool, soft_states: bool | None) -> DecisionLayout:
     if kind == "single":
-        return DecisionLayout.single_shooting(N, n_obs, soft)
-    return DecisionLayout.build(N, n_obs, soft, kind)
+        return DecisionLayout.single_shooting(N, n_obs, soft, soft_states)
+    return DecisionLayout.build(N, n_obs, soft, kind, soft_states)
 
 
 decision_layouts = layout_specs().map(lambda spec: build(*spec))
@@ -59,14 +62,17 @@ def random_blocks(lay: DecisionLayout, seed: int):
 @settings(max_examples=60, deadline=None)
 @given(layout_specs())
 def test_decision_layout_uses_every_index_once(spec):
-    kind, N, n_obs, soft = spec
+    kind, N, n_obs, soft, soft_states = spec
     lay = build(*spec)
     np.testing.assert_array_equal(
         every_index(lay.a, lay.s, lay.slack_obs, lay.slack_state), np.arange(lay.size)
     )
     n_states = 0 if kind == "single" else (N + 1) * N_STATES
-    n_slacks = N * (n_obs + N_STATES) if soft else 0
+    states_softened = soft if soft_states is None else soft_states
+    n_slacks = N * ((n_obs if soft else 0) + (N_STATES if states_softened else 0))
     assert lay.size == N * N_INPUTS + n_states + n_slacks
+    assert lay.slack_obs.shape == (N, n_obs if soft else 0)
+    assert lay.slack_state.shape == (N, N_STATES if states_softened else 0)
     assert lay.a.shape == (N, N_INPUTS)
     assert lay.s.shape == (N + 1, 0 if kind == "single" else N_STATES)
     np.testing.assert_array_equal(np.sort(lay.slacks), every_index(lay.slack_obs, lay.slack_state))
@@ -96,6 +102,10 @@ def test_single_shooting_holds_thrusts_then_slacks_and_no_states():
     np.testing.assert_array_equal(lay.slack_obs.ravel(), first_slack + np.arange(N * n_obs))
     assert lay.slack_state.min() == first_slack + N * n_obs
     assert DecisionLayout.single_shooting(N, n_obs).size == N * N_INPUTS
+    # Soft state bounds alone: the state slacks follow the thrusts directly.
+    lay = DecisionLayout.single_shooting(N, n_obs, soft=False, soft_states=True)
+    assert lay.slack_obs.shape == (N, 0)
+    np.testing.assert_array_equal(lay.slack_state.ravel(), first_slack + np.arange(N * N_STATES))
 
 
 @settings(max_examples=60, deadline=None)
@@ -200,6 +210,10 @@ def test_constraint_shift_keeps_the_initial_condition():
 def test_layouts_reject_what_they_cannot_hold():
     with pytest.raises(ValueError, match="soft"):
         DecisionLayout.build(3, 1, soft=True, name="stagewise")
+    with pytest.raises(ValueError, match=r"soft_states=False"):
+        DecisionLayout.build(3, 1, name="stagewise", soft_states=True)
+    with pytest.raises(ValueError, match="soft"):
+        DecisionLayout.build(3, 1, soft=True, name="stagewise", soft_states=False)
     with pytest.raises(ValueError, match="state bounds"):
         ConstraintLayout.build(3, 0, state_rows=True, stagewise=True)
     with pytest.raises(ValueError, match=r"layout must be one of 'seed', 'stagewise', got 'diag'"):

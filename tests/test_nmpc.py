@@ -1,8 +1,9 @@
 """Tests of quadlab.nmpc: the NLP, the controller and its fallback plan.
 
 The solutions are checked against independent references: the RK4 map built here from the model,
-the objective recomputed in numpy, and the finite-horizon LQ controller of the model linearised at
-hover (a backward Riccati recursion).
+the objective recomputed in numpy, the finite-horizon LQ controller of the model linearised at
+hover (a backward Riccati recursion), the NLP with hard state bounds (for the soft default's exact
+penalty) and the steady state under a disturbance force worked out by hand.
 """
 
 from __future__ import annotations
@@ -13,7 +14,19 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from quadlab.dynamics import ANG, POS, PSI, VX, hover_state, hover_thrust, make_dynamics
+from quadlab import scenarios
+from quadlab.dynamics import (
+    ANG,
+    PHI,
+    POS,
+    PSI,
+    THETA,
+    VX,
+    hover_state,
+    hover_thrust,
+    make_dynamics,
+)
+from quadlab.estimation import steady_target
 from quadlab.integrators import make_rk4
 from quadlab.layout import shift_rows
 from quadlab.nmpc import NMPC, MPCSolution, WarmStart, build_count, build_nlp, stage_cost
@@ -23,6 +36,8 @@ from quadlab.sizes import N_INPUTS, N_STATES
 
 PARAMS = QuadParams()
 CONFIG = MPCConfig()
+# Hard state bounds: the stage-wise layout (fatrop, hpipm) has no room for slacks.
+HARD = MPCConfig(soft_states=False)
 A_HOVER = hover_thrust(PARAMS)
 START = hover_state(0.0, 0.0, 1.0)
 # Far enough that the plan touches the speed bound.
@@ -59,6 +74,12 @@ def tight():
 @pytest.fixture(scope="module")
 def flight(controller) -> MPCSolution:
     return controller.solve(START, FAR)
+
+
+@pytest.fixture(scope="module")
+def hard_flight() -> MPCSolution:
+    """The same flight planned with hard state bounds."""
+    return NMPC(PARAMS, HARD).solve(START, FAR)
 
 
 @pytest.fixture(scope="module")
@@ -126,14 +147,14 @@ def test_the_bound_checks_are_not_vacuous(flight, drop):
     assert np.isclose(drop.U.min(), CONFIG.thrust_min, atol=1e-4)
 
 
-def test_stagewise_layout_solves_the_same_problem(rk4, flight):
-    stagewise = NMPC(PARAMS, CONFIG, layout="stagewise")
+def test_stagewise_layout_solves_the_same_problem(rk4, hard_flight):
+    stagewise = NMPC(PARAMS, HARD, layout="stagewise")
     sol = stagewise.solve(START, FAR)
-    assert sol.success, sol.status
+    assert sol.success and hard_flight.success, (sol.status, hard_flight.status)
     assert rollout_defects(rk4, sol).max() < 1e-8
-    assert_within_bounds(sol, CONFIG)
-    assert sol.cost == pytest.approx(flight.cost, rel=1e-6)
-    np.testing.assert_allclose(sol.U[0], flight.U[0], atol=1e-3)
+    assert_within_bounds(sol, HARD)
+    assert sol.cost == pytest.approx(hard_flight.cost, rel=1e-6)
+    np.testing.assert_allclose(sol.U[0], hard_flight.U[0], atol=1e-3)
 
 
 @pytest.mark.parametrize("mode", ["hover_deviation", "absolute"])
@@ -216,13 +237,15 @@ def test_lq_mismatch_is_first_order_in_the_offset(tight):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_single_and_multiple_shooting_reach_the_same_optimum():
-    config = MPCConfig(N=10)
+@pytest.mark.parametrize("soft_states", [False, True])
+def test_single_and_multiple_shooting_reach_the_same_optimum(soft_states):
+    config = MPCConfig(N=10, soft_states=soft_states)
     multiple = NMPC(PARAMS, config, solver_options={"ipopt.tol": 1e-10})
     single = NMPC(PARAMS, config, solver_options={"ipopt.tol": 1e-10}, transcription="single")
     a, b = multiple.solve(START, NEAR), single.solve(START, NEAR)
     assert a.success and b.success, (a.status, b.status)
-    assert single.nlp.n_w == config.N * N_INPUTS
+    # Single shooting keeps only the thrusts in W, and one slack per state bound if soft.
+    assert single.nlp.n_w == config.N * N_INPUTS + (config.N * N_STATES if soft_states else 0)
     assert b.cost == pytest.approx(a.cost, rel=1e-7)
     np.testing.assert_allclose(b.U[0], a.U[0], atol=1e-5)
     np.testing.assert_allclose(b.X, a.X, atol=1e-5)
@@ -275,6 +298,116 @@ def test_shifted_warm_start_needs_fewer_iterations(controller):
     assert cold.success and warm.success, (cold.status, warm.status)
     assert warm.iterations < cold.iterations
     assert warm.cost == pytest.approx(cold.cost, rel=1e-4)
+
+
+# ---------------------------------------------------------------------------------------------
+# Soft state bounds (the default) and the exact penalty
+# ---------------------------------------------------------------------------------------------
+
+
+def state_bound_multipliers(sol: MPCSolution) -> np.ndarray:
+    """|multiplier| (N, 12) of each soft state bound of s_1..s_N, lower or upper row."""
+    glay = sol.glayout
+    return np.maximum(np.abs(sol.lam_g[glay.state_lower]), np.abs(sol.lam_g[glay.state_upper]))
+
+
+def test_the_default_softens_the_state_bounds_and_keeps_obstacles_hard():
+    assert CONFIG.soft_states and not CONFIG.soft
+    N, obstacles = CONFIG.N, [Cylinder(3.0, 3.0, 0.3), Cylinder(5.0, 1.0, 0.4)]
+    nlp = build_nlp(PARAMS, CONFIG, obstacles)
+    lay, glay = nlp.layout, nlp.glayout
+    assert lay.slack_state.shape == (N, N_STATES)
+    assert lay.slack_obs.shape == (N, 0)
+    np.testing.assert_array_equal(nlp.lbw[lay.slack_state], 0.0)
+    assert np.all(np.isinf(nlp.ubw[lay.slack_state]))
+    # The states are free in W: their bounds are rows, each softened by its own slack.
+    assert np.all(np.isinf(nlp.lbw[lay.s])) and np.all(np.isinf(nlp.ubw[lay.s]))
+    np.testing.assert_array_equal(nlp.lbg[glay.state_lower], np.tile(CONFIG.state_lower, (N, 1)))
+    np.testing.assert_array_equal(nlp.ubg[glay.state_upper], np.tile(CONFIG.state_upper, (N, 1)))
+    rows, cols = (np.array(v) for v in ca.jacobian(nlp.problem["g"], nlp.problem["x"])
+                  .sparsity().get_triplet())
+    for k in range(N):
+        for i in range(N_STATES):
+            for block in (glay.state_lower, glay.state_upper):
+                used = np.sort(cols[rows == block[k, i]])
+                np.testing.assert_array_equal(
+                    used, np.sort([lay.s[k + 1, i], lay.slack_state[k, i]])
+                )
+    # The obstacle rows touch no slack: obstacles stay hard.
+    assert not np.isin(cols[np.isin(rows, glay.obstacles)], lay.slacks).any()
+    # The objective is J plus rho times the sum of the slacks.
+    rng = np.random.default_rng(8)
+    W = rng.standard_normal(nlp.n_w)
+    W[lay.slacks] = rng.uniform(0.0, 1.0, lay.slacks.size)
+    P = NMPC(PARAMS, CONFIG).parameters(START, NEAR)
+    f = ca.Function("f", [nlp.problem["x"], nlp.problem["p"]], [nlp.problem["f"]])
+    penalty = CONFIG.soft_penalty * W[lay.slack_state].sum()
+    assert float(f(W, P)) == pytest.approx(float(nlp.cost(W, P)) + penalty, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["two-pillars", "crossing-walls"])
+def test_soft_state_bounds_give_the_hard_plan_exactly(name):
+    # The L1 penalty is exact: while rho exceeds the hard plan's multipliers, the soft NLP's
+    # minimiser is the hard one, slacks zero, even with a bound active.
+    scenario = scenarios.get(name)
+    options = {"ipopt.tol": 1e-10}
+    soft = NMPC(PARAMS, CONFIG, scenario.obstacles, solver_options=options)
+    hard = NMPC(PARAMS, HARD, scenario.obstacles, solver_options=options)
+    a = soft.solve(scenario.start, scenario.target)
+    b = hard.solve(scenario.start, scenario.target)
+    assert a.success and b.success, (a.status, b.status)
+    # The first plan flies at the speed bound, so the soft bounds are put to work.
+    assert np.isclose(np.abs(b.X[1:, VX:VX + 3]).max(), CONFIG.state_upper[VX], atol=1e-6)
+    assert np.abs(b.lam_x[hard.nlp.layout.s[1:]]).max() < CONFIG.soft_penalty
+    assert a.max_slack < 1e-6
+    np.testing.assert_allclose(a.U, b.U, atol=1e-6)
+    np.testing.assert_allclose(a.X, b.X, atol=1e-6)
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+
+
+@pytest.mark.parametrize("vx", [2.5, 3.0])
+def test_a_start_past_the_speed_bound_is_solved_with_soft_bounds(vx):
+    s0 = hover_state(0.0, 0.0, 1.5)
+    s0[VX] = vx  # above the 2 m/s bound: s_1 cannot get back under it
+    target = hover_state(3.0, 0.0, 1.5)
+    hard = NMPC(PARAMS, HARD).solve(s0, target)
+    assert not hard.success, hard.status
+    soft = NMPC(PARAMS, CONFIG).solve(s0, target)
+    assert soft.success, soft.status
+    slack = soft.W[soft.layout.slack_state]
+    assert soft.max_slack > 1e-3
+    # Only the speed bound the start breaks is exceeded, and by no more than its slack.
+    assert np.all(slack[:, np.arange(N_STATES) != VX] < 1e-6)
+    lo, hi = np.array(CONFIG.state_lower), np.array(CONFIG.state_upper)
+    assert np.all(soft.X[1:] <= hi + slack + 1e-6) and np.all(soft.X[1:] >= lo - slack - 1e-6)
+    assert CONFIG.state_upper[VX] < soft.X[1, VX] < vx
+    # Exact-penalty condition: the multipliers of the bounds the plan keeps stay below rho;
+    # a violated bound's multiplier is rho itself (the slack's stationarity).
+    lam, rho = state_bound_multipliers(soft), CONFIG.soft_penalty
+    kept, broken = slack < 1e-6, slack > 1e-6
+    assert lam[kept].max() < rho
+    np.testing.assert_allclose(lam[broken], rho, rtol=1e-6)
+
+
+def test_a_disturbance_force_tilts_the_steady_plan_against_it(controller):
+    d = np.array([0.5, 0.0, 0.0])
+    s_st, a_st = steady_target(hover_state(1.0, 1.0, 1.5), d, PARAMS)
+    sol = controller.solve(s_st, s_st, d=d, a_ref=a_st)
+    assert sol.success, sol.status
+    # At rest the thrust balances m g e3 - d: pitched back by atan(d_x / (m g)), not rolled.
+    theta = -np.arctan2(d[0], PARAMS.m * PARAMS.g)
+    np.testing.assert_allclose(s_st[ANG], (0.0, theta, 0.0), atol=1e-12)
+    np.testing.assert_allclose(sol.X[-1, ANG], s_st[ANG], atol=1e-3)
+    assert sol.X[-1, THETA] < -0.05 and abs(sol.X[-1, PHI]) < 1e-3
+    np.testing.assert_allclose(sol.U, np.tile(a_st, (CONFIG.N, 1)), atol=1e-3)
+    # The plan obeys the prediction model with d as an external force.
+    F = make_rk4(make_dynamics(PARAMS, disturbance=True), CONFIG.dt)
+    defects = [np.linalg.norm(sol.X[k + 1] - np.asarray(F(sol.X[k], np.r_[sol.U[k], d])).ravel())
+               for k in range(CONFIG.N)]
+    assert max(defects) < 1e-8
+    # Without d the same tilted start is not steady: the plan levels out.
+    free = controller.solve(s_st, s_st, a_ref=a_st)
+    assert abs(free.X[-1, THETA] - theta) > 0.05
 
 
 # ---------------------------------------------------------------------------------------------
@@ -405,8 +538,8 @@ def test_next_warm_start_follows_the_mode_after_a_solve(mode):
 
 
 def test_a_plan_names_a_known_law(flight):
-    with pytest.raises(ValueError, match=r"MPCSolution\.law must be one of .*got 'lqr'"):
-        replace(flight, law="lqr")
+    with pytest.raises(ValueError, match=r"MPCSolution\.law must be one of .*got 'pid'"):
+        replace(flight, law="pid")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -478,20 +611,25 @@ def test_controller_rejects_bad_arguments(kwargs, match):
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("layout", ["seed", "stagewise"])
+@pytest.mark.parametrize(("layout", "soft_states"), [("seed", True), ("seed", False),
+                                                    ("stagewise", False)])
 @pytest.mark.parametrize("n_obs", [0, 2])
-def test_problem_size(layout, n_obs):
+def test_problem_size(layout, soft_states, n_obs):
+    # W: N thrust vectors, N+1 states, and with soft state bounds one slack per state of
+    # s_1..s_N. g: s0, N gaps, the obstacles at s_1..s_N, and with soft state bounds a lower
+    # and an upper row per state of s_1..s_N (hard ones are bounds on W, not rows).
     N = 6
     obstacles = [Cylinder(3.0, 3.0, 0.3), Cylinder(5.0, 1.0, 0.4)][:n_obs]
-    nlp = build_nlp(PARAMS, MPCConfig(N=N), obstacles, layout=layout)
-    assert nlp.n_w == N_INPUTS * N + N_STATES * (N + 1)
-    assert nlp.n_g == N_STATES + N_STATES * N + n_obs * N
+    nlp = build_nlp(PARAMS, MPCConfig(N=N, soft_states=soft_states), obstacles, layout=layout)
+    n_soft = N * N_STATES if soft_states else 0
+    assert nlp.n_w == N_INPUTS * N + N_STATES * (N + 1) + n_soft
+    assert nlp.n_g == N_STATES + N_STATES * N + n_obs * N + 2 * n_soft
     assert nlp.problem["x"].numel() == nlp.n_w and nlp.problem["g"].numel() == nlp.n_g
     assert len(nlp.lbw) == nlp.n_w and len(nlp.lbg) == nlp.n_g
 
 
 def test_both_layouts_transcribe_the_same_problem():
-    N, config = 5, MPCConfig(N=5)
+    N, config = 5, HARD.with_(N=5)
     obstacles = [Cylinder(1.0, 1.0, 0.3)]
     seed = build_nlp(PARAMS, config, obstacles, layout="seed")
     stage = build_nlp(PARAMS, config, obstacles, layout="stagewise")
@@ -518,7 +656,7 @@ def test_both_layouts_transcribe_the_same_problem():
 
 def test_stagewise_constraints_couple_neighbouring_stages_only():
     N, n_obs = 5, 1
-    nlp = build_nlp(PARAMS, MPCConfig(N=N), [Cylinder(1.0, 1.0, 0.3)], layout="stagewise")
+    nlp = build_nlp(PARAMS, HARD.with_(N=N), [Cylinder(1.0, 1.0, 0.3)], layout="stagewise")
     sparsity = ca.jacobian(nlp.problem["g"], nlp.problem["x"]).sparsity()
     rows, cols = (np.array(v) for v in (sparsity.get_triplet()))
     lay, glay = nlp.layout, nlp.glayout
@@ -535,7 +673,7 @@ def test_stagewise_constraints_are_ordered_by_stage():
     # Stage k holds s_k, a_k, the dynamics from s_k and the path constraints on s_k. Ordered
     # stage by stage, the stage of the first variable each row of g touches never decreases.
     nlp = build_nlp(
-        PARAMS, MPCConfig(N=5), [Cylinder(1.0, 1.0, 0.3), Cylinder(2.0, 0.0, 0.2)],
+        PARAMS, HARD.with_(N=5), [Cylinder(1.0, 1.0, 0.3), Cylinder(2.0, 0.0, 0.2)],
         layout="stagewise",
     )
     rows, cols = (np.array(v) for v in ca.jacobian(nlp.problem["g"], nlp.problem["x"])

@@ -22,12 +22,14 @@ from quadlab.rti import QP_SOLVERS, QPSolver, RTIController, gauss_newton_hessia
 from quadlab.sizes import N_INPUTS, N_STATES
 
 PARAMS = QuadParams()
+# Hard state bounds: hpipm's stage-wise QP has no slacks.
+HARD = MPCConfig(soft_states=False)
 START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
 
 
 @pytest.fixture(scope="module")
 def rti() -> RTIController:
-    return RTIController(PARAMS, MPCConfig(soft=False))
+    return RTIController(PARAMS, HARD)
 
 
 class CountingSolve:
@@ -52,7 +54,7 @@ class CountingSolve:
 
 @pytest.mark.parametrize("first_iterations", [1, 4])
 def test_iterations_count_the_steps_taken(monkeypatch, first_iterations):
-    rti = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=first_iterations)
+    rti = RTIController(PARAMS, HARD, first_iterations=first_iterations)
     spy = CountingSolve(rti.nmpc.solve)
     monkeypatch.setattr(rti.nmpc, "solve", spy)
     cold = rti.solve(START, TARGET)
@@ -64,7 +66,7 @@ def test_iterations_count_the_steps_taken(monkeypatch, first_iterations):
 
 
 def test_a_failed_step_ends_the_iteration_and_is_counted(monkeypatch):
-    rti = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=5)
+    rti = RTIController(PARAMS, HARD, first_iterations=5)
     spy = CountingSolve(rti.nmpc.solve, fail_at=2)
     monkeypatch.setattr(rti.nmpc, "solve", spy)
     sol = rti.solve(START, TARGET)
@@ -75,12 +77,26 @@ def test_a_failed_step_ends_the_iteration_and_is_counted(monkeypatch):
 
 
 def test_rti_converges_to_the_nlp_solution_when_iterated():
-    exact = NMPC(PARAMS, MPCConfig(soft=False), solver_options={"ipopt.tol": 1e-10})
+    exact = NMPC(PARAMS, HARD, solver_options={"ipopt.tol": 1e-10})
     reference = exact.solve(START, TARGET)
-    sol = RTIController(PARAMS, MPCConfig(soft=False), first_iterations=15).solve(START, TARGET)
+    sol = RTIController(PARAMS, HARD, first_iterations=15).solve(START, TARGET)
     assert reference.success and sol.success, (reference.status, sol.status)
     assert sol.cost == pytest.approx(reference.cost, rel=1e-6)
     np.testing.assert_allclose(sol.U, reference.U, atol=1e-4)
+
+
+def test_the_default_rti_keeps_the_state_bounds_hard():
+    # The NMPC's default softens the state bounds; hpipm's stage-wise QP cannot, so the RTI's
+    # default config is the hard one, and a soft config is refused by name.
+    rti = RTIController()
+    assert rti.config == HARD
+    lay, nlp = rti.nlp.layout, rti.nlp
+    assert lay.name == "stagewise" and lay.slacks.size == 0
+    np.testing.assert_array_equal(nlp.lbw[lay.s[1:]], np.tile(HARD.state_lower, (rti.N, 1)))
+    np.testing.assert_array_equal(nlp.ubw[lay.s[1:]], np.tile(HARD.state_upper, (rti.N, 1)))
+    assert nlp.glayout.state_lower.size == 0
+    with pytest.raises(ValueError, match=r"soft_states=False"):
+        RTIController(PARAMS, MPCConfig())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,10 +121,14 @@ def second_differences(f: ca.Function, w: np.ndarray, p: np.ndarray, h: float) -
     return H
 
 
-@pytest.mark.parametrize(("layout", "soft"), [("stagewise", False), ("seed", True)])
-def test_gauss_newton_hessian_is_the_objectives_hessian(layout, soft):
+@pytest.mark.parametrize(
+    ("layout", "soft", "soft_states"),
+    [("stagewise", False, False), ("seed", True, True), ("seed", False, True)],
+)
+def test_gauss_newton_hessian_is_the_objectives_hessian(layout, soft, soft_states):
     N = 3
-    nlp = build_nlp(PARAMS, MPCConfig(N=N, soft=soft), [Cylinder(1.0, 1.0, 0.3)], layout=layout)
+    config = MPCConfig(N=N, soft=soft, soft_states=soft_states)
+    nlp = build_nlp(PARAMS, config, [Cylinder(1.0, 1.0, 0.3)], layout=layout)
     hess = gauss_newton_hessian(nlp)
     rng = np.random.default_rng(7)
     U = hover_thrust(PARAMS) + rng.standard_normal((N, N_INPUTS))

@@ -83,7 +83,7 @@ CASES = [
     (
         "solve-s0-text",
         lambda c: c.nmpc.solve("hover", GOAL),
-        r"s0 must be an array of 12 numbers, got 'hover'",
+        r"s0 must be a sequence of numbers, got 'hover'",
     ),
     (
         "solve-sref-short",
@@ -98,12 +98,12 @@ CASES = [
     (
         "solve-warm-start-wrong-size",
         lambda c: c.nmpc.solve(HOVER, GOAL, WarmStart(np.zeros(5))),
-        r"warm_start\.W must hold \d+ finite numbers, got shape \(5,\)",
+        r"warm_start\.W must have shape \(\d+,\), got \(5,\): \[0\.0, 0\.0, 0\.0, 0\.0, 0\.0\]",
     ),
     (
         "solve-warm-start-nan",
         lambda c: c.nmpc.solve(HOVER, GOAL, WarmStart(np.full(c.nmpc.nlp.n_w, NAN))),
-        r"warm_start\.W must hold \d+ finite numbers",
+        r"warm_start\.W must be finite, got nan at index 0 of \d+",
     ),
     (
         "solve-warm-start-not-warm-start",
@@ -135,12 +135,12 @@ CASES = [
     (
         "nmpc-config-not-config",
         lambda c: NMPC(config={"N": 10}),
-        r"config must be an MPCConfig, got dict",
+        r"config must be an? MPCConfig, got dict: \{'N': 10\}",
     ),
     (
         "nmpc-obstacle-not-obstacle",
         lambda c: NMPC(obstacles=[(3.0, 3.0, 0.3)]),
-        r"obstacles must hold Cylinder or Box, got tuple",
+        r"obstacles\[0\] must be a Cylinder or Box, got tuple: \(3\.0, 3\.0, 0\.3\)",
     ),
     (
         "nmpc-thrust-beyond-vehicle",
@@ -341,22 +341,22 @@ CASES = [
     (
         "loop-dt-plant-zero",
         lambda c: closed_loop(c.nmpc, EMPTY, dt_plant=0.0),
-        r"dt_plant must be a positive number of seconds, got 0\.0",
+        r"dt_plant must be > 0, got 0\.0",
     ),
     (
         "loop-t-end-negative",
         lambda c: closed_loop(c.nmpc, EMPTY, t_end=-1.0),
-        r"t_end must be a positive number of seconds, got -1\.0",
+        r"t_end must be > 0, got -1\.0",
     ),
     (
         "loop-t-end-nan",
         lambda c: closed_loop(c.nmpc, EMPTY, t_end=NAN),
-        r"t_end must be a positive number of seconds, got nan",
+        r"t_end must be finite, got nan",
     ),
     (
         "loop-t-end-bool",
         lambda c: closed_loop(c.nmpc, EMPTY, t_end=True),
-        r"t_end must be a positive number of seconds, got True",
+        r"t_end must be a real number, got True",
     ),
     (
         "loop-t-end-tiny",
@@ -381,7 +381,7 @@ CASES = [
     (
         "loop-give-up-zero",
         lambda c: closed_loop(c.nmpc, EMPTY, give_up_after=0),
-        r"give_up_after must be an integer >= 1 or None, got 0",
+        r"give_up_after must be >= 1, got 0",
     ),
     # -- Wind, Push, Plant ----------------------------------------------------------------------
     (
@@ -397,17 +397,17 @@ CASES = [
     (
         "wind-mean-short",
         lambda c: Wind(mean=(1.0, 2.0)),
-        r"Wind\.mean must be 3 finite numbers \[N\], got \(1\.0, 2\.0\)",
+        r"Wind\.mean must have shape \(3,\), got \(2,\): \[1\.0, 2\.0\]",
     ),
     (
         "wind-mean-nan",
         lambda c: Wind(mean=(0.0, NAN, 0.0)),
-        r"Wind\.mean must be 3 finite numbers \[N\], got \(0\.0, nan, 0\.0\)",
+        r"Wind\.mean must be finite, got \[0\.0, nan, 0\.0\]",
     ),
     (
         "wind-mean-text",
         lambda c: Wind(mean="east"),
-        r"Wind\.mean must be 3 finite numbers \[N\], got 'east'",
+        r"Wind\.mean must be a sequence of numbers, got 'east'",
     ),
     (
         "wind-std-text",
@@ -429,17 +429,17 @@ CASES = [
     (
         "push-force-short",
         lambda c: Push((1.0, 0.0)),
-        r"Push\.force must be 3 finite numbers \[N\], got \(1\.0, 0\.0\)",
+        r"Push\.force must have shape \(3,\), got \(2,\): \[1\.0, 0\.0\]",
     ),
     (
         "plant-noise-negative",
         lambda c: Plant(noise_std=-0.01),
-        r"Plant\.noise_std must be >= 0 and finite, got -0\.01",
+        r"Plant\.noise_std must be >= 0, got -0\.01",
     ),
     (
         "plant-noise-length",
         lambda c: Plant(noise_std=(0.01,) * 11),
-        r"Plant\.noise_std must be one number or 12 numbers, got \(0\.01",
+        r"Plant\.noise_std must have shape \(12,\), got \(11,\): \[0\.01",
     ),
     (
         "plant-noise-seed",
@@ -459,12 +459,12 @@ CASES = [
     (
         "plant-wind-not-wind",
         lambda c: Plant(wind=(0.1, 0.0, 0.0)),
-        r"Plant\.wind must be a Wind or None, got \(0\.1, 0\.0, 0\.0\)",
+        r"Plant\.wind must be a Wind, got tuple: \(0\.1, 0\.0, 0\.0\)",
     ),
     (
         "plant-push-not-push",
         lambda c: Plant(push=1.0),
-        r"Plant\.push must be a Push or None, got 1\.0",
+        r"Plant\.push must be a Push, got float: 1\.0",
     ),
     # -- SimResult.load -------------------------------------------------------------------------
     (
