@@ -35,7 +35,7 @@ def linearise(
     s = ca.SX.sym("s", N_STATES)
     a = ca.SX.sym("a", N_INPUTS)
     s_next = F(s, a)
-    jac = ca.Function("jac", [s, a], [ca.jacobian(s_next, s), ca.jacobian(s_next, a)])
+    jac = ca.Function("linearised", [s, a], [ca.jacobian(s_next, s), ca.jacobian(s_next, a)])
     A, B = jac(_validate.state("s_lin", s_lin), _validate.vector("a_lin", a_lin, N_INPUTS))
     return np.asarray(A), np.asarray(B)
 
