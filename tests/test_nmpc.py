@@ -29,6 +29,7 @@ from quadlab.dynamics import (
 from quadlab.estimation import steady_target
 from quadlab.integrators import make_rk4
 from quadlab.layout import shift_rows
+from quadlab.lqr import hover_lqr
 from quadlab.nmpc import NMPC, MPCSolution, WarmStart, build_count, build_nlp, stage_cost
 from quadlab.obstacles import Cylinder
 from quadlab.params import MPCConfig, QuadParams
@@ -501,20 +502,38 @@ def test_the_shifted_plan_is_its_own_warm_start(controller, flight):
     assert not np.array_equal(warm.W, controller.nlp.layout.shift(plan.W))
 
 
-def test_without_a_plan_the_fallback_holds_hover_at_the_measured_state(controller):
+def test_without_a_plan_the_fallback_flies_the_lqr_at_hover(controller):
     s0 = hover_state(1.0, -2.0, 0.7)
     plan = controller.fallback(None, s0)
-    assert plan.law == "hold" and not plan.success
-    np.testing.assert_array_equal(plan.U, np.full((CONFIG.N, N_INPUTS), A_HOVER))
-    np.testing.assert_array_equal(plan.X, np.tile(s0, (CONFIG.N + 1, 1)))
-    assert controller.next_warm_start(plan) is None
-    # A hold plan is no plan: the next failure holds at the new measurement.
-    s1 = hover_state(1.5, -2.0, 0.7)
+    assert plan.law == "lqr" and not plan.success
+    # At rest at the hold point the LQR commands hover thrust and the rollout stays put.
+    np.testing.assert_allclose(plan.U, np.full((CONFIG.N, N_INPUTS), A_HOVER), atol=1e-9)
+    np.testing.assert_allclose(plan.X, np.tile(s0, (CONFIG.N + 1, 1)), atol=1e-9)
+    warm = controller.next_warm_start(plan)
+    U, X = controller.nlp.layout.unpack(warm.W)
+    np.testing.assert_array_equal(U, plan.U)
+    np.testing.assert_array_equal(X, plan.X)
+    assert warm.lam_x is None and warm.lam_g is None
+    # A later failure keeps the hold point where the LQR took over.
+    s1 = s0.copy()
+    s1[VX] = 0.5
     later = controller.fallback(plan, s1)
-    assert later.law == "hold"
-    np.testing.assert_array_equal(later.X, np.tile(s1, (CONFIG.N + 1, 1)))
+    assert later.law == "lqr"
+    lqr = hover_lqr(controller.params, controller.config)
+    np.testing.assert_allclose(later.U[0], lqr.control(s1, s0), atol=1e-12)
+    # ... and the law brakes: the predicted speed decays over the horizon.
+    assert abs(later.X[-1, VX]) < 0.5 * abs(later.X[0, VX])
     with pytest.raises(ValueError, match="s0"):
         controller.fallback(None, s0[:3])
+
+
+def test_shifted_fallback_gives_way_to_the_lqr_after_max_shifted(controller):
+    sol = controller.solve(START, NEAR)
+    plan = sol
+    for age in range(1, controller.max_shifted + 1):
+        plan = controller.fallback(plan, plan.X[1])
+        assert plan.law == "shifted" and plan.age == age
+    assert controller.fallback(plan, plan.X[1]).law == "lqr"
 
 
 @pytest.mark.parametrize("mode", ["shift", "previous", "none"])

@@ -174,11 +174,13 @@ def test_rti_fallback_and_warm_start_obey_the_controller_contract(rti):
     np.testing.assert_array_equal(again.W, shifted.W)
     np.testing.assert_array_equal(again.lam_g, shifted.lam_g)
 
-    hold = rti.fallback(None, TARGET)
-    assert hold.law == "hold"
-    np.testing.assert_array_equal(hold.U, np.full((rti.N, N_INPUTS), hover_thrust(PARAMS)))
-    np.testing.assert_array_equal(hold.X, np.tile(TARGET, (rti.N + 1, 1)))
-    assert rti.next_warm_start(hold) is None and rti.next_warm_start(None) is None
+    # No plan: the LQR at hover; at rest at its hold point it commands hover thrust.
+    lqr = rti.fallback(None, TARGET)
+    assert lqr.law == "lqr"
+    np.testing.assert_allclose(lqr.U, np.full((rti.N, N_INPUTS), hover_thrust(PARAMS)), atol=1e-9)
+    np.testing.assert_allclose(lqr.X, np.tile(TARGET, (rti.N + 1, 1)), atol=1e-9)
+    np.testing.assert_array_equal(rti.next_warm_start(lqr).W, lqr.W)
+    assert rti.next_warm_start(None) is None
 
 
 def test_rti_control_reference_is_the_nlps(rti):
