@@ -33,6 +33,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import presets, scenarios
+from ._validate import integer
 from .dynamics import make_dynamics
 from .integrators import make_rk4
 from .nmpc import stage_cost
@@ -166,8 +167,7 @@ def memory_check(config: str = "default", scenario: str = "two-pillars", flights
                  t_end: float | None = None) -> MemoryCheck:
     """Fly the same scenario ``flights`` times, each with a fresh controller, and record the
     resident memory after each flight."""
-    if flights < 2:
-        raise ValueError(f"flights must be >= 2 to compare, got {flights!r}")
+    flights = integer("flights", flights, minimum=2)  # one flight has nothing to compare with
     preset = presets.get(config)
     sc = scenarios.get(scenario)
     rss = []
