@@ -85,8 +85,10 @@ def test_default_is_the_nmpc_as_it_comes(built):
 def test_seed_like_changes_what_its_description_says(built):
     seed, default = built["seed-like"], built["default"]
     assert changed_fields(seed.config, default.config) == {
-        "q_diag", "r_diag", "qf_diag", "control_cost", "bound_s0"
+        "q_diag", "r_diag", "qf_diag", "control_cost", "bound_s0", "soft_states"
     }
+    # The seed's state bounds are hard, and it has no soft-obstacle retry.
+    assert seed.config.soft_states is False and seed.retry_soft is False
     for key, value in SEED_CODE_WEIGHTS.items():
         assert getattr(seed.config, key) == value
     assert seed.config.control_cost == "absolute" and seed.config.bound_s0 is True
@@ -110,9 +112,11 @@ def test_seed_free_s0_is_seed_like_without_the_bounded_s0(built):
 def test_fatrop_and_rti_solve_the_default_problem(built):
     fatrop, rti = built["fatrop"], built["rti"]
     assert fatrop.solver_name == "fatrop" and fatrop.nlp.layout.name == "stagewise"
-    assert fatrop.config == MPCConfig() and fatrop.warm_start_mode == "shift"
+    # The stage-wise layout has no slacks: the default problem with hard state bounds.
+    hard = MPCConfig(soft_states=False)
+    assert fatrop.config == hard and fatrop.warm_start_mode == "shift"
     assert isinstance(rti, RTIController) and rti.qpsol == "hpipm"
-    assert rti.config == MPCConfig()
+    assert rti.config == hard
 
 
 def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
@@ -139,7 +143,7 @@ def test_the_base_config_and_params_reach_the_controller():
     assert (seed.config.N, seed.config.buffer_xy) == (8, 0.2)
     assert seed.config.q_diag == SEED_CODE_WEIGHTS["q_diag"]
     rti = presets.build("rti", (), params, base)
-    assert rti.params == params and rti.config == base
+    assert rti.params == params and rti.config == base.with_(soft_states=False)
 
 
 def test_a_bare_obstacle_is_refused_by_name():
