@@ -12,6 +12,7 @@ constants), so that tests and callers can find them.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import matplotlib.pyplot as plt
@@ -53,7 +54,9 @@ __all__ = [
     "animation_html",
     "plot_clearance",
     "plot_controls",
+    "plot_disturbance_estimate",
     "plot_flight_3d",
+    "plot_position_error",
     "plot_solve_times",
     "plot_solver_stats",
     "plot_states",
@@ -482,4 +485,51 @@ def plot_solve_times(result: BenchResult, budget: float = 0.1) -> Figure:
     ax_cdf.set_ylabel("fraction of solves at or below")
     ax_cdf.set_title(f"distribution ({result.nproc} cores)")
     ax_cdf.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_disturbance_estimate(
+    results: Mapping[str, SimResult], truth: tuple[np.ndarray, np.ndarray] | None = None
+) -> Figure:
+    """The disturbance force each flight's estimator handed the controller, per axis.
+
+    Parameters
+    ----------
+    results : mapping of label to SimResult
+        Flights flown with an estimator (their ``disturbance`` is logged).
+    truth : (t (K,), F (K, 3)), optional
+        The force that really acted [N] (``Plant.disturbance(t)``), drawn as a step line.
+
+    Returns
+    -------
+    Figure
+        Three panels, d_x, d_y, d_z [N] over t [s].
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2), sharex=True, sharey=True)
+    for i, ax in enumerate(axes):
+        if truth is not None:
+            ax.step(truth[0], truth[1][:, i], where="post", color="k", lw=1.0, label="true")
+        for j, (label, r) in enumerate(results.items()):
+            ax.step(r.solve_t, r.disturbance[:, i], where="post", color=f"C{j}", lw=1.0,
+                    alpha=0.8, label=label)
+        ax.set_title(f"$d_{'xyz'[i]}$")
+        ax.set_xlabel("t [s]")
+    axes[0].set_ylabel("force [N]")
+    axes[0].legend(fontsize="x-small")
+    fig.tight_layout()
+    return fig
+
+
+def plot_position_error(results: Mapping[str, SimResult], log: bool = True) -> Figure:
+    """Distance to the target [m] over time for several flights, on a log scale by default."""
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for j, (label, r) in enumerate(results.items()):
+        err = np.linalg.norm(r.states[:, POS] - r.target[POS], axis=1)
+        ax.plot(r.t, err, color=f"C{j}", lw=1.2, label=label)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|p - p_target| [m]")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
     return fig
