@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m quadlab``."""
     parser = argparse.ArgumentParser(
         prog="python -m quadlab",
-        description="Fly the course's quadcopter NMPC, list its scenarios, or benchmark solvers.",
+        description="Fly the course's quadcopter NMPC, list its scenarios, benchmark solvers, or "
+        "sweep disturbances.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -89,7 +90,24 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="PATH", help="where to write the solve-time figure "
                    "(default: figures/bench_solve_times.png)")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _robustness_parser(sub)
     return parser
+
+
+def _robustness_parser(sub) -> None:
+    r = sub.add_parser(
+        "robustness",
+        help="fly every scenario under wind, gusts, mass and inertia errors and noise",
+    )
+    r.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
+                   metavar="NAME", help=f"default: all ({', '.join(scenarios.names())})")
+    r.add_argument("--set", choices=("all", "gusty", "steady"), default="all",
+                   help="the gusty-and-noisy flights, the steady ones, or both (default)")
+    r.add_argument("--estimator", choices=("ekf", "mhe", "none"), default="ekf",
+                   help="the disturbance estimator (none: the nominal NMPC; default ekf)")
+    r.add_argument("--json", type=Path, default=Path("figures/robustness.json"), metavar="PATH",
+                   help="where to write the rows (default: figures/robustness.json)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _plural(noun: str, n: int) -> str:
@@ -181,6 +199,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from . import robustness
+
+    # Failed solves and fallbacks are what the sweep counts; their log lines are noise here.
+    logging.getLogger("quadlab").setLevel(logging.CRITICAL)
+    steady = {"all": None, "gusty": False, "steady": True}[args.set]
+    estimator = None if args.estimator == "none" else args.estimator
+    rows = robustness.run_sweep(args.scenarios, steady, not args.no_progress, estimator)
+    print(robustness.format_table(rows))
+    if args.json is not None:
+        print(f"rows written to {robustness.write_json(rows, args.json)}")
+    return 0 if all(r.passed for r in rows) else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (argparse exits with 2 on bad arguments)."""
     parser = build_parser()
@@ -191,5 +223,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_scenarios()
     if args.command == "bench":
         return _cmd_bench(args)
+    if args.command == "robustness":
+        return _cmd_robustness(args)
     parser.print_help()
     return 2

@@ -24,10 +24,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import _validate, presets, scenarios
-from .dynamics import POS
+from .dynamics import POS, Z
 from .estimation import EstimatorKind
 from .params import QuadParams
-from .simulate import Plant, SimResult, Wind, closed_loop
+from .simulate import TAKE_OFF_HEIGHT, Plant, SimResult, Wind, closed_loop
 
 __all__ = [
     "NOISE_STD",
@@ -109,7 +109,7 @@ class SweepRow:
     reached: bool
     final_error: float
     mean_error: float
-    min_clearance: float
+    min_clearance: float  # m, to the obstacles and, after take-off, to the floor
     lost: bool
     collided: bool
     fallback_fraction: float
@@ -123,11 +123,19 @@ def mean_tail_error(result: SimResult, window: float = SETTLE_WINDOW) -> float:
     return float(np.mean(np.linalg.norm(result.states[tail][:, POS] - result.target[POS], axis=1)))
 
 
+def floor_clearance(result: SimResult) -> float:
+    """The lowest height [m] after take-off: the floor's clearance (inf if it never flew)."""
+    z = result.states[:, Z]
+    flown = np.flatnonzero(z > TAKE_OFF_HEIGHT)
+    return float(np.min(z[flown[0]:])) if flown.size else float("inf")
+
+
 def evaluate(result: SimResult, scenario: str, disturbance: Disturbance) -> SweepRow:
     """Score one flight against the sweep's targets."""
     summary = result.summary()
     mean_error = mean_tail_error(result)
-    fallback = float(np.mean(result.law != "nmpc")) if len(result.law) else 1.0
+    clearance = min(summary.min_clearance, floor_clearance(result))
+    fallback = float(np.mean(result.fallback)) if len(result.fallback) else 1.0
     laws = ", ".join(f"{law} {n}" for law, n in zip(*np.unique(result.law, return_counts=True),
                                                      strict=True))
     tol = STEADY_ERROR_TOL if disturbance.steady else MEAN_ERROR_TOL
@@ -140,7 +148,7 @@ def evaluate(result: SimResult, scenario: str, disturbance: Disturbance) -> Swee
     )
     return SweepRow(
         scenario, disturbance.label, disturbance.steady, summary.reached, summary.final_error,
-        mean_error, summary.min_clearance, summary.lost, summary.collided, fallback, laws, passed,
+        mean_error, clearance, summary.lost, summary.collided, fallback, laws, passed,
     )
 
 
