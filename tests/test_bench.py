@@ -40,7 +40,8 @@ def short_flight(request):
     name = request.param
     sc = scenarios.get(SCENARIO)
     controller = presets.build(name, sc.obstacles)
-    return name, controller, closed_loop(controller, sc, t_end=SHORT)
+    # The bench flies the nominal loop: plans start at the measurement, with d = 0.
+    return name, controller, closed_loop(controller, sc, t_end=SHORT, estimator=None)
 
 
 def test_every_configuration_flies_a_short_scenario(short_flight):
@@ -180,7 +181,7 @@ def test_memory_check_needs_two_flights():
 def test_fatrop_accepts_the_stagewise_structure_and_agrees_with_ipopt():
     obstacles = [Cylinder(2.0, 0.2, 0.3)]
     start, target = hover_state(0.0, 0.0, 1.0), hover_state(3.0, 0.5, 1.5)
-    config = MPCConfig()
+    config = MPCConfig(soft_states=False)  # fatrop's stage-wise layout has no slacks
     ip = NMPC(QuadParams(), config, obstacles, solver_options={"ipopt.tol": 1e-8})
     fa = NMPC(QuadParams(), config, obstacles, solver="fatrop",
               solver_options={"fatrop.tol": 1e-6})
@@ -194,7 +195,8 @@ START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
 
 
 def test_rti_converges_to_the_nlp_solution_when_iterated():
-    exact = NMPC(solver_options={"ipopt.tol": 1e-10}).solve(START, TARGET)
+    exact = NMPC(config=MPCConfig(soft_states=False), solver_options={"ipopt.tol": 1e-10})
+    exact = exact.solve(START, TARGET)
     rti = RTIController(first_iterations=15).solve(START, TARGET)
     assert rti.success
     assert rti.cost == pytest.approx(exact.cost, rel=1e-6)
