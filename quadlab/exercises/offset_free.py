@@ -106,6 +106,8 @@ def check_ekf_correct(fn: Callable, trials: int = 5, seed: int = 0) -> Feedback:
         want_z, want_P = ekf.correct(z, P, y)
         try:
             got = fn(z.copy(), P.copy(), y.copy(), R.copy())
+            if got is None:
+                return FILL_IN
             got_z, got_P = (np.asarray(v, dtype=float) for v in got)
         except Exception as exc:  # the learner's code: any error becomes a hint
             return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
