@@ -22,9 +22,9 @@ Decision vector W
 
 Parameters P
 ------------
-:class:`ParameterLayout` names the blocks of P (the measured state, the target, the weights,
-the control reference, the soft penalty). A new block is one more row of its table; callers
-that ``pack`` by name do not change.
+:class:`ParameterLayout` names the blocks of P (the measured state, the state reference of
+every node, the weights, the control reference of every stage, the soft penalty). A new block
+is one more row of its table; callers that ``pack`` by name do not change.
 """
 
 from __future__ import annotations
@@ -263,18 +263,19 @@ class ConstraintLayout:
 
 # -- the parameter vector P --------------------------------------------------------------------
 
-# The blocks of P in their order: (name, shape, default), for horizon N (a block that holds one
-# row per node would have shape (N + 1, width)). A block without a default must be given to
-# ``pack``; one with a default may be left out, so a new block need not change the callers that
-# pack P.
+# The blocks of P in their order: (name, shape, default), for horizon N. The references hold one
+# row per node: s_ref_k for the nodes k = 0..N, a_ref_k for the controls k = 0..N-1; ``pack``
+# broadcasts a single (12,) or (4,) row to every node, which is point-to-point. A block without a
+# default must be given to ``pack``; one with a default may be left out, so a new block need not
+# change the callers that pack P.
 def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None], ...]:
     return (
         ("s0", (N_STATES,), None),
-        ("s_ref", (N_STATES,), None),
+        ("s_ref", (N + 1, N_STATES), None),
         ("q", (N_STATES,), None),
         ("r", (N_INPUTS,), None),
         ("qf", (N_STATES,), None),
-        ("a_ref", (N_INPUTS,), None),
+        ("a_ref", (N, N_INPUTS), None),
         ("rho", (), None),
         # The disturbance estimate (a world-frame force [N]); zero for a nominal controller.
         ("d", (3,), 0.0),
@@ -291,14 +292,14 @@ class ParameterLayout:
         Horizon.
     s0 : (12,) int ndarray
         The measured state.
-    s_ref : (12,) int ndarray
-        The target state.
+    s_ref : (N+1, 12) int ndarray
+        The reference state of each node, row k for s_k (all rows equal: point-to-point).
     q, qf : (12,) int ndarray
         Diagonals of the stage and terminal state weights Q and Qf.
     r : (4,) int ndarray
         Diagonal of the control weight R.
-    a_ref : (4,) int ndarray
-        The control reference of the control cost [N].
+    a_ref : (N, 4) int ndarray
+        The control reference of the control cost [N], row k for a_k.
     rho : () int ndarray
         The soft-constraint penalty (one entry).
     d : (3,) int ndarray
@@ -362,6 +363,11 @@ class ParameterLayout:
     def symbols(self, P) -> dict:
         """The blocks of a symbolic (CasADi) P, each as a column, by name."""
         return {name: P[getattr(self, name).ravel().tolist()] for name in self.names}
+
+    def stage_symbols(self, P, name: str) -> list:
+        """The rows of a per-node block (``"s_ref"``, ``"a_ref"``) of a symbolic P, one column
+        per node."""
+        return [P[row.tolist()] for row in getattr(self, name)]
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,7 +9,9 @@ The optimal control problem over the horizon N (seed README):
 
 with ``a_ref = 0`` for the seed's absolute control cost and ``a_ref = a_hover`` for the
 ``"hover_deviation"`` mode. The NLP parameters are s0, s_ref, the diagonals of Q, R and Qf, a_ref
-and the soft-constraint penalty, so retuning never rebuilds the solver. Where each block sits in
+and the soft-constraint penalty, so retuning never rebuilds the solver. The references are
+stage-wise, ``s_r`` being s_ref_k at node k and a_ref a_ref_k at stage k: a trajectory is tracked
+without a rebuild, and point-to-point is every node given the same target. Where each block sits in
 W, g and P is the business of :mod:`quadlab.layout`.
 
 :func:`build_nlp` writes the NLP in named steps: the decision symbols, the dynamics rows, the
@@ -37,7 +39,7 @@ from .layout import ConstraintLayout, DecisionLayout, LayoutName, ParameterLayou
 from .lqr import LQR, hover_lqr
 from .obstacles import Box, Cylinder, Obstacle, constraint
 from .params import HoldWeights, MPCConfig, QuadParams
-from .sizes import N_INPUTS
+from .sizes import N_INPUTS, N_STATES
 
 log = logging.getLogger(__name__)
 
@@ -263,7 +265,7 @@ def build_nlp(
     lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
     traj = _decision_symbols(lay, play, F, multiple)
     g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
-    J = _objective(traj)
+    J = _objective(traj, play)
     penalty = _slack_penalty(traj) if config.soft or config.soft_states else 0
     lbw, ubw = _decision_bounds(lay, config, multiple)
     lbg, ubg = _constraint_bounds(glay, config)
@@ -373,13 +375,15 @@ def _state_bound_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, so
         rows.put(glay.state_upper[k], s - slack)
 
 
-def _objective(traj: _Trajectory) -> ca.SX:
-    """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost."""
+def _objective(traj: _Trajectory, play: ParameterLayout) -> ca.SX:
+    """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost, each node
+    against its own reference s_ref_k (and a_ref_k); point-to-point has every row equal."""
     par, S = traj.par, traj.S
+    s_ref, a_ref = play.stage_symbols(traj.P, "s_ref"), play.stage_symbols(traj.P, "a_ref")
     J = 0
     for k, a in enumerate(traj.A):
-        J += stage_cost(S[k] - par["s_ref"], a - par["a_ref"], par["q"], par["r"])
-    eN = S[-1] - par["s_ref"]
+        J += stage_cost(S[k] - s_ref[k], a - a_ref[k], par["q"], par["r"])
+    eN = S[-1] - s_ref[-1]
     return J + ca.dot(par["qf"] * eN, eN)
 
 
@@ -618,15 +622,27 @@ class NMPC:
         return _validate.vector("a_ref", a_steady, N_INPUTS)
 
     def parameters(self, s0, s_ref, d=None, a_ref=None, weights=None) -> np.ndarray:
-        """The NLP parameter vector P for this state, target, disturbance and the weights
-        (the config's, or those of ``weights``: a :class:`~quadlab.params.HoldWeights`)."""
+        """The NLP parameter vector P for this state, the references, the disturbance and the
+        weights (the config's, or those of ``weights``: a :class:`~quadlab.params.HoldWeights`).
+
+        ``s_ref`` is one target (12,), handed to every node, or one reference per node
+        (N+1, 12); ``a_ref`` is None (hover thrust), one row (4,) or one per stage (N, 4).
+        """
         cfg = self.config
         w = cfg if weights is None else _validate.instance("weights", weights, HoldWeights)
         return self.nlp.playout.pack(
-            s0=s0, s_ref=s_ref, q=w.q_diag, r=w.r_diag, qf=w.qf_diag,
-            a_ref=self.control_reference(a_ref), rho=cfg.soft_penalty,
-            d=np.zeros(3) if d is None else d,
+            s0=s0, s_ref=stage_rows("s_ref", s_ref, self.N + 1, N_STATES), q=w.q_diag,
+            r=w.r_diag, qf=w.qf_diag, a_ref=self._control_references(a_ref),
+            rho=cfg.soft_penalty, d=np.zeros(3) if d is None else d,
         )
+
+    def _control_references(self, a_ref) -> np.ndarray:
+        """a_ref for P: :meth:`control_reference` of one row (4,), or the rows (N, 4) of a
+        stage-wise reference (zeros for the ``"absolute"`` control cost)."""
+        if a_ref is None or np.ndim(a_ref) != 2:
+            return self.control_reference(a_ref)
+        rows = stage_rows("a_ref", a_ref, self.N, N_INPUTS)
+        return rows if self.config.control_cost == "hover_deviation" else np.zeros_like(rows)
 
     def initial_guess(self, s0) -> np.ndarray:
         """The cold-start W: all zeros (seed) or hover thrust with every state at s0."""
@@ -651,7 +667,8 @@ class NMPC:
     def solve(
         self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None, weights=None
     ) -> MPCSolution:
-        """Solve the NLP from the measured state s0 (12,) towards s_ref (12,).
+        """Solve the NLP from the measured state s0 (12,) towards s_ref: one target (12,) or
+        one reference per node (N+1, 12), the tracking form.
 
         When the hard-obstacle NLP fails and ``retry_soft`` is on, the same sample is solved
         again with soft obstacle constraints; a success there comes back with
@@ -659,14 +676,17 @@ class NMPC:
 
         Parameters
         ----------
-        s0, s_ref : (12,) array_like
-            The measured state and the target.
+        s0 : (12,) array_like
+            The measured state.
+        s_ref : (12,) or (N+1, 12) array_like
+            The target, or the reference state of each node s_0..s_N (a trajectory to
+            track); a single row is the same as that row repeated for every node.
         warm_start : WarmStart, optional
         d : (3,) array_like, optional
             The estimated world-frame disturbance force [N] in the prediction model; 0 if None.
-        a_ref : (4,) array_like, optional
+        a_ref : (4,) or (N, 4) array_like, optional
             The steady thrusts at s_ref under d [N], the reference of the ``"hover_deviation"``
-            control cost; hover thrust if None.
+            control cost, for every stage or one row per stage; hover thrust if None.
         weights : HoldWeights, optional
             Weights for this solve instead of the config's (the closed loop's hold weights).
 
@@ -713,7 +733,7 @@ class NMPC:
     def _solve_once(self, s0, s_ref, warm_start, d, a_ref, weights=None) -> MPCSolution:
         """One call of the NLP solver."""
         s0 = _validate.state("s0", s0)
-        s_ref = _validate.state("s_ref", s_ref)
+        s_ref = stage_rows("s_ref", s_ref, self.N + 1, N_STATES)
         d = None if d is None else _validate.vector("d", d, 3)
         nlp = self.nlp
         if warm_start is not None:
@@ -795,6 +815,11 @@ class NMPC:
             a solve succeeds.
         """
         s0 = _validate.state("s0", s0)
+        # A stage-wise reference: the LQR holds still, so it takes the reference's last node.
+        if s_ref is not None and np.ndim(s_ref) == 2:
+            s_ref = np.asarray(s_ref)[-1]
+        if a_ref is not None and np.ndim(a_ref) == 2:
+            a_ref = np.asarray(a_ref)[-1]
         if previous is not None and previous.law in _SHIFTABLE and previous.age < self.max_shifted:
             plan = previous.advanced()
             # An open-loop plan must never fly the vehicle into the ground.
@@ -849,6 +874,19 @@ class NMPC:
 
 
 _SHIFTABLE = ("nmpc", "nmpc-soft", "shifted")
+
+
+def stage_rows(name: str, value, rows: int, width: int) -> np.ndarray:
+    """A reference checked at the door: one row (width,), returned as it is, or one row per
+    node (rows, width); finite numbers, else ``ValueError`` naming ``name`` and the value."""
+    if np.ndim(value) != 2:
+        return _validate.vector(name, value, width)
+    arr = _validate.vector(name, np.ravel(value)).reshape(np.shape(value))
+    if arr.shape != (rows, width):
+        raise ValueError(
+            f"{name} must have shape ({width},) or ({rows}, {width}), got {arr.shape}"
+        )
+    return arr
 
 
 def _hold_point(s0: np.ndarray, s_ref) -> np.ndarray:
