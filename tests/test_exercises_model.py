@@ -199,3 +199,112 @@ def test_rk4_order_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
 def test_rk4_order_rejects_answers_of_the_wrong_kind(answer):
     with pytest.raises(ValueError, match="order"):
         check_rk4_order(answer)
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the right-hand side
+# ---------------------------------------------------------------------------------------------
+
+
+def my_rhs(s, a, p, yaw=1.0, g_sign=-1.0, mass=True, small_angle=False, xyz=False,
+           plus_frame=False, gyro=True, body_velocity=False, swap_inertia=False):
+    """The 12-state model written from notebook 01's equations, with optional slips."""
+    import casadi as ca
+
+    phi, th, psi, P, Q, R = s[3], s[4], s[5], s[9], s[10], s[11]
+    c, sn = ca.cos, ca.sin
+    f1 = a[0] + a[1] + a[2] + a[3]
+    if plus_frame:
+        tau_phi, tau_theta = p.arm * (a[1] - a[3]), p.arm * (a[2] - a[0])
+    else:
+        tau_phi = p.arm * (a[1] + a[2] - a[0] - a[3])
+        tau_theta = p.arm * (a[2] + a[3] - a[0] - a[1])
+    tau_psi = yaw * p.c_yaw * (a[0] - a[1] + a[2] - a[3])
+    if xyz:  # third column of Rx(phi) Ry(theta) Rz(psi)
+        zb = [sn(th), -sn(phi) * c(th), c(phi) * c(th)]
+    else:
+        zb = [c(phi) * sn(th) * c(psi) + sn(phi) * sn(psi),
+              c(phi) * sn(th) * sn(psi) - sn(phi) * c(psi), c(phi) * c(th)]
+    m = p.m if mass else 1.0
+    acc = [zb[0] * f1 / m, zb[1] * f1 / m, zb[2] * f1 / m + g_sign * p.g]
+    if small_angle:
+        ang = [P, Q, R]
+    else:
+        ang = [P + (Q * sn(phi) + R * c(phi)) * ca.tan(th), Q * c(phi) - R * sn(phi),
+               (Q * sn(phi) + R * c(phi)) / c(th)]
+    ix, iy = (p.Iy, p.Ix) if swap_inertia else (p.Ix, p.Iy)
+    k = 1.0 if gyro else 0.0
+    rates = [(k * (p.Iy - p.Iz) * Q * R + tau_phi) / ix,
+             (k * (p.Iz - p.Ix) * P * R + tau_theta) / iy,
+             (k * (p.Ix - p.Iy) * P * Q + tau_psi) / p.Iz]
+    vel = [s[6], s[7], s[8]]
+    if body_velocity:  # the position's rate from body-frame velocities: R v
+        from quadlab.dynamics import rotation_matrix
+
+        vel = list(ca.vertsplit(rotation_matrix(phi, th, psi) @ ca.vertcat(*vel)))
+    return ca.vertcat(*vel, *ang, *acc, *rates)
+
+
+def numpy_rhs(s, a, p):
+    """The same model with numpy only: it cannot take CasADi symbols."""
+    if not isinstance(s, np.ndarray):
+        raise TypeError("numbers only")
+    return np.asarray(my_rhs(s, a, p)).ravel()
+
+
+def symbols_only_rhs(s, a, p):
+    import casadi as ca
+
+    if not isinstance(s, ca.SX):
+        raise TypeError("symbols only")
+    return my_rhs(s, a, p)
+
+
+@pytest.mark.parametrize("fn", [my_rhs, numpy_rhs, symbols_only_rhs])
+def test_rhs_accepts_the_model_on_numbers_or_on_symbols(fn):
+    fb = exercises.check_rhs(fn)
+    assert fb.ok and fb.message == "Right."
+
+
+@pytest.mark.parametrize(
+    ("slip", "keyword"),
+    [
+        ({"yaw": -1.0}, "yaw moment's sign"),
+        ({"g_sign": 1.0}, "gravity's sign"),
+        ({"mass": False}, "divide it by the mass"),
+        ({"small_angle": True}, "small-angle"),
+        ({"xyz": True}, "XYZ"),
+        ({"plus_frame": True}, "arm pattern"),
+        ({"gyro": False}, "gyroscopic"),
+        ({"body_velocity": True}, "world-frame"),
+        ({"swap_inertia": True}, "own moment of inertia"),
+    ],
+)
+def test_rhs_names_the_slip(slip, keyword):
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p, **slip))
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+def test_rhs_names_every_slip_of_a_function_with_several():
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p, yaw=-1.0, small_angle=True))
+    assert "yaw moment's sign" in fb.message and "small-angle" in fb.message
+    assert "gravity" not in fb.message and "mass" not in fb.message
+
+
+def test_rhs_with_typed_in_numbers_or_an_unknown_error_gets_a_pointer():
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, QuadParams()))
+    assert not fb.ok and "typing numbers" in fb.message
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p) + np.eye(12)[8] * s[2])
+    assert not fb.ok and "rows 6-8" in fb.message
+
+
+def test_rhs_placeholders_and_broken_functions():
+    assert "Replace None" in exercises.check_rhs(None).message
+    assert "Replace None" in exercises.check_rhs(lambda s, a, p: None).message
+    fb = exercises.check_rhs(lambda s, a, p: [0.0] * 11)
+    assert not fb.ok and "12 derivatives" in fb.message
+    fb = exercises.check_rhs(lambda s, a, p: 1 / 0)
+    assert not fb.ok and "ZeroDivisionError" in fb.message
+    with pytest.raises(ValueError, match="fn"):
+        exercises.check_rhs(my_rhs(np.zeros(12), np.ones(4), PARAMS))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadlab import exercises
-from quadlab.dynamics import STATE_NAMES, hover_state, hover_thrust
+from quadlab.dynamics import STATE_NAMES, hover_state, hover_thrust, make_dynamics
 from quadlab.exercises import (
     FLIGHT_START,
     FLIGHT_TARGET,
@@ -15,6 +15,7 @@ from quadlab.exercises import (
     check_hover_control_cost,
     check_problem_size,
 )
+from quadlab.integrators import make_rk4
 from quadlab.nmpc import NMPC, build_nlp
 from quadlab.params import MPCConfig, QuadParams
 
@@ -60,9 +61,10 @@ def test_checks_are_re_exported():
 
 
 def test_problem_size_agrees_with_the_nlp():
-    nlp = build_nlp(QuadParams(), CONFIG)
+    # Notebook 02's NLP: the seed's hard state bounds, so W holds no slacks.
+    nlp = build_nlp(QuadParams(), CONFIG.with_(soft_states=False))
     assert check_problem_size(nlp.n_w, nlp.n_g).ok
-    short = build_nlp(QuadParams(), MPCConfig(N=5))
+    short = build_nlp(QuadParams(), MPCConfig(N=5, soft_states=False))
     assert check_problem_size(short.n_w, short.n_g, N=5).ok
 
 
@@ -214,3 +216,74 @@ def test_hover_control_cost_placeholder_and_typos():
     for bad in ("36", False, float("inf"), [1.0]):
         with pytest.raises(ValueError):
             check_hover_control_cost(bad)
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the multiple-shooting defect
+# ---------------------------------------------------------------------------------------------
+
+F_MODEL = make_dynamics(QuadParams())
+
+
+def rk4(f, s, a, h):
+    """Classical RK4, written out here rather than taken from quadlab.integrators."""
+    k1 = np.asarray(f(s, a)).ravel()
+    k2 = np.asarray(f(s + h / 2 * k1, a)).ravel()
+    k3 = np.asarray(f(s + h / 2 * k2, a)).ravel()
+    k4 = np.asarray(f(s + h * k3, a)).ravel()
+    return s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def my_defects(s, a, s_next, dt):
+    return s_next - rk4(F_MODEL, s, a, dt)
+
+
+def casadi_defects(s, a, s_next, dt):
+    """The NLP's way: on CasADi symbols only, with the package's RK4 map."""
+    import casadi as ca
+
+    if not isinstance(s, ca.SX):
+        raise TypeError("symbols only")
+    return s_next - make_rk4(F_MODEL, dt)(s, a)
+
+
+@pytest.mark.parametrize("fn", [my_defects, casadi_defects])
+def test_defects_accepts_the_shooting_gap(fn):
+    fb = exercises.check_defects(fn)
+    assert fb.ok and fb.message == "Right."
+
+
+SMALL = make_dynamics(QuadParams(), "small_angle")
+FIXED = make_rk4(F_MODEL, CONFIG.dt)
+
+
+@pytest.mark.parametrize(
+    ("fn", "keyword"),
+    [
+        (lambda s, a, s_next, dt: rk4(F_MODEL, s, a, dt) - s_next, "sign is flipped"),
+        (lambda s, a, s_next, dt: s_next - (s + dt * np.asarray(F_MODEL(s, a)).ravel()),
+         "explicit Euler"),
+        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt / 2), "dt/2"),
+        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s_next, a, dt), "index"),
+        (lambda s, a, s_next, dt: s_next - np.asarray(F_MODEL(s, a)).ravel(), "right-hand side"),
+        (lambda s, a, s_next, dt: s_next - rk4(SMALL, s, a, dt), "euler_rates"),
+        (lambda s, a, s_next, dt: s_next - np.asarray(FIXED(s, a)).ravel(), "dt = 0.1 s only"),
+        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt) + 0.01, "gap between"),
+    ],
+    ids=["flipped", "euler", "half-step", "index", "rhs", "small-angle", "fixed-dt", "other"],
+)
+def test_defects_rejects_plausible_slips_with_a_hint(fn, keyword):
+    fb = exercises.check_defects(fn)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+def test_defects_placeholders_and_broken_functions():
+    assert "Replace None" in exercises.check_defects(None).message
+    assert "Replace None" in exercises.check_defects(lambda s, a, s_next, dt: None).message
+    fb = exercises.check_defects(lambda s, a, s_next, dt: my_defects(s, a, s_next, dt)[:6])
+    assert not fb.ok and "12 rows" in fb.message
+    fb = exercises.check_defects(lambda s, a, s_next, dt: s_next[20])
+    assert not fb.ok and "IndexError" in fb.message
+    with pytest.raises(ValueError, match="fn"):
+        exercises.check_defects("s_next - F(s, a)")

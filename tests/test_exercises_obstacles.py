@@ -364,3 +364,80 @@ def test_bad_problem_arguments_raise():
         check_seed_box_margin(0.7, config={"box_M": 20})
     with pytest.raises(ValueError, match="steepness must be > 0"):
         check_switch_width(0.04, steepness=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the cylinder constraint
+# ---------------------------------------------------------------------------------------------
+
+
+def logistic(u):
+    return 1 / (1 + math.exp(-u)) if u > -700 else 0.0
+
+
+def my_cylinder(x, y, z, cyl, cfg, readme=False, switch_sign=1.0, bottom=True, bxy=True,
+                bz=True, squared=True):
+    """The course's constraint written from notebook 03's formula (math, not CasADi), with
+    optional slips."""
+    k = cfg.cyl_steepness
+    top = cyl.z_max + (cfg.buffer_z if bz else 0.0)
+    s = 1 + math.exp(-k * (top - z)) if readme else logistic(switch_sign * k * (top - z))
+    if cyl.z_min > 0 and bottom:
+        s *= logistic(k * (z - (cyl.z_min - (cfg.buffer_z if bz else 0.0))))
+    radius = cyl.r + (cfg.buffer_xy if bxy else 0.0)
+    return (x - cyl.cx) ** 2 + (y - cyl.cy) ** 2 - s * (radius**2 if squared else radius)
+
+
+def casadi_cylinder(x, y, z, cyl, cfg):
+    """The same on CasADi symbols only, as it goes into the NLP."""
+    if not isinstance(x, ca.SX):
+        raise TypeError("symbols only")
+    k, top = cfg.cyl_steepness, cyl.z_max + cfg.buffer_z
+    s = 1 / (1 + ca.exp(-k * (top - z)))
+    if cyl.floating:
+        s = s / (1 + ca.exp(-k * (z - cyl.z_min + cfg.buffer_z)))
+    return (x - cyl.cx) ** 2 + (y - cyl.cy) ** 2 - s * (cyl.r + cfg.buffer_xy) ** 2
+
+
+@pytest.mark.parametrize("fn", [my_cylinder, casadi_cylinder])
+def test_cylinder_constraint_accepts_the_course_form(fn):
+    fb = exercises.check_cylinder_constraint(fn)
+    assert fb.ok and fb.message == "Right."
+
+
+@pytest.mark.parametrize(
+    ("slip", "keyword"),
+    [
+        ({"readme": True}, "reciprocal"),
+        ({"switch_sign": -1.0}, "switch's sign"),
+        ({"bottom": False}, "bottom"),
+        ({"bxy": False}, "horizontal buffer"),
+        ({"bz": False}, "vertical buffer"),
+        ({"bxy": False, "bz": False}, "buffers"),
+        ({"squared": False}, "squared"),
+    ],
+)
+def test_cylinder_constraint_rejects_plausible_slips_with_a_hint(slip, keyword):
+    fb = exercises.check_cylinder_constraint(lambda *args: my_cylinder(*args, **slip))
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+def test_cylinder_constraint_with_typed_in_numbers_or_a_wrong_radius_gets_a_pointer():
+    fb = exercises.check_cylinder_constraint(lambda x, y, z, c, cfg: my_cylinder(x, y, z, c,
+                                                                                 CONFIG))
+    assert exercises.check_cylinder_constraint(my_cylinder, MPCConfig(buffer_xy=0.1)).ok
+    assert not fb.ok and "typing numbers" in fb.message
+    fb = exercises.check_cylinder_constraint(lambda x, y, z, c, cfg: my_cylinder(x, y, z, c, cfg)
+                                             - logistic(100 * (1.5 - z)) * 0.01)
+    assert not fb.ok and "switch is on" in fb.message
+
+
+def test_cylinder_constraint_placeholders_and_broken_functions():
+    check = exercises.check_cylinder_constraint
+    assert "Replace None" in check(None).message
+    assert "Replace None" in check(lambda x, y, z, c, cfg: None).message
+    assert "one finite number" in check(lambda x, y, z, c, cfg: [x, y]).message
+    assert "AttributeError" in check(lambda x, y, z, c, cfg: c.radius).message
+    with pytest.raises(ValueError, match="fn"):
+        check(0.38)

@@ -235,3 +235,179 @@ def test_substep_error_ratio_wrong_answers(answer, keyword):
     fb = check_substep_error_ratio(answer)
     assert_hint_hides(fb, 1e4, 10000)
     assert keyword in fb.message
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the warm-start shift
+# ---------------------------------------------------------------------------------------------
+
+
+def my_shift(U, X):
+    """Advance the plan one sample: row k becomes row k + 1, the last row stays."""
+    U_next, X_next = U.copy(), X.copy()
+    U_next[:-1], X_next[:-1] = U[1:], X[1:]
+    return U_next, X_next
+
+
+def test_warm_start_shift_accepts_the_receding_horizon_shift():
+    fb = exercises.check_warm_start_shift(my_shift)
+    assert fb.ok and fb.message == "Right."
+
+
+def wrong_way(U, X):
+    return np.vstack([U[:1], U[:-1]]), np.vstack([X[:1], X[:-1]])
+
+
+def drop_last(U, X):
+    return np.vstack([U[:-1], U[-2:-1]]), np.vstack([X[:-1], X[-2:-1]])
+
+
+def zero_padded(U, X):
+    return np.vstack([U[1:], 0 * U[:1]]), np.vstack([X[1:], 0 * X[:1]])
+
+
+def rolled(U, X):
+    return np.roll(U, -1, axis=0), np.roll(X, -1, axis=0)
+
+
+@pytest.mark.parametrize(
+    ("fn", "keyword"),
+    [
+        (wrong_way, "wrong way"),
+        (drop_last, "dropped the last row"),
+        (zero_padded, "zeros"),
+        (rolled, "np.roll"),
+        (lambda U, X: (U[1:], X[1:]), "one row short"),
+        (lambda U, X: (my_shift(U, X)[0], X), "X: nothing shifted"),
+        (lambda U, X: my_shift(U, X)[::-1], "U_next first"),
+        (lambda U, X: my_shift(U, X)[0], "pair"),
+    ],
+)
+def test_warm_start_shift_rejects_plausible_slips_with_a_hint(fn, keyword):
+    fb = exercises.check_warm_start_shift(fn)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+def test_warm_start_shift_placeholders_and_broken_functions():
+    assert "Replace None" in exercises.check_warm_start_shift(None).message
+    assert "Replace None" in exercises.check_warm_start_shift(lambda U, X: None).message
+    assert "TypeError" in exercises.check_warm_start_shift(lambda U: U).message
+    with pytest.raises(ValueError, match="fn"):
+        exercises.check_warm_start_shift([1, 2])
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: one closed-loop sample
+# ---------------------------------------------------------------------------------------------
+
+
+def my_sample(controller, s, target, previous, warm):
+    plan = controller.solve(s, target, warm)
+    if not plan.success:
+        plan = controller.fallback(previous, s)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def test_closed_loop_sample_accepts_the_loops_sample():
+    fb = exercises.check_closed_loop_sample(my_sample)
+    assert fb.ok and fb.message == "Right."
+
+
+def applies_row(row):
+    def sample(controller, s, target, previous, warm):
+        _, plan, warm_next = my_sample(controller, s, target, previous, warm)
+        return plan.U[row], plan, warm_next
+
+    return sample
+
+
+def never_falls_back(controller, s, target, previous, warm):
+    plan = controller.solve(s, target, warm)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def reuses_the_warm_start(controller, s, target, previous, warm):
+    a, plan, _ = my_sample(controller, s, target, previous, warm)
+    return a, plan, warm
+
+
+def warm_from_the_failed_solve(controller, s, target, previous, warm):
+    sol = controller.solve(s, target, warm)
+    warm_next = controller.next_warm_start(sol)
+    plan = sol if sol.success else controller.fallback(previous, s)
+    return plan.U[0], plan, warm_next
+
+
+def falls_back_on_the_failed_solve(controller, s, target, previous, warm):
+    sol = controller.solve(s, target, warm)
+    plan = sol if sol.success else controller.fallback(sol, s)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def cold_solve(controller, s, target, previous, warm):
+    plan = controller.solve(s, target)
+    if not plan.success:
+        plan = controller.fallback(previous, s)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def always_falls_back(controller, s, target, previous, warm):
+    sol = controller.solve(s, target, warm)
+    backup = controller.fallback(previous, s)
+    plan = sol if sol.success else backup
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def solves_twice(controller, s, target, previous, warm):
+    controller.solve(s, target, warm)
+    return my_sample(controller, s, target, previous, warm)
+
+
+def flies_the_whole_plan(controller, s, target, previous, warm):
+    _, plan, warm_next = my_sample(controller, s, target, previous, warm)
+    return plan.U, plan, warm_next
+
+
+@pytest.mark.parametrize(
+    ("fn", "keyword"),
+    [
+        (applies_row(-1), "last control"),
+        (applies_row(1), "U[1]"),
+        (never_falls_back, "not falling back on failure"),
+        (reuses_the_warm_start, "warm start you were given"),
+        (warm_from_the_failed_solve, "not from the failed solve"),
+        (falls_back_on_the_failed_solve, "previous"),
+        (cold_solve, "hand solve the warm start"),
+        (always_falls_back, "only when the solve failed"),
+        (solves_twice, "solve once"),
+        (flies_the_whole_plan, "not the whole plan"),
+        (lambda c, s, t, p, w: my_sample(c, s, t, p, w)[::2], "triple"),
+    ],
+)
+def test_closed_loop_sample_rejects_plausible_slips_with_a_hint(fn, keyword):
+    fb = exercises.check_closed_loop_sample(fn)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+def test_closed_loop_sample_also_runs_a_real_nmpc():
+    from quadlab.exercises.simulation import _real_hint
+    from quadlab.nmpc import WarmStart
+
+    assert _real_hint(my_sample) == ""
+
+    def unshifted_guess(controller, s, target, previous, warm):
+        a, plan, _ = my_sample(controller, s, target, previous, warm)
+        return a, plan, WarmStart(plan.W)  # the seed's 'previous' guess, not the controller's
+
+    assert "next warm start differs" in _real_hint(unshifted_guess)
+
+
+def test_closed_loop_sample_placeholders_and_broken_functions():
+    check = exercises.check_closed_loop_sample
+    assert "Replace None" in check(None).message
+    assert "Replace None" in check(lambda c, s, t, p, w: None).message
+    assert "AttributeError" in check(lambda c, s, t, p, w: c.plan()).message
+    with pytest.raises(ValueError, match="fn"):
+        check("plan.U[0]")

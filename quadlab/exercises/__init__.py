@@ -10,12 +10,14 @@ from .model import (
     FORCE_MOMENT_THRUSTS,
     check_force_moments,
     check_hover_thrust,
+    check_rhs,
     check_rk4_order,
 )
 from .nmpc import (
     FLIGHT_START,
     FLIGHT_TARGET,
     check_active_constraint,
+    check_defects,
     check_hover_control_cost,
     check_problem_size,
 )
@@ -23,6 +25,7 @@ from .obstacles import (
     EXERCISE_CYLINDER,
     EXERCISE_FLOATING,
     check_beta_for_margin,
+    check_cylinder_constraint,
     check_rim_radius,
     check_sdf_corner_excess,
     check_seed_box_margin,
@@ -49,10 +52,12 @@ from .robustness import (
     check_wind_tilt,
 )
 from .simulation import (
+    check_closed_loop_sample,
     check_plant_steps_per_solve,
     check_shift_index,
     check_solves_per_flight,
     check_substep_error_ratio,
+    check_warm_start_shift,
 )
 from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 
@@ -75,6 +80,9 @@ __all__ = [
     "check_active_constraint",
     "check_beta_for_margin",
     "check_budget_fraction",
+    "check_closed_loop_sample",
+    "check_cylinder_constraint",
+    "check_defects",
     "check_ekf_correct",
     "check_exact_penalty",
     "check_force_moments",
@@ -87,6 +95,7 @@ __all__ = [
     "check_observable_disturbances",
     "check_plant_steps_per_solve",
     "check_problem_size",
+    "check_rhs",
     "check_rim_radius",
     "check_rk4_order",
     "check_sdf_corner_excess",
@@ -97,6 +106,7 @@ __all__ = [
     "check_substep_error_ratio",
     "check_switch_height",
     "check_switch_width",
+    "check_warm_start_shift",
     "check_which_is_fastest",
     "check_wind_tilt",
 ]

@@ -9,14 +9,35 @@ Two kinds of answer are not graded:
 - an answer of the wrong kind (a string, a bool, a vector of the wrong length, NaN) raises
   ``ValueError``. That is a typing slip rather than a wrong physical answer, and a clear error
   says more than a hint would.
+
+The build-it check :func:`check_rhs` runs the learner's own right-hand side on random states and
+thrusts against :func:`quadlab.dynamics.make_dynamics`, on numbers or on CasADi symbols, and
+names the term that differs. The helper that calls a learner's function, :func:`call_learner`,
+is shared by the build-it checks of the other notebooks.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
 from .._validate import instance, vector
-from ..dynamics import force_moments, hover_thrust
+from ..dynamics import (
+    ANG,
+    PHI,
+    PSI,
+    RATE,
+    THETA,
+    VEL,
+    body_to_world,
+    force_moments,
+    hover_thrust,
+    make_dynamics,
+)
 from ..params import QuadParams
-from ..sizes import N_INPUTS
+from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
@@ -29,6 +50,7 @@ __all__ = [
     "FORCE_MOMENT_THRUSTS",
     "check_force_moments",
     "check_hover_thrust",
+    "check_rhs",
     "check_rk4_order",
 ]
 
@@ -68,7 +90,7 @@ def check_hover_thrust(answer: float | None, params: QuadParams | None = None) -
         return _FILL_IN
     value = _as_number(answer, "The hover thrust")
     params = QuadParams() if params is None else instance("params", params, QuadParams)
-    right = hover_thrust(params)
+    (right,) = _right_hover_thrust(params)
     rtol = 5e-3
     if _close(value, right, rtol):
         return verdict(True, "")
@@ -139,7 +161,7 @@ def check_force_moments(
         float(v) for v in vector("The answer (f1, roll, pitch, yaw)", answer, 4)
     )
     params = QuadParams() if params is None else instance("params", params, QuadParams)
-    f1_right, roll_right, pitch_right, yaw_right = (float(v) for v in force_moments(a, params))
+    f1_right, roll_right, pitch_right, yaw_right = _right_force_moments(a, params)
     hints = []
     if not _close(f1, f1_right, 2e-3):
         hints.append("The total thrust f1 is the sum of the four rotor thrusts.")
@@ -222,7 +244,7 @@ def check_rk4_order(answer: int | None) -> Feedback:
     if value != round(value):
         return verdict(False, "An order is a whole number: round your measured slope.")
     order = round(value)
-    if order == 4:
+    if (order,) == _right_rk4_order():
         return verdict(True, "")
     if order <= 0:
         return verdict(False, "An order is positive: the error shrinks as the step shrinks.")
@@ -232,3 +254,291 @@ def check_rk4_order(answer: int | None) -> Feedback:
         "exp(lambda h): up to which power of h do they agree?",
     )
     return verdict(False, hint)
+
+
+# ---------------------------------------------------------------------------------------------
+# Calling a learner's function (shared by the build-it checks)
+# ---------------------------------------------------------------------------------------------
+
+
+def call_learner(
+    fn: Callable, args: Sequence, symbolic: Sequence[int] = ()
+) -> np.ndarray | Feedback:
+    """Run the learner's ``fn(*args)`` and return its result as a flat float array.
+
+    ``args`` are numbers. When ``fn`` fails on them, it is tried once more on CasADi ``SX``
+    symbols of the same sizes in the positions ``symbolic``; the expression it returns is
+    wrapped in a ``casadi.Function`` and evaluated at the same numbers. So a function written
+    for the NLP (symbols only) and one written with numpy (numbers only) are both graded.
+
+    Returns
+    -------
+    ndarray or Feedback
+        The values, or the verdict to hand back at once: ``FILL_IN`` when ``fn`` returned None,
+        a hint naming the exception when it raised on both, or a hint when its result is not a
+        vector of numbers.
+    """
+    args = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+    try:
+        out = fn(*args)
+    except Exception as exc:  # the learner's code: any error becomes a hint
+        if not symbolic:
+            return _raised(exc)
+        return _call_on_symbols(fn, args, symbolic, exc)
+    if out is None:
+        return _FILL_IN
+    try:
+        values = np.asarray(ca.DM(_stacked(out)).full(), dtype=float).ravel()
+    except Exception:  # symbols or objects where numbers belong
+        return verdict(False, "return numbers: a numpy array, a list of floats or a casadi.DM.")
+    return values
+
+
+def _stacked(out):
+    """A list or tuple of entries (floats, numpy or CasADi) as one CasADi column."""
+    if isinstance(out, np.ndarray) and out.dtype == object:
+        out = list(out.ravel())
+    if isinstance(out, (list, tuple)):
+        return ca.vertcat(*out) if out else ca.DM.zeros(0, 1)
+    return out
+
+
+def _raised(exc: Exception) -> Feedback:
+    return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+
+
+def _call_on_symbols(fn, args, symbolic, numeric_error: Exception) -> np.ndarray | Feedback:
+    syms = {i: ca.SX.sym(f"arg{i}", int(np.size(args[i]))) for i in symbolic}
+    sym_args = [syms.get(i, a) for i, a in enumerate(args)]
+    try:
+        out = fn(*sym_args)
+        if out is None:
+            return _FILL_IN
+        expr = ca.SX(_stacked(out))
+        f = ca.Function("learner", list(syms.values()), [expr])
+        values = f(*(ca.DM(np.ravel(args[i])) for i in syms))
+    except Exception:  # it fails on symbols too: the numeric error says more
+        return _raised(numeric_error)
+    return np.asarray(values.full() if isinstance(values, ca.DM) else values, dtype=float).ravel()
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the right-hand side
+# ---------------------------------------------------------------------------------------------
+
+_OTHER_PARAMS = QuadParams(m=0.8, Ix=0.003, Iy=0.0045, Iz=0.006, arm=0.2, c_yaw=0.02)
+"""A vehicle unlike the default (and with Ix != Iy), so that typed-in numbers and swapped
+inertias show."""
+
+_BLOCKS = (
+    (slice(0, 3), "rows 0-2, the position's rate, differ: which states are the velocities, and "
+     "in which frame are they?"),
+    (slice(3, 6), "rows 3-5, the Euler angles' rates, differ: they are not the body rates; use the "
+     "ZYX Euler-rate kinematics."),
+    (slice(6, 9), "rows 6-8, the acceleration, differ: check the thrust's direction, the mass and "
+     "gravity."),
+    (slice(9, 12), "rows 9-11, the body rates' rates, differ: check Euler's equations term by term "
+     "(the moments, the gyroscopic terms, the inertias)."),
+)
+
+
+def random_state_and_thrusts(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A random state (angles within +-0.7 rad of level, any heading) and random thrusts [N]."""
+    s = rng.normal(0.0, 1.0, N_STATES)
+    s[PHI], s[THETA], s[PSI] = rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-3, 3)
+    return s, rng.uniform(0.5, 3.0, N_INPUTS)
+
+
+def _rotation_xyz(phi: float, theta: float, psi: float) -> np.ndarray:
+    c, s = np.cos, np.sin
+    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
+    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
+    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def _rhs_traps(s: np.ndarray, a: np.ndarray, p: QuadParams, right: np.ndarray):
+    """(hint, the right-hand side with that slip) for each plausible slip, on one case."""
+    yield from _moment_traps(a, p, right)
+    f1 = float(force_moments(a, p)[0])
+    R, e3, v, acc = body_to_world(s[ANG]), np.array([0.0, 0, 1]), s[VEL], right[VEL]
+    phi, theta, (wp, wq, wr) = s[PHI], s[THETA], s[RATE]
+    euler_to_body = [wp - wr * np.sin(theta),  # body rates from Euler rates: the inverse map
+                     wq * np.cos(phi) + wr * np.sin(phi) * np.cos(theta),
+                     -wq * np.sin(phi) + wr * np.cos(phi) * np.cos(theta)]
+    yield from (
+        ("gravity's sign: z points up, so gravity pulls along -z.",
+         _rows(right, VEL, acc + 2 * p.g * e3)),
+        ("gravity is missing from the acceleration.", _rows(right, VEL, acc + p.g * e3)),
+        ("the thrust is a force: divide it by the mass m to get an acceleration.",
+         _rows(right, VEL, (acc + p.g * e3) * p.m - p.g * e3)),
+        ("the thrust acts along the body z axis, which tilts with the vehicle: rotate it into "
+         "the world.", _rows(right, VEL, f1 / p.m * e3 - p.g * e3)),
+        ("the rotation's order: ZYX Euler angles give R = Rz(psi) Ry(theta) Rx(phi); yours "
+         "looks like Rx Ry Rz (XYZ).",
+         _rows(right, VEL, _rotation_xyz(*s[ANG]) @ e3 * f1 / p.m - p.g * e3)),
+        ("the thrust's direction is the third column of R (body z seen from the world), not "
+         "its third row.", _rows(right, VEL, R.T @ e3 * f1 / p.m - p.g * e3)),
+        ("the velocities in the state are world-frame, so the position's rate needs no "
+         "rotation (the seed README's u, v, w list is body-frame; the course is not).",
+         _rows(right, slice(0, 3), R @ v)),
+        ("that is a body-frame velocity equation; the course's velocities are world-frame, "
+         "with no omega x v term.",
+         _rows(right, VEL, f1 / p.m * e3 - p.g * R.T @ e3 - np.cross(s[RATE], v))),
+        ("that is the small-angle form (phi' = p, ...); the course uses the full ZYX Euler-rate "
+         "kinematics.", _rows(right, ANG, s[RATE])),
+        ("that maps Euler rates to body rates; the state needs the inverse, the Euler rates "
+         "from p, q, r.", _rows(right, ANG, euler_to_body)),
+    )
+
+
+def _rows(right: np.ndarray, where, values) -> np.ndarray:
+    out = right.copy()
+    out[where] = values
+    return out
+
+
+def _moment_traps(a: np.ndarray, p: QuadParams, right: np.ndarray):
+    """The slips of the rotational rows: the force-moment map and Euler's equations."""
+    _, t_phi, t_theta, t_psi = (float(v) for v in force_moments(a, p))
+    inertia = np.array([p.Ix, p.Iy, p.Iz])
+    gyro = right[RATE] - np.array([t_phi, t_theta, t_psi]) / inertia
+    a1, a2, a3, a4 = a
+
+    def moments(tp, tt, ty):
+        return _rows(right, RATE, gyro + np.array([tp, tt, ty]) / inertia)
+
+    return (
+        ("the yaw moment's sign: the course follows the seed README, c_yaw (a1 - a2 + a3 - a4), "
+         "not the seed code.", moments(t_phi, t_theta, -t_psi)),
+        ("the yaw moment needs its drag-torque coefficient c_yaw.",
+         moments(t_phi, t_theta, t_psi / p.c_yaw)),
+        ("the roll moment's sign: rotors 2 and 3 sit on the +y (left) side.",
+         moments(-t_phi, t_theta, t_psi)),
+        ("the pitch moment's sign: rotors 3 and 4 sit at the rear (-x).",
+         moments(t_phi, -t_theta, t_psi)),
+        ("roll and pitch look swapped: roll turns about body x, pitch about body y.",
+         moments(t_theta, t_phi, t_psi)),
+        ("the roll/pitch arm pattern is a + frame's; this is an X frame, where every rotor acts "
+         "on both roll and pitch.", moments(p.arm * (a2 - a4), p.arm * (a3 - a1), t_psi)),
+        ("the roll and pitch moments need the lever arm L (params.arm).",
+         moments(t_phi / p.arm, t_theta / p.arm, t_psi)),
+        ("the gyroscopic terms of Euler's equations are missing.",
+         _rows(right, RATE, right[RATE] - gyro)),
+        ("the gyroscopic terms have the wrong sign.", _rows(right, RATE, right[RATE] - 2 * gyro)),
+        ("each body rate's equation divides by its own moment of inertia.",
+         _rows(right, RATE, right[RATE] * np.array([p.Ix / p.Iy, p.Iy / p.Ix, 1.0]))),
+    )
+
+
+def _close_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per column (one state row of the right-hand side), whether all cases agree."""
+    return np.all(np.isclose(a, b, rtol=1e-6, atol=1e-8), axis=0)
+
+
+def _rhs_hints(got: np.ndarray, want: np.ndarray, traps: dict[str, np.ndarray],
+               n_default: int) -> list[str]:
+    """Hints for the rows where ``got`` (cases, 12) differs from ``want``: a slip that explains
+    the row, else the hint of its block (or of typed-in numbers, when only the other vehicle's
+    cases differ)."""
+    wrong = ~_close_rows(got, want)
+    hints: list[str] = []
+    unexplained = wrong.copy()
+    for hint, slipped in traps.items():
+        differs = ~_close_rows(slipped, want)
+        explains = wrong & differs & _close_rows(got, slipped)
+        if explains.any():
+            hints.append(hint)
+            unexplained &= ~explains
+    for block, hint in _BLOCKS:
+        if unexplained[block].any():
+            default_ok = _close_rows(got[:n_default], want[:n_default])[block].all()
+            hints.append(
+                "right for QuadParams(), but not for another vehicle: read m, g, arm, c_yaw and "
+                "the inertias from params instead of typing numbers." if default_ok else hint
+            )
+    return list(dict.fromkeys(hints))
+
+
+def check_rhs(fn: Callable, params: QuadParams | None = None, trials: int = 4,
+              seed: int = 0) -> Feedback:
+    """Build it: the 12-state right-hand side ``fn(s, a, params) -> ds/dt (12,)``.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(s, a, params)`` with the state ``s`` (12,), the rotor thrusts ``a`` (4,) [N] and a
+        ``QuadParams``; it returns the 12 derivatives in the state's order. It may be written
+        with CasADi (it is then called on numbers, or on ``SX`` symbols if numbers fail) or
+        with numpy.
+    params : QuadParams, optional
+        The vehicle of the first ``trials`` cases; default ``QuadParams()``. As many cases
+        again use a vehicle with other numbers.
+    trials : int
+        Random cases per vehicle.
+    seed : int
+        Seed of the random states and thrusts.
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` matches :func:`quadlab.dynamics.make_dynamics` on every case;
+        otherwise a hint for each term that differs.
+
+    Raises
+    ------
+    ValueError
+        If ``fn`` is not callable (nor None).
+    """
+    if fn is None:
+        return _FILL_IN
+    if not callable(fn):
+        raise ValueError(f"check_rhs needs a function fn(s, a, params), got {type(fn).__name__}")
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
+    rng = np.random.default_rng(seed)
+    got, want, traps = [], [], {}
+    for p in [params] * trials + [_OTHER_PARAMS] * trials:
+        s, a = random_state_and_thrusts(rng)
+        values = call_learner(fn, (s, a, p), symbolic=(0, 1))
+        if isinstance(values, Feedback):
+            return values
+        if values.shape != (N_STATES,) or not np.all(np.isfinite(values)):
+            return verdict(False, "return the 12 derivatives, finite, in the state's order "
+                                  "x, y, z, phi, theta, psi, vx, vy, vz, p, q, r.")
+        right = np.asarray(make_dynamics(p)(s, a)).ravel()
+        for hint, slipped in _rhs_traps(s, a, p, right):
+            traps.setdefault(hint, []).append(slipped)
+        got.append(values)
+        want.append(right)
+    hints = _rhs_hints(np.array(got), np.array(want),
+                       {h: np.array(v) for h, v in traps.items()}, trials)
+    # Each hint after the first starts a sentence of its own.
+    return verdict(not hints, " ".join(h if i == 0 else h[0].upper() + h[1:]
+                                       for i, h in enumerate(hints)))
+
+
+# ---------------------------------------------------------------------------------------------
+# The right numbers of the numeric exercises (the checks above use them; so does the notebooks'
+# no-leak test)
+# ---------------------------------------------------------------------------------------------
+
+
+def _right_hover_thrust(params: QuadParams | None = None) -> tuple[float]:
+    return (hover_thrust(params),)
+
+
+def _right_force_moments(thrusts=FORCE_MOMENT_THRUSTS, params: QuadParams | None = None):
+    params = QuadParams() if params is None else params
+    return tuple(float(v) for v in force_moments(vector("thrusts", thrusts, N_INPUTS), params))
+
+
+def _right_rk4_order() -> tuple[int]:
+    return (4,)
+
+
+_ANSWERS = {
+    "check_force_moments": _right_force_moments,
+    "check_hover_thrust": _right_hover_thrust,
+    "check_rk4_order": _right_rk4_order,
+}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer."""

@@ -6,12 +6,20 @@ ever contains the right answer. In a notebook the returned verdict displays itse
 As in notebook 01's checks, ``None`` (the notebooks' placeholder) gets a reminder to fill in the
 answer, and an answer of the wrong kind (a bool, NaN, a list where a number belongs) raises
 ``ValueError``: that is a typing slip, not a wrong answer.
+
+The build-it check :func:`check_defects` runs the learner's shooting defect on random nodes
+against the package's RK4 model and says what differs.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import numpy as np
+
 from .._validate import instance, integer
-from ..dynamics import INPUT_NAMES, STATE_NAMES, hover_thrust
+from ..dynamics import INPUT_NAMES, STATE_NAMES, hover_thrust, make_dynamics
+from ..integrators import make_rk4
 from ..params import MPCConfig, QuadParams
 from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
@@ -22,11 +30,13 @@ from ._feedback import (
 from ._feedback import as_count as _as_count
 from ._feedback import as_number as _as_number
 from ._feedback import close as _close
+from .model import call_learner, random_state_and_thrusts
 
 __all__ = [
     "FLIGHT_START",
     "FLIGHT_TARGET",
     "check_active_constraint",
+    "check_defects",
     "check_hover_control_cost",
     "check_problem_size",
 ]
@@ -43,7 +53,8 @@ _ACTIVE_STATE = STATE_NAMES.index("vx")
 
 
 def check_problem_size(n_w, n_g, N: int = 20) -> Feedback:
-    """Check the size of the multiple-shooting NLP without obstacles.
+    """Check the size of the multiple-shooting NLP without obstacles, with the seed's hard state
+    bounds (``MPCConfig(soft_states=False)``, notebook 02's; soft bounds add slacks to W).
 
     Parameters
     ----------
@@ -69,7 +80,7 @@ def check_problem_size(n_w, n_g, N: int = 20) -> Feedback:
     w = _as_count(n_w, "n_w")
     g = _as_count(n_g, "n_g")
     nx, nu = N_STATES, N_INPUTS
-    right_w, right_g = nu * N + nx * (N + 1), nx + nx * N
+    right_w, right_g = _right_problem_size(N)
 
     hints = []
     if w != right_w:
@@ -193,7 +204,7 @@ def check_hover_control_cost(
     config = MPCConfig() if config is None else instance("config", config, MPCConfig)
     a_h = hover_thrust(params)
     r_sum = float(sum(config.r_diag))
-    right = config.N * r_sum * a_h**2
+    (right,) = _right_hover_control_cost(params, config)
     rtol = 5e-3
     if _close(value, right, rtol):
         return verdict(True, "")
@@ -220,3 +231,149 @@ def check_hover_control_cost(
         "Write a' R a for one stage with every rotor at hover thrust m g / 4, then sum the "
         "stages (MPCConfig holds N and R).",
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the multiple-shooting defect
+# ---------------------------------------------------------------------------------------------
+
+_OTHER_STEPS = (0.07, 0.13)
+"""Steps [s] other than config.dt, on which the defect must follow its dt argument too."""
+
+
+def _defect_traps(s, a, s_next, dt, params: QuadParams, config: MPCConfig):
+    """(hint, the defect with that slip) for each plausible slip, on one node."""
+    f = make_dynamics(params, config.euler_rates)
+    F = make_rk4(f, dt)
+    other = "small_angle" if config.euler_rates == "full" else "full"
+
+    def flat(v) -> np.ndarray:
+        return np.asarray(v).ravel()
+
+    prediction = flat(F(s, a))
+    return (
+        ("the sign is flipped: the course writes the next node first, as in g.",
+         prediction - s_next),
+        ("that is an explicit Euler step; the prediction model is one RK4 step.",
+         s_next - (s + dt * flat(f(s, a)))),
+        ("the step length: the RK4 step spans the whole interval dt, not dt/2.",
+         s_next - flat(make_rk4(f, dt / 2)(s, a))),
+        ("the step length: one RK4 step spans the interval dt, not 2 dt.",
+         s_next - flat(make_rk4(f, 2 * dt)(s, a))),
+        ("the index: predict from the node where the interval starts, s_k, not from s_{k+1}.",
+         s_next - flat(F(s_next, a))),
+        ("the index: the prediction from s_k is compared with the next node, s_{k+1}.",
+         s - prediction),
+        ("a defect is a gap between two states: compare the prediction with the next node, "
+         "not with the node it starts from.", prediction - s),
+        ("F is the RK4 map over dt, not the right-hand side f (a rate, not a state).",
+         s_next - flat(f(s, a))),
+        ("one RK4 step over dt, as in the NLP, not the plant's substeps.",
+         s_next - flat(make_rk4(f, dt, round(config.plant_steps))(s, a))),
+        (f"the model: the NLP predicts with euler_rates={config.euler_rates!r}, not {other!r}.",
+         s_next - flat(make_rk4(make_dynamics(params, other), dt)(s, a))),
+    )
+
+
+def check_defects(
+    fn: Callable,
+    params: QuadParams | None = None,
+    config: MPCConfig | None = None,
+    trials: int = 4,
+    seed: int = 0,
+) -> Feedback:
+    """Build it: the multiple-shooting defect ``fn(s, a, s_next, dt) -> (12,)``.
+
+    The defect of one interval is the gap between the next node and the model's RK4 prediction
+    from this node, ``s_next - F(s, a)``: the rows of g that tie the nodes together.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(s, a, s_next, dt)`` with the node's state ``s`` (12,), its thrusts ``a`` (4,) [N],
+        the next node's state ``s_next`` (12,) and the interval ``dt`` [s]. It is called on
+        numbers, or on CasADi ``SX`` symbols for s, a and s_next if numbers fail.
+    params : QuadParams, optional
+        The model's vehicle; default ``QuadParams()``.
+    config : MPCConfig, optional
+        ``dt`` and ``euler_rates`` of the model; default ``MPCConfig()``. The last cases use
+        other steps than ``config.dt``.
+    trials : int
+        Random nodes at ``config.dt``.
+    seed : int
+        Seed of the random nodes.
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` matches ``s_next - make_rk4(make_dynamics(params), dt)(s, a)``
+        on every node; otherwise a hint.
+
+    Raises
+    ------
+    ValueError
+        If ``fn`` is not callable (nor None).
+    """
+    if fn is None:
+        return _FILL_IN
+    if not callable(fn):
+        raise ValueError(f"check_defects needs a function fn(s, a, s_next, dt), got "
+                         f"{type(fn).__name__}")
+    params = QuadParams() if params is None else instance("params", params, QuadParams)
+    config = MPCConfig() if config is None else instance("config", config, MPCConfig)
+    rng = np.random.default_rng(seed)
+    for dt in (config.dt,) * trials + _OTHER_STEPS:
+        s, a = random_state_and_thrusts(rng)
+        s_next = s + rng.normal(0, 0.1, N_STATES)
+        got = call_learner(fn, (s, a, s_next, dt), symbolic=(0, 1, 2))
+        if isinstance(got, Feedback):
+            return got
+        if got.shape != (N_STATES,) or not np.all(np.isfinite(got)):
+            return verdict(False, "return the 12 rows of one defect, finite, one per state.")
+        hint = _defect_hint(got, s, a, s_next, dt, params, config)
+        if hint:
+            return verdict(False, hint)
+    return verdict(True, "")
+
+
+def _defect_hint(got, s, a, s_next, dt, params: QuadParams, config: MPCConfig) -> str:
+    """'' when ``got`` is the defect of this node, else what differs."""
+    f = make_dynamics(params, config.euler_rates)
+    if _same(got, s_next - np.asarray(make_rk4(f, dt)(s, a)).ravel()):
+        return ""
+    if dt != config.dt and _same(got, s_next - np.asarray(make_rk4(f, config.dt)(s, a)).ravel()):
+        return (f"right for dt = {config.dt} s only: build the RK4 step from the dt your "
+                "function is given.")
+    for hint, slipped in _defect_traps(s, a, s_next, dt, params, config):
+        if _same(got, slipped):
+            return hint
+    return ("the defect is the gap between the next node and one RK4 step of the model from "
+            "this node over dt.")
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.allclose(a, b, rtol=1e-7, atol=1e-9))
+
+
+# ---------------------------------------------------------------------------------------------
+# The right numbers of the numeric exercises (the checks above use them; so does the notebooks'
+# no-leak test)
+# ---------------------------------------------------------------------------------------------
+
+
+def _right_problem_size(N: int = 20) -> tuple[int, int]:
+    return N_INPUTS * N + N_STATES * (N + 1), N_STATES + N_STATES * N
+
+
+def _right_hover_control_cost(params: QuadParams | None = None,
+                              config: MPCConfig | None = None) -> tuple[float]:
+    config = MPCConfig() if config is None else config
+    return (config.N * float(sum(config.r_diag)) * hover_thrust(params) ** 2,)
+
+
+_ANSWERS = {
+    "check_hover_control_cost": _right_hover_control_cost,
+    "check_problem_size": _right_problem_size,
+}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer.
+``check_active_constraint`` asks for a state's name, not a number, so it has no entry."""

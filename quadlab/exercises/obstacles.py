@@ -6,15 +6,21 @@ ever contains the right answer. In a notebook the returned verdict displays itse
 ``None``, the notebooks' placeholder, gets a reminder to fill in the answer. An answer of the
 wrong kind (a string, a bool, a vector, NaN) raises ``ValueError``: that is a typing slip, not a
 wrong answer.
+
+The build-it check :func:`check_cylinder_constraint` evaluates the learner's cylinder constraint
+at random points against :func:`quadlab.obstacles.constraint` and says what differs.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
+import numpy as np
+
 from .._validate import choice, instance, positive, real
-from ..obstacles import Cylinder
+from ..obstacles import Cylinder, constraint_field
 from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
@@ -22,12 +28,14 @@ from ._feedback import (
     verdict,
 )
 from ._feedback import as_number as _as_number
+from .model import call_learner
 
 __all__ = [
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
     "SwitchEdge",
     "check_beta_for_margin",
+    "check_cylinder_constraint",
     "check_rim_radius",
     "check_sdf_corner_excess",
     "check_seed_box_margin",
@@ -109,7 +117,7 @@ def check_switch_height(
     bz, bxy = cfg.buffer_z, cfg.buffer_xy
     tol = 5e-3
     if edge == "top":
-        right, face, other = cylinder.z_max + bz, cylinder.z_max, cylinder.z_min - bz
+        face, other = cylinder.z_max, cylinder.z_min - bz
         traps = [
             (face, "That is the cylinder's own top; the switch sits on the grown obstacle."),
             (face - bz, "The buffer grows the obstacle: it moves the switch away from it."),
@@ -117,13 +125,14 @@ def check_switch_height(
             (other, "That is the bottom switch; the question asks for the top one."),
         ]
     else:
-        right, face, other = cylinder.z_min - bz, cylinder.z_min, cylinder.z_max + bz
+        face, other = cylinder.z_min, cylinder.z_max + bz
         traps = [
             (face, "That is the cylinder's own bottom; the switch sits on the grown obstacle."),
             (face + bz, "The buffer grows the obstacle: the bottom switch moves down."),
             (face - bxy, "The vertical switch uses the vertical buffer, buffer_z."),
             (other, "That is the top switch; the question asks for the bottom one."),
         ]
+    (right,) = _right_switch_height(cylinder, cfg, edge)
     if value > 50 * max(abs(right), 1.0):
         return verdict(False, "Give the height in metres.")
     fallback = "S is a logistic function of k times a height difference: where is it one half?"
@@ -148,7 +157,7 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The band's width")
-    right = 2 * math.log(9) / k
+    (right,) = _right_switch_width(k)
     if value <= 0:
         return verdict(False, "A width is positive: subtract the lower height from the higher.")
     if value > 30 * right:
@@ -190,11 +199,8 @@ def check_rim_radius(
     value = _as_number(answer, "The radius")
     cfg = _config(config)
     grown_r = cylinder.r + cfg.buffer_xy
-    s = _sigmoid(0.0)  # the top switch, at its own height
-    if cylinder.floating:
-        height = cylinder.z_max - cylinder.z_min + 2 * cfg.buffer_z
-        s *= _sigmoid(cfg.cyl_steepness * height)  # the bottom switch, far below: about 1
-    right = grown_r * math.sqrt(s)
+    (right,) = _right_rim_radius(cylinder, cfg)
+    s = (right / grown_r) ** 2  # the switch S at the top switch height
     traps = [
         (grown_r, "At this height the switch is not fully on: S < 1 shrinks the circle."),
         (cylinder.r, "That is the cylinder's own radius; at this height S shrinks the circle."),
@@ -230,7 +236,7 @@ def check_seed_box_margin(answer: float | None, config: MPCConfig | None = None)
     value = _as_number(answer, "The margin")
     cfg = _config(config)
     M, beta = cfg.box_M, cfg.box_beta
-    right = math.log(M - 1) / beta
+    (right,) = _right_seed_box_margin(cfg)
     traps = [
         (0.0, "The zero level set of 1 - M prod is not where one sigmoid is one half."),
         (1 / beta, "1/beta is the sigmoids' length scale; M matters too."),
@@ -273,7 +279,7 @@ def check_beta_for_margin(
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "beta")
-    right = math.log(M - 1) / margin
+    (right,) = _right_beta_for_margin(margin, M)
     if abs(value - right) <= 0.05 * right:
         return verdict(True, "")
     traps = [
@@ -308,7 +314,7 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
         return _FILL_IN
     value = _as_number(answer, "The excess")
     kappa = _config(config).sdf_sharpness
-    right = math.log(3) / kappa
+    (right,) = _right_sdf_corner_excess(config)
     traps = [
         (0.0, "At a corner several terms of the sum are equal; the smooth max is above the max."),
         (
@@ -327,3 +333,211 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
         "(1/kappa) log sum exp(kappa e_i)."
     )
     return _grade(value, right, 0.03 * right, traps, fallback)
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the cylinder constraint
+# ---------------------------------------------------------------------------------------------
+
+_OTHER_CONFIG = MPCConfig(cyl_steepness=40.0, buffer_xy=0.12, buffer_z=0.1)
+"""Steepness and buffers unlike the default, so that typed-in numbers show."""
+
+
+def _cylinder_points(rng: np.random.Generator, cyl: Cylinder, cfg: MPCConfig, n: int):
+    """Points (x, y, z) [m] around ``cyl``: half anywhere from its foot to above its top, half
+    near its switch heights, where the switch is between 0 and 1."""
+    angle = rng.uniform(0, 2 * np.pi, n)
+    dist = rng.uniform(0, 2 * (cyl.r + cfg.buffer_xy), n)
+    # A standing cylinder's points stay 0.3 m above its foot: below it, whether an extra bottom
+    # switch is there or not makes no difference worth grading.
+    lowest = cyl.z_min - 0.4 if cyl.floating else cyl.z_min + 0.3
+    z = rng.uniform(lowest, cyl.z_max + 0.4, n)
+    near = rng.random(n) < 0.5
+    edges = [cyl.z_max + cfg.buffer_z] + ([cyl.z_min - cfg.buffer_z] if cyl.floating else [])
+    z[near] = rng.choice(edges, near.sum()) + rng.normal(0, 2 / cfg.cyl_steepness, near.sum())
+    return cyl.cx + dist * np.cos(angle), cyl.cy + dist * np.sin(angle), z
+
+
+def _switch(u, k: float):
+    return 0.5 * (1 + np.tanh(0.5 * k * u))
+
+
+def _cylinder_traps(cyl: Cylinder, cfg: MPCConfig, x, y, z):
+    """(hint, h with that slip) for each plausible slip, at the points (x, y, z)."""
+    k, bxy, bz, r = cfg.cyl_steepness, cfg.buffer_xy, cfg.buffer_z, cyl.r
+    d2 = (x - cyl.cx) ** 2 + (y - cyl.cy) ** 2
+    top, big_r = cyl.z_max + bz, r + bxy
+
+    def bottom(b: float, sign: float = 1.0):
+        return _switch(sign * (z - (cyl.z_min - b)), k) if cyl.floating else 1.0
+
+    s = _switch(top - z, k) * bottom(bz)
+    with np.errstate(over="ignore"):
+        readme = 1 + np.exp(-k * (top - z))
+    return (
+        ("the buffers: the constraint keeps out the cylinder grown by buffer_xy sideways and "
+         "buffer_z over the top.", d2 - _switch(cyl.z_max - z, k) * bottom(0.0) * r**2),
+        ("the horizontal buffer: the radius grows by buffer_xy.", d2 - s * r**2),
+        ("the vertical buffer: the switch sits buffer_z beyond the cylinder's end.",
+         d2 - _switch(cyl.z_max - z, k) * bottom(0.0) * big_r**2),
+        ("buffer_xy grows the radius, buffer_z the height; yours are the other way round.",
+         d2 - _switch(cyl.z_max + bxy - z, k) * bottom(bxy) * (r + bz) ** 2),
+        ("that is the seed README's switch, 1 + e^(-beta (z_cyl - z)), the reciprocal of the "
+         "sigmoid: it grows above the top and forbids flying over. S must fall to 0 there.",
+         d2 - readme * bottom(bz) * big_r**2),
+        ("the switch's sign: S must be 1 below the top (the constraint on) and 0 above it.",
+         d2 - _switch(z - top, k) * bottom(bz) * big_r**2),
+        ("the bottom switch's sign: it is 1 above the bottom and 0 below it.",
+         d2 - _switch(top - z, k) * bottom(bz, -1.0) * big_r**2),
+        ("a floating cylinder (z_min > 0) also needs a switch at its bottom, so that the space "
+         "underneath is free.", d2 - _switch(top - z, k) * big_r**2),
+        ("squares: h compares the squared distance from the axis with the squared radius.",
+         d2 - s * big_r),
+        ("the course's h compares squared distances (it is in m^2), not distances.",
+         np.sqrt(d2) - s * big_r),
+        ("the switch multiplies the radius term only: where it is off, h is the squared "
+         "distance from the axis.", s * (d2 - big_r**2)),
+    )
+
+
+def _region_hint(got, want, cyl: Cylinder, cfg: MPCConfig, z) -> str:
+    """Where the points that differ lie: under the switch, beyond it, or in it."""
+    s = _switch(cyl.z_max + cfg.buffer_z - z, cfg.cyl_steepness)
+    if cyl.floating:
+        s = s * _switch(z - (cyl.z_min - cfg.buffer_z), cfg.cyl_steepness)
+    bad = ~np.isclose(got, want, rtol=1e-6, atol=1e-7)
+    if np.any(bad & (s > 0.999)):
+        return ("where the switch is on (below the top), h is wrong: check the distance from "
+                "the axis and the grown radius.")
+    if np.any(bad & (s < 0.001)):
+        return ("where the switch is off (above the top, or under a floating cylinder), h is "
+                "wrong.")
+    return ("near the switch height h is wrong: check the switch's height, its steepness "
+            "config.cyl_steepness and its sign.")
+
+
+def _cylinder_hint(fn: Callable, cyl: Cylinder, cfg: MPCConfig, points) -> str | Feedback:
+    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
+    x, y, z = points
+    got = []
+    for args in zip(x, y, z, strict=True):
+        value = call_learner(fn, (*args, cyl, cfg), symbolic=(0, 1, 2))
+        if isinstance(value, Feedback):
+            return value
+        if value.shape != (1,) or not np.isfinite(value[0]):
+            return verdict(False, "return one finite number h for the point (x, y, z).")
+        got.append(value[0])
+    got, want = np.array(got), constraint_field(cyl, cfg)(x, y, z)
+    if np.allclose(got, want, rtol=1e-6, atol=1e-7):
+        return ""
+    for hint, slipped in _cylinder_traps(cyl, cfg, x, y, z):
+        if not np.allclose(slipped, want) and np.allclose(got, slipped, rtol=1e-6, atol=1e-7):
+            return hint
+    return _region_hint(got, want, cyl, cfg, z)
+
+
+def check_cylinder_constraint(
+    fn: Callable,
+    config: MPCConfig | None = None,
+    cylinders: tuple[Cylinder, ...] = (EXERCISE_CYLINDER, EXERCISE_FLOATING),
+    points: int = 24,
+    seed: int = 0,
+) -> Feedback:
+    """Build it: the sigmoid-switched cylinder constraint ``fn(x, y, z, cylinder, config) -> h``.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(x, y, z, cylinder, config)`` with a point (x, y, z) [m], a ``Cylinder`` and an
+        ``MPCConfig`` (its ``cyl_steepness``, ``buffer_xy`` and ``buffer_z``); it returns the
+        constraint's value h [m^2], allowed where h >= 0. It is called on numbers, or on CasADi
+        ``SX`` symbols for x, y, z if numbers fail.
+    config : MPCConfig, optional
+        Default ``MPCConfig()``. The check also uses a config with other steepness and buffers.
+    cylinders : tuple of Cylinder
+        Default: the exercise's standing and floating cylinders.
+    points : int
+        Random points per cylinder and config.
+    seed : int
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` matches :func:`quadlab.obstacles.constraint` at every point;
+        otherwise a hint.
+
+    Raises
+    ------
+    ValueError
+        If ``fn`` is not callable (nor None).
+    """
+    if fn is None:
+        return _FILL_IN
+    if not callable(fn):
+        raise ValueError(f"check_cylinder_constraint needs a function fn(x, y, z, cylinder, "
+                         f"config), got {type(fn).__name__}")
+    cfg = _config(config)
+    rng = np.random.default_rng(seed)
+    for cyl in (instance("cylinders", c, Cylinder) for c in cylinders):
+        for other in (False, True):
+            use = _OTHER_CONFIG if other else cfg
+            hint = _cylinder_hint(fn, cyl, use, _cylinder_points(rng, cyl, use, points))
+            if isinstance(hint, Feedback):
+                return hint
+            if hint and other and not _cylinder_hint(fn, cyl, cfg, _cylinder_points(
+                    rng, cyl, cfg, points)):
+                hint = ("right for this config only: read the steepness and the buffers from "
+                        "config instead of typing numbers.")
+            if hint:
+                return verdict(False, hint)
+    return verdict(True, "")
+
+
+# ---------------------------------------------------------------------------------------------
+# The right numbers of the numeric exercises (the checks above use them; so does the notebooks'
+# no-leak test)
+# ---------------------------------------------------------------------------------------------
+
+
+def _right_switch_height(cylinder: Cylinder = EXERCISE_CYLINDER, config: MPCConfig | None = None,
+                         edge: SwitchEdge = "top") -> tuple[float]:
+    cfg = _config(config)
+    return (cylinder.z_max + cfg.buffer_z if edge == "top" else cylinder.z_min - cfg.buffer_z,)
+
+
+def _right_switch_width(steepness: float = 100.0) -> tuple[float]:
+    return (2 * math.log(9) / steepness,)
+
+
+def _right_rim_radius(cylinder: Cylinder = EXERCISE_CYLINDER,
+                      config: MPCConfig | None = None) -> tuple[float]:
+    cfg = _config(config)
+    s = _sigmoid(0.0)  # the top switch, at its own height
+    if cylinder.floating:
+        height = cylinder.z_max - cylinder.z_min + 2 * cfg.buffer_z
+        s *= _sigmoid(cfg.cyl_steepness * height)  # the bottom switch, far below: about 1
+    return ((cylinder.r + cfg.buffer_xy) * math.sqrt(s),)
+
+
+def _right_seed_box_margin(config: MPCConfig | None = None) -> tuple[float]:
+    cfg = _config(config)
+    return (math.log(cfg.box_M - 1) / cfg.box_beta,)
+
+
+def _right_beta_for_margin(margin: float = 0.05, M: float = 2000.0) -> tuple[float]:
+    return (math.log(M - 1) / margin,)
+
+
+def _right_sdf_corner_excess(config: MPCConfig | None = None) -> tuple[float]:
+    return (math.log(3) / _config(config).sdf_sharpness,)
+
+
+_ANSWERS = {
+    "check_beta_for_margin": _right_beta_for_margin,
+    "check_rim_radius": _right_rim_radius,
+    "check_sdf_corner_excess": _right_sdf_corner_excess,
+    "check_seed_box_margin": _right_seed_box_margin,
+    "check_switch_height": _right_switch_height,
+    "check_switch_width": _right_switch_width,
+}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer."""

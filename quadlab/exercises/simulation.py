@@ -5,14 +5,29 @@ ever contains the right answer. In a notebook the returned verdict displays itse
 
 As in the other notebooks' checks, ``None`` (the placeholder) gets a reminder to fill in the
 answer, and an answer of the wrong kind (a string, a bool, NaN) raises ``ValueError``.
+
+Two checks are build-it: :func:`check_warm_start_shift` runs the learner's receding-horizon shift
+on random plans against :func:`quadlab.layout.shift_rows`, and :func:`check_closed_loop_sample`
+runs the learner's controller sample with a scripted controller whose solves sometimes fail, and
+with a real :class:`quadlab.nmpc.NMPC`.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
 
 from .._validate import instance, positive
-from ..params import MPCConfig
+from ..dynamics import hover_state, make_dynamics
+from ..integrators import make_rk4
+from ..layout import shift_rows
+from ..nmpc import NMPC
+from ..params import MPCConfig, QuadParams
+from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
@@ -21,10 +36,12 @@ from ._feedback import (
 from ._feedback import as_number as _as_number
 
 __all__ = [
+    "check_closed_loop_sample",
     "check_plant_steps_per_solve",
     "check_shift_index",
     "check_solves_per_flight",
     "check_substep_error_ratio",
+    "check_warm_start_shift",
 ]
 
 
@@ -53,7 +70,7 @@ def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feed
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The number of plant steps")
-    right = config.plant_steps
+    (right,) = _right_plant_steps_per_solve(config)
     if _is(value, right):
         return verdict(True, "")
     if value <= 0:
@@ -109,7 +126,7 @@ def check_solves_per_flight(
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The number of solves")
-    right = round(samples)
+    (right,) = _right_solves_per_flight(t_end, config)
     if _is(value, right):
         return verdict(True, "")
     if _is(value, right + 1):
@@ -154,7 +171,7 @@ def check_shift_index(answer) -> Feedback:
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The row")
-    if _is(value, 1):
+    if _is(value, *_right_shift_index()):
         return verdict(True, "")
     if value != round(value) or value < 0:
         return verdict(False, "A row of U is a whole number >= 0.")
@@ -239,7 +256,7 @@ def check_substep_error_ratio(answer) -> Feedback:
     value = _as_number(answer, "The ratio")
     if value <= 0:
         return verdict(False, "A ratio of two error sizes is positive.")
-    right = float(_SUBSTEPS**_RK4_ORDER)
+    (right,) = _right_substep_error_ratio()
     if abs(math.log(value / right)) <= math.log(_RATIO_FACTOR):
         return verdict(True, "")
     if value < 1:
@@ -252,3 +269,396 @@ def check_substep_error_ratio(answer) -> Feedback:
         "RK4's error over a fixed interval scales like h**p for its order p; "
         "the substeps are ten times shorter.",
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the warm-start shift
+# ---------------------------------------------------------------------------------------------
+
+
+def _shift_slips():
+    """(hint, the slip) for each plausible way to get the shift of one (n, m) array wrong."""
+    return (
+        ("nothing shifted: time has moved on one sample since the plan was made.",
+         lambda A: A),
+        ("shifted the wrong way: row k of the new plan is row k + 1 of the old one.",
+         lambda A: np.concatenate([A[:1], A[:-1]])),
+        ("you dropped the last row; drop the first, which was flown during the last sample.",
+         lambda A: np.concatenate([A[:-1], A[-2:-1]])),
+        ("padding with zeros: zero thrust, or a state at the origin, is a poor guess for the "
+         "end of the plan; repeat the last row.",
+         lambda A: np.concatenate([A[1:], np.zeros_like(A[:1])])),
+        ("that wraps the flown row round to the end (np.roll); repeat the last row instead.",
+         lambda A: np.concatenate([A[1:], A[:1]])),
+        ("shift by one sample, not two.", lambda A: np.concatenate([A[2:], A[-1:], A[-1:]])),
+        ("the shifted plan is one row short: it keeps its length, with the last row repeated.",
+         lambda A: A[1:]),
+        ("you dropped the last row, and the plan is one row short: drop the first and repeat "
+         "the last.", lambda A: A[:-1]),
+    )
+
+
+def _shift_hint(got, A: np.ndarray) -> str:
+    """'' when ``got`` is the shift of ``A``; else a hint."""
+    try:
+        got = np.asarray(got, dtype=float)
+    except (TypeError, ValueError):
+        return "return arrays of numbers."
+    if got.shape == A.shape and np.array_equal(got, shift_rows(A)):
+        return ""
+    for hint, slip in _shift_slips():
+        wanted = slip(A)
+        if got.shape == wanted.shape and np.array_equal(got, wanted):
+            return hint
+    if got.shape != A.shape:
+        return "keep the shape; the shift moves rows, it does not add or remove any."
+    return "drop the first row and fill the end so that the length stays the same."
+
+
+def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feedback:
+    """Build it: the receding-horizon shift ``fn(U, X) -> (U_next, X_next)`` of a plan.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(U, X)`` with the plan's thrusts ``U`` (N, 4) [N] and states ``X`` (N+1, 12); it
+        returns the guess for the next sample's solve, the same shapes: the plan advanced one
+        sample, with the end filled in.
+    trials : int
+        Random plans (horizons 20 and 7 alternate).
+    seed : int
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` agrees with :func:`quadlab.layout.shift_rows` on U and X;
+        otherwise a hint.
+
+    Raises
+    ------
+    ValueError
+        If ``fn`` is not callable (nor None).
+    """
+    if fn is None:
+        return _FILL_IN
+    if not callable(fn):
+        raise ValueError(f"check_warm_start_shift needs a function fn(U, X), got "
+                         f"{type(fn).__name__}")
+    rng = np.random.default_rng(seed)
+    for trial in range(trials):
+        N = (MPCConfig().N, 7)[trial % 2]
+        U, X = rng.uniform(0.5, 2.5, (N, N_INPUTS)), rng.normal(0, 1, (N + 1, N_STATES))
+        try:
+            out = fn(U.copy(), X.copy())
+        except Exception as exc:  # the learner's code: any error becomes a hint
+            return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+        if out is None:
+            return _FILL_IN
+        if not isinstance(out, (tuple, list)) or len(out) != 2:
+            return verdict(False, "return the pair (U_next, X_next).")
+        if np.shape(out[0]) == X.shape and np.shape(out[1]) == U.shape:
+            return verdict(False, "return U_next first, then X_next.")
+        hint_u, hint_x = _shift_hint(out[0], U), _shift_hint(out[1], X)
+        if hint_u and hint_u == hint_x:
+            return verdict(False, f"U and X: {hint_u}")
+        if hint_u or hint_x:
+            hints = [f"{name}: {h}" for name, h in (("U", hint_u), ("X", hint_x)) if h]
+            return verdict(False, " ".join(hints))
+    return verdict(True, "")
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: one closed-loop sample
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    """A scripted controller's plan: what the learner's sample reads of an MPCSolution."""
+
+    U: np.ndarray
+    X: np.ndarray
+    success: bool
+    law: str
+    status: str
+
+
+@dataclass(frozen=True, eq=False)
+class _Warm:
+    """The scripted controller's warm start: it remembers the plan it came from."""
+
+    plan: _Plan
+
+
+class _ScriptedController:
+    """A stand-in for :class:`quadlab.nmpc.NMPC` whose solves succeed or fail as told, and that
+    records every call of the current sample."""
+
+    def __init__(self, rng: np.random.Generator, N: int = 6) -> None:
+        self.N, self.dt, self._rng = N, MPCConfig().dt, rng
+        self.succeeds, self.calls = True, []
+
+    def _plan(self, s0, success: bool, law: str) -> _Plan:
+        U = self._rng.uniform(0.5, 2.5, (self.N, N_INPUTS))
+        X = np.vstack([np.asarray(s0, dtype=float), self._rng.normal(0, 1, (self.N, N_STATES))])
+        return _Plan(U, X, success, law, "Solve_Succeeded" if success else "Infeasible")
+
+    def solve(self, s0, s_ref, warm_start=None, d=None, a_ref=None, weights=None) -> _Plan:
+        plan = self._plan(s0, self.succeeds, "nmpc")
+        self.calls.append(("solve", (np.array(s0, dtype=float), np.array(s_ref, dtype=float),
+                                     warm_start), plan))
+        return plan
+
+    def fallback(self, previous, s0, d=None, a_ref=None, s_ref=None) -> _Plan:
+        plan = self._plan(s0, previous is not None, "shifted" if previous else "hold")
+        self.calls.append(("fallback", (previous, np.array(s0, dtype=float)), plan))
+        return plan
+
+    def next_warm_start(self, plan) -> _Warm:
+        warm = _Warm(plan)
+        self.calls.append(("next_warm_start", (plan,), warm))
+        return warm
+
+    def called(self, name: str) -> list[tuple]:
+        return [(args, result) for what, args, result in self.calls if what == name]
+
+
+_SCRIPT = (False, True, True, False, False, True)
+"""Which solves of the scripted run succeed: a failure before any plan, and failures after a
+solved and after a fallen-back plan."""
+
+
+def _run_sample(fn: Callable, controller, s, target, previous, warm):
+    """The learner's (a, plan, warm_next), or the verdict on a function that cannot give it."""
+    try:
+        out = fn(controller, s.copy(), target.copy(), previous, warm)
+    except Exception as exc:  # the learner's code: any error becomes a hint
+        return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+    if out is None:
+        return _FILL_IN
+    if not isinstance(out, (tuple, list)) or len(out) != 3:
+        return verdict(False, "return the triple (a, plan, warm_next).")
+    return out
+
+
+def _solve_hint(ctrl: _ScriptedController, s, target, warm) -> tuple[str, _Plan | None]:
+    """How the sample called solve: '' and the solve's plan, or a hint."""
+    solves = ctrl.called("solve")
+    if not solves:
+        return "call controller.solve(s, target, warm) first: every sample plans afresh.", None
+    if len(solves) > 1:
+        return "solve once per sample: a second solve costs a second time budget.", None
+    (s0, s_ref, warm_start), sol = solves[0]
+    if np.allclose(s0, target) and np.allclose(s_ref, s):
+        return "solve's arguments: the measured state first, then the target.", None
+    if not (np.allclose(s0, s) and np.allclose(s_ref, target)):
+        return "solve from the measured state s towards the target.", None
+    if warm_start is not warm:
+        return "hand solve the warm start you were given: it starts from the last plan.", None
+    return "", sol
+
+
+def _fallback_hint(ctrl: _ScriptedController, sol: _Plan, s, previous) -> tuple[str, _Plan | None]:
+    """Whether the sample fell back when, and only when, the solve failed: '' and the plan to
+    fly, or a hint."""
+    fallbacks = ctrl.called("fallback")
+    if sol.success:
+        if fallbacks:
+            return "fall back only when the solve failed; this one succeeded.", None
+        return "", sol
+    if not fallbacks:
+        return ("not falling back on failure: when the solve fails (its success is False), fly "
+                "controller.fallback(previous, s) instead."), None
+    (previous_given, s0), plan = fallbacks[-1]
+    if previous_given is sol:
+        return ("fallback takes the plan flown at the last sample (previous), not the failed "
+                "solve."), None
+    if previous_given is not previous:
+        return "hand fallback the plan flown at the last sample, previous.", None
+    if not np.allclose(s0, s):
+        return "fallback needs the measured state s.", None
+    return "", plan
+
+
+def _control_hint(a, plan: _Plan, sol: _Plan) -> str:
+    """'' when ``a`` is the control to apply now; else a hint."""
+    try:
+        a = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        return "return the four thrusts to apply now as numbers, shape (4,)."
+    if a.shape == plan.U.shape:
+        return "return one control (4,), the first row of the plan, not the whole plan."
+    if a.shape != (N_INPUTS,):
+        return "return the four thrusts to apply now, shape (4,)."
+    if np.allclose(a, plan.U[0]):
+        return ""
+    if np.allclose(a, plan.U[-1]):
+        return "that is the plan's last control; the vehicle flies its first row now."
+    if np.allclose(a, plan.U[1]):
+        return "U[1] is planned for the next sample; the vehicle flies the first row now."
+    if plan is not sol and np.allclose(a, sol.U[0]):
+        return "you applied the failed solve's control; fly the fallback's."
+    return "apply the first control of the plan you fly."
+
+
+def _warm_hint(warm_next, warm, plan: _Plan, sol: _Plan) -> str:
+    """'' when ``warm_next`` is the controller's next warm start for ``plan``; else a hint."""
+    if isinstance(warm_next, _Warm) and warm_next.plan is plan:
+        return ""
+    if warm_next is warm:
+        return ("you handed on the warm start you were given; the next solve needs "
+                "controller.next_warm_start(plan) of the plan you fly.")
+    if isinstance(warm_next, _Warm) and warm_next.plan is sol:
+        return ("the next warm start comes from the plan you fly (the fallback), not from the "
+                "failed solve.")
+    return ("hand on controller.next_warm_start(plan) for the plan you fly: the controller "
+            "knows how to advance it.")
+
+
+def _sample_hint(ctrl: _ScriptedController, s, target, previous, warm, out) -> tuple[str, _Plan]:
+    """Grade one sample of the scripted run: '' and the plan flown, or a hint."""
+    a, plan_out, warm_next = out
+    hint, sol = _solve_hint(ctrl, s, target, warm)
+    if hint:
+        return hint, None
+    hint, plan = _fallback_hint(ctrl, sol, s, previous)
+    if hint:
+        return hint, None
+    hint = _control_hint(a, plan, sol)
+    if not hint and plan_out is not plan:
+        hint = ("return the plan you fly: the next sample's fallback starts from it."
+                if plan is not sol else "return the plan you fly, the solve's.")
+    return hint or _warm_hint(warm_next, warm, plan, sol), plan
+
+
+def _scripted_hint(fn: Callable, rng: np.random.Generator) -> str | Feedback:
+    """Run the learner's sample through :data:`_SCRIPT`: '' when every sample is right."""
+    ctrl = _ScriptedController(rng)
+    target, previous, warm = hover_state(1.0, -0.5, 1.5), None, None
+    for succeeds in _SCRIPT:
+        s = hover_state(z=1.0) + rng.normal(0, 0.1, N_STATES)
+        ctrl.succeeds, ctrl.calls = succeeds, []
+        out = _run_sample(fn, ctrl, s, target, previous, warm)
+        if isinstance(out, Feedback):
+            return out
+        hint, previous = _sample_hint(ctrl, s, target, previous, warm, out)
+        if hint:
+            return hint
+        warm = out[2]
+    return ""
+
+
+@functools.lru_cache(maxsize=1)
+def _tiny_nmpc() -> NMPC:
+    """A real controller on a problem small enough to solve in milliseconds."""
+    return NMPC(QuadParams(), MPCConfig(N=5))
+
+
+def _same_warm(got, want) -> bool:
+    if want is None or got is None:
+        return got is want
+    parts = ("W", "lam_x", "lam_g")
+    if not all(hasattr(got, p) for p in parts):
+        return False
+    for p in parts:
+        g, w = getattr(got, p), getattr(want, p)
+        if (g is None) != (w is None) or (w is not None and not np.allclose(g, w, atol=1e-8)):
+            return False
+    return True
+
+
+def _real_hint(fn: Callable, samples: int = 3) -> str | Feedback:
+    """Run the learner's sample with a real NMPC against the package's own sample."""
+    ctrl = _tiny_nmpc()
+    F = make_rk4(make_dynamics(ctrl.params, ctrl.config.euler_rates), ctrl.dt)
+    s, target, previous, warm = hover_state(z=1.0), hover_state(0.6, -0.3, 1.3), None, None
+    for _ in range(samples):
+        sol = ctrl.solve(s, target, warm)
+        plan = sol if sol.success else ctrl.fallback(previous, s)
+        want_warm = ctrl.next_warm_start(plan)
+        out = _run_sample(fn, ctrl, s, target, previous, warm)
+        if isinstance(out, Feedback):
+            return out
+        if np.shape(out[0]) != (N_INPUTS,) or not np.allclose(out[0], plan.U[0], atol=1e-8):
+            return "with a real NMPC your control is not the first row of its plan."
+        if not _same_warm(out[2], want_warm):
+            return ("with a real NMPC your next warm start differs from "
+                    "controller.next_warm_start(plan).")
+        s = np.asarray(F(s, plan.U[0])).ravel()
+        previous, warm = plan, want_warm
+    return ""
+
+
+def check_closed_loop_sample(fn: Callable, seed: int = 0) -> Feedback:
+    """Build it: one controller sample ``fn(controller, s, target, previous, warm) ->
+    (a, plan, warm_next)``.
+
+    The sample solves from the measured state, falls back when the solve fails, takes the
+    control to apply now and hands on the next warm start, all with the controller's own
+    methods: ``solve(s, target, warm)``, ``fallback(previous, s)`` and
+    ``next_warm_start(plan)``.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(controller, s, target, previous, warm)`` with the controller, the measured state
+        ``s`` (12,), the target state (12,), the plan flown at the last sample (None at the
+        first) and the warm start for this solve (None at the first). It returns the thrusts
+        to apply now ``a`` (4,) [N], the plan it flies and the warm start for the next sample.
+    seed : int
+        Seed of the scripted controller's plans and states.
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` does what the package's loop does, both with a scripted controller
+        whose solves sometimes fail and with a real :class:`~quadlab.nmpc.NMPC`; otherwise a
+        hint.
+
+    Raises
+    ------
+    ValueError
+        If ``fn`` is not callable (nor None).
+    """
+    if fn is None:
+        return _FILL_IN
+    if not callable(fn):
+        raise ValueError("check_closed_loop_sample needs a function fn(controller, s, target, "
+                         f"previous, warm), got {type(fn).__name__}")
+    for hint in (_scripted_hint(fn, np.random.default_rng(seed)), _real_hint(fn)):
+        if isinstance(hint, Feedback):
+            return hint
+        if hint:
+            return verdict(False, hint)
+    return verdict(True, "")
+
+
+# ---------------------------------------------------------------------------------------------
+# The right numbers of the numeric exercises (the checks above use them; so does the notebooks'
+# no-leak test)
+# ---------------------------------------------------------------------------------------------
+
+
+def _right_plant_steps_per_solve(config: MPCConfig | None = None) -> tuple[int]:
+    return (_check_config(config).plant_steps,)
+
+
+def _right_solves_per_flight(t_end: float = 10.0, config: MPCConfig | None = None) -> tuple[int]:
+    return (round(t_end / _check_config(config).dt),)
+
+
+def _right_shift_index() -> tuple[int]:
+    return (1,)
+
+
+def _right_substep_error_ratio() -> tuple[float]:
+    return (float(_SUBSTEPS**_RK4_ORDER),)
+
+
+_ANSWERS = {
+    "check_plant_steps_per_solve": _right_plant_steps_per_solve,
+    "check_shift_index": _right_shift_index,
+    "check_solves_per_flight": _right_solves_per_flight,
+    "check_substep_error_ratio": _right_substep_error_ratio,
+}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer."""
