@@ -7,9 +7,18 @@
 | floating-pillar   | 3    | two standing cylinders and one floating (z_min = 0.5 m)    |
 | crossing-walls    | 4    | two floating walls crossing at right angles                |
 | forest            | -    | the seed README's "5 cylinders", in a layout of our design |
+| wall-across       | -    | a wall across the straight line: a trap for the plain NMPC |
+| cup               | -    | a U of walls open towards the start, the target behind it  |
+| crossing-walls-mid| 4    | the crossing walls with the target at mid-height (6, 6, 3) |
 
 The seed's code flew every scenario to (6, 6, 2); here each has a target chosen so that the
 straight line from the start passes through an obstacle, which makes avoidance matter.
+
+The last three are *traps*: the straight pull towards the target ends in a local minimum of the
+NMPC's cost in front of a wall, where the plain controller hovers with every solve successful.
+They need the global guidance of :mod:`quadlab.guidance` (notebook 10). Crossing-walls keeps
+its target above the walls, (6, 6, 4.6), so that the plain NMPC of notebooks 04 and 05 reaches
+it; crossing-walls-mid asks for the concave corner itself.
 """
 
 from __future__ import annotations
@@ -24,7 +33,7 @@ from .dynamics import POS, hover_state
 from .obstacles import Box, Cylinder, Obstacle, clearance, grown
 from .params import MPCConfig
 
-__all__ = ["Scenario", "get", "names", "segment_hits"]
+__all__ = ["TRAPS", "Scenario", "get", "names", "segment_hits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -177,7 +186,42 @@ _BUILT_IN = (
         description="Five tall pillars (the seed README's '5 cylinders'); no way over.",
     ),
 )
-_SCENARIOS = {s.name: s for s in _BUILT_IN}
+_CROSSING_WALLS = _BUILT_IN[3].obstacles
+_TRAPS = (
+    Scenario(
+        "wall-across",
+        (Box(3.25, 3.75, -2.5, 2.5, 0.0, 3.0),),
+        _ORIGIN,
+        hover_state(7.0, 0.0, 1.5),
+        14.0,
+        description="A wall 5 m wide and 3 m high across the straight line: flown around or over.",
+    ),
+    Scenario(
+        "cup",
+        (
+            Box(4.0, 4.5, -2.0, 2.0, 0.0, 3.0),
+            Box(2.0, 4.0, -2.0, -1.5, 0.0, 3.0),
+            Box(2.0, 4.0, 1.5, 2.0, 0.0, 3.0),
+        ),
+        _ORIGIN,
+        hover_state(7.0, 0.0, 1.5),
+        14.0,
+        description="A U of walls open towards the start, with the target behind its bottom.",
+    ),
+    Scenario(
+        "crossing-walls-mid",
+        _CROSSING_WALLS,
+        _ORIGIN,
+        hover_state(6.0, 6.0, 3.0),
+        12.0,
+        seed_number=4,
+        description="Seed scenario 4 with the target at mid-height, in the concave corner of "
+        "the walls.",
+    ),
+)
+_SCENARIOS = {s.name: s for s in _BUILT_IN + _TRAPS}
+TRAPS = tuple(s.name for s in _TRAPS)
+"""The scenarios whose straight line ends in a local minimum of the plain NMPC."""
 
 
 def names() -> tuple[str, ...]:

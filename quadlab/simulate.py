@@ -6,6 +6,7 @@ named steps:
     y    = sensor.measure(s)                          # the true state plus seeded noise
     s, d = estimator.update(y, a)                     # EKF on [s; d] (None: s = y, d = 0)
     ref  = steady_target(target, d)                   # the (s_ref, a_ref) that d implies
+    ref  = guide.references(t, s, d)                  # or one per node along a planned path
     plan = controller.solve(s, ref, warm, d)          # or controller.fallback(previous, s)
     warm = controller.next_warm_start(plan)
     a    = plan.U[0]                                  # held for dt / dt_plant plant steps
@@ -32,6 +33,7 @@ import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
+from . import guidance as _guidance
 from . import scenarios
 from ._validate import boolean, choice, instance, integer, nonnegative, positive, seed, vector
 from .dynamics import POS, VEL, VZ, Z, make_dynamics
@@ -286,6 +288,14 @@ class SimResult:
         Why the flight ended: ``"completed"`` (at t_end), ``"floor"`` (the plant dropped below
         z = 0: a crash), ``"non-finite"`` (the state blew up) or ``"gave up"``
         (``give_up_after`` failed solves in a row).
+    path : (P, 3) ndarray or None
+        The planned path flown [m] (the latest plan; a tracked trajectory, sampled), None for a
+        plain point-to-point flight.
+    references : (M, N+1, 12) ndarray or None
+        The stage references handed to the controller at each sample, None when not guided.
+    guidance : str
+        ``"off"`` (point-to-point), ``"planned"`` (a planned path), ``"no path"`` (the planner
+        found none; flown point-to-point) or ``"tracking"`` (a trajectory).
     """
 
     t: np.ndarray
@@ -311,6 +321,9 @@ class SimResult:
     estimated: np.ndarray | None = None
     disturbance: np.ndarray | None = None
     ending: str = "completed"
+    path: np.ndarray | None = None
+    references: np.ndarray | None = None
+    guidance: str = "off"
 
     @property
     def obstacles(self) -> tuple:
@@ -392,13 +405,16 @@ class SimResult:
         _check_shapes(values, path)
         values["scenario"] = str(values["scenario"])
         values["dt"] = float(values["dt"])
-        if "ending" in values:
-            values["ending"] = str(values["ending"])
+        for name in ("ending", "guidance"):
+            if name in values:
+                values[name] = str(values[name])
         return cls(**values)
 
 
 # Fields a result may lack (None, or "completed" for ending, when built without them).
-_OPTIONAL = ("max_slack", "law", "estimated", "disturbance", "ending")
+_OPTIONAL = (
+    "max_slack", "law", "estimated", "disturbance", "ending", "path", "references", "guidance",
+)
 _PER_SAMPLE = ("max_slack", "law")
 
 
@@ -436,8 +452,13 @@ def _check_shapes(values: dict, path: Path) -> None:
         expected["disturbance"] = (M, 3)
     if "estimated" in values:
         expected["estimated"] = (M, N_STATES)
-    if "ending" in values:
-        expected["ending"] = ()
+    for name in ("ending", "guidance"):
+        if name in values:
+            expected[name] = ()
+    if "references" in values:
+        expected["references"] = (M, N + 1, N_STATES)
+    if "path" in values:
+        expected["path"] = (length("path", 0, 2), 3)
     expected["cylinders"] = (length("cylinders", 0, 2), 5)
     expected["boxes"] = (length("boxes", 0, 2), 6)
     for name, shape in expected.items():
@@ -447,7 +468,7 @@ def _check_shapes(values: dict, path: Path) -> None:
                 f"SimResult.load: {str(path)!r} has {name} of shape {got}, which does not fit "
                 "a saved result"
             )
-    text = ("status", "scenario", "law", "ending")
+    text = ("status", "scenario", "law", "ending", "guidance")
     if any(values[name].dtype.kind != "U" for name in text if name in values):
         raise ValueError(f"SimResult.load: {str(path)!r} holds non-text status, scenario or law")
 
@@ -485,6 +506,8 @@ class _Run:
         Hand the controller the steady (s_ref, a_ref) that the estimate implies.
     hold : HoldWeights or None
         The weights for holding the target, near it (None: the controller's own throughout).
+    guide : PathGuide, TrackingGuide or None
+        Where the stage references come from (None: the target at every node).
     """
 
     scenario: scenarios.Scenario
@@ -496,6 +519,7 @@ class _Run:
     estimator: EKF | MHE | None = None
     correct_target: bool = True
     hold: HoldWeights | None = None
+    guide: object = None
 
     @property
     def times(self) -> np.ndarray:
@@ -505,7 +529,7 @@ class _Run:
 
 def _check_run(
     controller, scenario, t_end, dt_plant, plant, give_up_after, estimator=None,
-    correct_target=True, hold=None,
+    correct_target=True, hold=None, guidance=None,
 ) -> _Run:
     """The arguments of :func:`closed_loop`, checked, with their defaults filled in."""
     scenario = scenarios.get(scenario)
@@ -528,7 +552,7 @@ def _check_run(
     return _Run(
         scenario, plant, dt_plant, round(ratio), n_steps, give_up_after,
         _estimator(estimator, controller), boolean("correct_target", correct_target),
-        _hold(hold, estimator),
+        _hold(hold, estimator), _guidance.make_guide(guidance, scenario, controller.config),
     )
 
 
@@ -620,7 +644,7 @@ def _solve_or_fall_back(
         What the solver returned, and the plan to fly: the solution itself when it is usable,
         else ``controller.fallback(previous, measured)``.
     """
-    if d is None and weights is None:
+    if d is None and weights is None and a_ref is None:
         sol = controller.solve(measured, target, warm)
     else:
         sol = controller.solve(measured, target, warm, d=d, a_ref=a_ref, weights=weights)
@@ -653,6 +677,7 @@ class _FlightLog:
         self.ending = "completed"
         self.airborne = bool(run.scenario.start[Z] > TAKE_OFF_HEIGHT)
         self._rows: dict[str, list] = {name: [] for name in _SAMPLE_ROWS}
+        self.references: list = []
 
     def sample(
         self, t: float, measured, sol: MPCSolution, plan: MPCSolution, s=None, d=None
@@ -677,8 +702,11 @@ class _FlightLog:
         for name, value in row.items():
             self._rows[name].append(value)
 
-    def result(self, controller, scenario: scenarios.Scenario, last: int, a) -> SimResult:
-        """The SimResult of the flight up to plant step ``last``; ``a`` (4,) flew last."""
+    def result(
+        self, controller, scenario: scenarios.Scenario, last: int, a, guide=None
+    ) -> SimResult:
+        """The SimResult of the flight up to plant step ``last``; ``a`` (4,) flew last; the
+        guide (None: point-to-point) gives the path."""
         t, states, controls = self.t[: last + 1], self.states[: last + 1], self.controls[: last + 1]
         controls[-1] = controls[-2] if last else a
         rows, N = self._rows, controller.N
@@ -711,6 +739,9 @@ class _FlightLog:
             estimated=stacked("estimated", N_STATES),
             disturbance=stacked("disturbance", 3),
             ending=self.ending,
+            path=None if guide is None else np.asarray(guide.path.points, dtype=float),
+            references=None if guide is None else np.asarray(self.references, dtype=float),
+            guidance="off" if guide is None else guide.status,
         )
 
 
@@ -770,6 +801,8 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
     sensor, record = _Sensor(run.plant), _FlightLog(run)
     plan, warm, failed_in_a_row, last, a = None, None, 0, n, None
     flying = bool(sc.start[Z] > TAKE_OFF_HEIGHT)
+    if run.guide is not None:
+        run.guide.begin(sc, controller)
     with tqdm(total=n, disable=not progress, desc=sc.name, unit="step", leave=False) as bar:
         for k in range(0, n, run.steps_per_solve):
             t = record.t[k]
@@ -779,6 +812,9 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
             s, d = _estimate(run.estimator if flying else None, measured, a if flying else None)
             flying = flying or measured[Z] > TAKE_OFF_HEIGHT
             s_ref, a_ref = _reference(run, controller, d)
+            if run.guide is not None:  # the stage references of the path or trajectory
+                s_ref, a_ref = run.guide.references(t, s, d if run.correct_target else None)
+                record.references.append(np.broadcast_to(s_ref, (controller.N + 1, N_STATES)))
             weights = _hold_weights(run, s)
             sol, plan = _solve_or_fall_back(
                 controller, s, s_ref, plan, warm, t, d, a_ref, weights
@@ -798,7 +834,7 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
             if stopped is not None:
                 last = stopped
                 break
-    return record.result(controller, sc, last, a)
+    return record.result(controller, sc, last, a, run.guide)
 
 
 def closed_loop(
@@ -812,6 +848,7 @@ def closed_loop(
     estimator: EstimatorKind | EKF | MHE | None = "ekf",
     correct_target: bool = True,
     hold: HoldWeights | Literal["auto"] | None = "auto",
+    guidance: _guidance.GuidanceMode | _guidance.Trajectory | object | None = "auto",
 ) -> SimResult:
     """Fly a scenario in closed loop.
 
@@ -849,6 +886,11 @@ def closed_loop(
         ``hold.radius`` of it. ``"auto"`` (the default): ``HoldWeights()`` (0.5 m) with an
         estimator, None without one, so that ``estimator=None`` alone gives the nominal
         controller of notebooks 03-08. None keeps the controller's own weights throughout.
+    guidance : {"auto", "always"}, Trajectory, PathGuide, TrackingGuide or None
+        Where the stage references come from (:mod:`quadlab.guidance`). ``"auto"`` (the
+        default) plans a path when the straight line to the target crosses the keep-out
+        region, and flies point-to-point otherwise; ``"always"`` plans every flight; a
+        Trajectory is tracked in time; None flies point-to-point, as notebooks 03-05 do.
 
     Returns
     -------
@@ -868,6 +910,6 @@ def closed_loop(
     """
     run = _check_run(
         controller, scenario, t_end, dt_plant, plant, give_up_after, estimator, correct_target,
-        hold,
+        hold, guidance,
     )
     return _fly(controller, run, progress)

@@ -36,7 +36,45 @@ def test_names_are_the_course_scenarios_in_order():
         "floating-pillar",
         "crossing-walls",
         "forest",
+        "wall-across",
+        "cup",
+        "crossing-walls-mid",
     )
+    assert scenarios.TRAPS == ("wall-across", "cup", "crossing-walls-mid")
+
+
+def test_crossing_walls_mid_is_the_seed_walls_with_the_mid_height_target():
+    walls, mid = scenarios.get("crossing-walls"), scenarios.get("crossing-walls-mid")
+    assert mid.obstacles == walls.obstacles and mid.seed_number == 4
+    np.testing.assert_array_equal(mid.target[POS], [6.0, 6.0, 3.0])
+    np.testing.assert_array_equal(walls.target[POS], [6.0, 6.0, 4.6])
+    # The target sits in the corner the walls close off, level with them.
+    low, high = walls.obstacles[0].z_min, walls.obstacles[0].z_max
+    assert low < mid.target[2] < high
+    assert all(mid.target[axis] > 4.25 for axis in (0, 1))
+
+
+def test_the_wall_across_blocks_the_line_wide_and_high():
+    sc = scenarios.get("wall-across")
+    (wall,) = sc.obstacles
+    a, b = sc.start[POS], sc.target[POS]
+    # Across the line, with the line crossing near its middle and well below its top.
+    assert wall.x_min > a[0] and wall.x_max < b[0]
+    assert wall.y_min < -2 and wall.y_max > 2 and wall.z_max - max(a[2], b[2]) >= 1.5
+
+
+def test_the_cup_is_open_towards_the_start_and_closed_behind():
+    sc = scenarios.get("cup")
+    bottom, *sides = sorted(sc.obstacles, key=lambda o: o.y_max - o.y_min, reverse=True)
+    a, b = sc.start[POS], sc.target[POS]
+    # The bottom lies across the line, between start and target; the sides run towards the
+    # start from its ends, one on each side of the line; the mouth faces the start.
+    assert a[0] < bottom.x_min < b[0] and bottom.y_min < a[1] < bottom.y_max
+    assert sorted(np.sign([side.y_min for side in sides])) == [-1.0, 1.0]
+    for side in sides:
+        assert side.x_max == bottom.x_min and side.x_min > a[0]
+    mouth = np.array([min(side.x_min for side in sides) - 0.1, 0.0, 1.5])
+    assert segment_hits(a, mouth, sc.obstacles) == []
 
 
 @pytest.mark.parametrize("name", scenarios.names())
@@ -70,6 +108,9 @@ def test_built_in_start_and_target_keep_the_buffer(name):
         ("floating-pillar", 3),
         ("crossing-walls", 4),
         ("forest", None),
+        ("wall-across", None),
+        ("cup", None),
+        ("crossing-walls-mid", 4),
     ],
 )
 def test_seed_numbers(name, number):
