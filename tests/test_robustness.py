@@ -3,12 +3,15 @@
 - A bound on the measured s_0 (the seed's formulation) makes the NLP infeasible as soon as the
   plant crosses that bound; leaving s_0 free keeps it feasible.
 - From inside an obstacle's buffer the hard NLP is infeasible; the soft one (slacks with an L1
-  penalty) is feasible, and its slacks return to zero once the vehicle is out. When nothing has
-  to be violated, the L1 penalty is exact: the soft plan equals the hard one as soon as the
-  penalty exceeds the obstacle multiplier, and not below it.
+  penalty) is feasible, and its slacks return to zero once the vehicle is out. A controller
+  retries a failed hard solve with the soft form on the same sample (law "nmpc-soft"). When
+  nothing has to be violated, the L1 penalty is exact: the soft plan equals the hard one as
+  soon as the penalty exceeds the largest multiplier of the constraints it softens (obstacles,
+  state bounds), and not below it.
 - Random layouts of cylinders and boxes: the closed loop never raises, logs no NaN, flies the
-  previous plan's next thrust on every failed solve, and its clearance is the true distance
-  (recomputed here by projection onto each solid).
+  previous plan's next thrust on a failed solve for at most three samples (the LQR at hover
+  after them, or before any plan), and its clearance is the true distance (recomputed here by
+  projection onto each solid).
 """
 
 from __future__ import annotations
@@ -18,10 +21,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from quadlab import scenarios
 from quadlab.dynamics import POS, THETA, VX, VZ, Z, hover_state, hover_thrust
 from quadlab.nmpc import NMPC
 from quadlab.obstacles import Box, Cylinder, clearance, min_clearance
@@ -42,7 +44,14 @@ A_HOVER = hover_thrust(QuadParams())
 
 @pytest.fixture(scope="module")
 def hard():
-    return NMPC(obstacles=(PILLAR,))
+    """Hard obstacles and no soft retry: a failed solve stays failed."""
+    return NMPC(obstacles=(PILLAR,), retry_soft=False)
+
+
+@pytest.fixture(scope="module")
+def all_hard():
+    """Hard obstacles and hard state bounds: the problem the L1 penalty must reproduce."""
+    return NMPC(config=MPCConfig(soft_states=False), obstacles=(PILLAR,), retry_soft=False)
 
 
 @pytest.fixture(scope="module")
@@ -114,10 +123,33 @@ def test_any_small_bound_crossing_of_s0_stays_feasible(free_s0, index, excess, s
 # -- soft constraints ----------------------------------------------------------------------
 
 
-def test_hard_nlp_is_infeasible_from_inside_a_buffer(hard):
+def test_hard_nlp_is_infeasible_from_inside_a_buffer(all_hard):
     assert clearance(IN_BUFFER[POS], PILLAR)[0] == pytest.approx(0.04)
-    sol = hard.solve(IN_BUFFER, BEYOND)
+    sol = all_hard.solve(IN_BUFFER, BEYOND)
     assert not sol.success and sol.status == "Infeasible_Problem_Detected"
+
+
+def test_soft_state_bounds_let_the_hard_obstacle_nlp_leave_a_buffer(hard):
+    # The default soft state bounds make the same hard-obstacle NLP feasible: the plan
+    # breaks a state bound to be out of the buffer at s_1, and pays for it in the slack.
+    sol = hard.solve(IN_BUFFER, BEYOND)
+    assert sol.success and sol.max_slack > 1.0
+    lo, hi = np.array(MPCConfig().state_lower), np.array(MPCConfig().state_upper)
+    assert np.any((sol.X[1:] < lo - 1e-3) | (sol.X[1:] > hi + 1e-3))
+    assert np.all(min_clearance(sol.X[1:, POS], (PILLAR,)) > 0)
+
+
+def test_a_failed_hard_solve_is_retried_soft_on_the_same_sample(all_hard):
+    retrying = NMPC(config=all_hard.config, obstacles=(PILLAR,))  # retry_soft: on by default
+    failed = all_hard.solve(IN_BUFFER, BEYOND)
+    sol = retrying.solve(IN_BUFFER, BEYOND)
+    assert sol.success and sol.law == "nmpc-soft" and sol.max_slack > 1e-3
+    # The retry is the soft NLP solved from the same cold guess, and it reports both attempts.
+    twin = NMPC(config=all_hard.config.with_(soft=True), obstacles=(PILLAR,))
+    again = twin.solve(IN_BUFFER, BEYOND)
+    assert np.array_equal(sol.U, again.U) and np.array_equal(sol.X, again.X)
+    assert sol.iterations == failed.iterations + again.iterations
+    assert sol.solve_time > again.solve_time
 
 
 def test_soft_nlp_is_feasible_from_inside_a_buffer_and_uses_its_slack(soft):
@@ -145,11 +177,12 @@ def test_soft_flight_recovers_and_its_slack_returns_to_zero(soft, from_inside_bu
     assert result.clearance()[-1] > BUFFER
 
 
-def test_hard_flight_from_inside_a_buffer_cannot_plan_at_all(hard, from_inside_buffer):
-    result = closed_loop(hard, from_inside_buffer, t_end=0.3)
+def test_hard_flight_from_inside_a_buffer_cannot_plan_at_all(all_hard, from_inside_buffer):
+    result = closed_loop(all_hard, from_inside_buffer, t_end=0.3)
     assert not result.success.any() and result.fallback.all()
     assert set(result.status) == {"Infeasible_Problem_Detected"}
-    # With no plan ever found it can only hold hover thrust, and stays in the buffer.
+    # With no plan ever found, the LQR holds the vehicle where it was, in the buffer.
+    assert result.law.tolist() == ["lqr"] * 3
     assert np.allclose(result.states[-1], IN_BUFFER, atol=1e-6)
 
 
@@ -160,13 +193,17 @@ def test_hard_flight_from_inside_a_buffer_cannot_plan_at_all(hard, from_inside_b
         pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
     ],
 )
-def test_l1_penalty_is_exact_above_the_obstacle_multiplier(hard, start, target):
+def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, target):
     # Exact-penalty theorem: with rho > |lambda| the soft problem has the hard problem's
     # solution, slacks at zero; with rho < |lambda| it pays to violate the constraint.
-    reference = hard.solve(start, target)
+    # MPCConfig(soft=True) softens the obstacles and the state bounds, so lambda is the
+    # largest multiplier of either in the all-hard problem.
+    reference = all_hard.solve(start, target)
     assert reference.success
-    lam = np.abs(reference.lam_g[hard.nlp.glayout.obstacles]).max()
-    assert lam > 1.0  # the pillar constraint is active
+    lam_obstacle = np.abs(reference.lam_g[all_hard.nlp.glayout.obstacles]).max()
+    lam_state = np.abs(reference.lam_x[all_hard.nlp.layout.s[1:]]).max()
+    assert lam_obstacle > 1.0 and lam_state > 1.0  # the pillar and a state bound are active
+    lam = max(lam_obstacle, lam_state)
     nmpc = NMPC(config=MPCConfig(soft=True), obstacles=(PILLAR,))
     for factor, exact in ((2.0, True), (1.1, True), (0.5, False)):
         nmpc.retune(soft_penalty=factor * lam)
@@ -180,14 +217,47 @@ def test_l1_penalty_is_exact_above_the_obstacle_multiplier(hard, start, target):
             assert not np.allclose(sol.U, reference.U, atol=1e-2)
 
 
-def test_a_push_into_the_buffer_breaks_the_hard_form_and_not_the_soft():
-    # Mid-flight, a 0.2 s shove of about 1 N towards the second pillar of two-pillars.
-    sc = scenarios.get("two-pillars")
-    plant = Plant(push=Push(force=(-0.4, 1.0, 0.0), t_start=2.7, duration=0.2))
-    hard_run = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=3.6, plant=plant)
+@pytest.mark.parametrize(
+    ("start", "target"),
+    [
+        pytest.param(hover_state(1.5, 2.9, 1.0), BEYOND, id="past-the-side"),
+        pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
+    ],
+)
+def test_soft_state_bounds_are_exact_above_the_state_multiplier(all_hard, start, target):
+    # The default form (MPCConfig.soft_states): state bounds soft, obstacles hard.
+    reference = all_hard.solve(start, target)
+    lam = np.abs(reference.lam_x[all_hard.nlp.layout.s[1:]]).max()
+    assert lam > 1.0
+    # The default penalty exceeds the largest state multiplier of these flights.
+    assert MPCConfig().soft_penalty > 2 * lam
+    nmpc = NMPC(obstacles=(PILLAR,), retry_soft=False)
+    assert nmpc.config.soft_states and not nmpc.config.soft
+    for factor, exact in ((2.0, True), (0.5, False)):
+        nmpc.retune(soft_penalty=factor * lam)
+        sol = nmpc.solve(start, target)
+        assert sol.success
+        if exact:
+            assert sol.max_slack < SLACK_ZERO
+            assert np.allclose(sol.U, reference.U, atol=1e-4)
+        else:
+            assert sol.max_slack > 1e-3
+            assert not np.allclose(sol.U, reference.U, atol=1e-2)
+
+
+PASSING = Cylinder(3.0, 0.45, 0.3, 0.0, 2.0)
+"""A pillar 0.15 m beside the straight line from (0, 0, 1) to (6, 0, 1): flown past, not around."""
+
+
+def test_a_push_towards_a_pillar_breaks_the_all_hard_form_and_not_the_soft_ones():
+    # Just before the pillar, a 0.2 s shove of 1.5 N towards it.
+    sc = Scenario("passing", (PASSING,), hover_state(0, 0, 1), hover_state(6, 0, 1), 3.0)
+    plant = Plant(push=Push(force=(0.0, 1.5, 0.0), t_start=1.4, duration=0.2))
+    all_hard = NMPC(config=MPCConfig(soft_states=False), obstacles=sc.obstacles, retry_soft=False)
+    hard_run = closed_loop(all_hard, sc, plant=plant)
     soft_nmpc = NMPC(config=MPCConfig(soft=True, soft_penalty=STIFF), obstacles=sc.obstacles)
-    soft_run = closed_loop(soft_nmpc, sc, t_end=3.6, plant=plant)
-    before = hard_run.solve_t < 2.7
+    soft_run = closed_loop(soft_nmpc, sc, plant=plant)
+    before = hard_run.solve_t < 1.4
     assert hard_run.success[before].all() and not hard_run.success.all()
     assert set(hard_run.status[~hard_run.success]) <= {
         "Infeasible_Problem_Detected",
@@ -196,10 +266,26 @@ def test_a_push_into_the_buffer_breaks_the_hard_form_and_not_the_soft():
     }
     assert soft_run.success.all()
     used = np.flatnonzero(soft_run.max_slack > 1e-4)
-    assert used.size and soft_run.solve_t[used].min() > 2.7
+    assert used.size and soft_run.solve_t[used].min() > 1.4
     assert np.all(soft_run.max_slack[-5:] < SLACK_ZERO)
     assert soft_run.summary().min_clearance > 0
-    assert soft_run.summary().min_clearance > hard_run.summary().min_clearance
+    # With the soft retry on, the all-hard controller flies the same flight up to its first
+    # failure, and the retry solves that sample.
+    retrying = NMPC(config=all_hard.config, obstacles=sc.obstacles)
+    retry_run = closed_loop(retrying, sc, plant=plant)
+    first = int(np.argmin(hard_run.success))
+    same = first * MPCConfig().plant_steps + 1
+    assert np.array_equal(retry_run.states[:same], hard_run.states[:same])
+    assert set(retry_run.law[:first]) == {"nmpc"} and retry_run.law[first] == "nmpc-soft"
+    # The default form (soft state bounds, hard obstacles, a soft retry) solves every sample,
+    # and keeps more clearance than either: it may break a state bound, never the buffer.
+    default_run = closed_loop(NMPC(obstacles=sc.obstacles), sc, plant=plant)
+    assert default_run.success.all() and not default_run.fallback.any()
+    clearance = {
+        name: run.summary().min_clearance
+        for name, run in (("hard", hard_run), ("soft", soft_run), ("default", default_run))
+    }
+    assert clearance["default"] > max(clearance["hard"], clearance["soft"]), clearance
 
 
 # -- property tests: random layouts ---------------------------------------------------------
@@ -246,8 +332,9 @@ def projected_clearance(points: np.ndarray, obstacle) -> np.ndarray:
         scale = np.minimum(1.0, obstacle.r / np.maximum(rho, 1e-300))[:, None]
         z = np.clip(p[:, 2], obstacle.z_min, obstacle.z_max)
         nearest = np.column_stack([centre + offset * scale, z])
-        depth = np.minimum(obstacle.r - rho, np.minimum(p[:, 2] - obstacle.z_min,
-                                                        obstacle.z_max - p[:, 2]))
+        depth = np.minimum(
+            obstacle.r - rho, np.minimum(p[:, 2] - obstacle.z_min, obstacle.z_max - p[:, 2])
+        )
     outside = np.linalg.norm(p - nearest, axis=1)
     return np.where(outside > 0, outside, -depth)
 
@@ -266,8 +353,8 @@ class FailsAt:
     def __init__(self, nmpc: NMPC, fail_at) -> None:
         self.nmpc, self.fail_at, self.calls = nmpc, set(fail_at), 0
 
-    def solve(self, s0, s_ref, warm_start=None):
-        sol = self.nmpc.solve(s0, s_ref, warm_start)
+    def solve(self, s0, s_ref, warm_start=None, **kwargs):
+        sol = self.nmpc.solve(s0, s_ref, warm_start, **kwargs)
         failed = self.calls in self.fail_at
         self.calls += 1
         return replace(sol, success=False, status="Forced_Failure") if failed else sol
@@ -286,6 +373,8 @@ PROBES = PROBES.reshape(-1, 3)
     box_form=st.sampled_from(["seed", "sdf"]),
     fail_at=st.sets(st.integers(0, 14), max_size=4),
 )
+# No plan at the first sample (the LQR), then four failures in a row (three shifted, the LQR).
+@example(layout=[Cylinder(2.0, 1.5, 0.3, 0.0, 2.0)], box_form="seed", fail_at={0, 5, 6, 7, 8})
 @settings(
     max_examples=6,
     deadline=None,
@@ -321,17 +410,33 @@ def test_closed_loop_over_random_layouts_never_raises_and_reports_everything(
     # The plant flew each sample's logged plan: its first thrust, held for the sample.
     S = MPCConfig().plant_steps
     assert np.array_equal(result.controls[:-1], np.repeat(result.planned_controls[:, 0], S, 0))
-    # A failed solve never flies: the plant gets the previous plan's next thrust (hover before
-    # any plan), and the log names the law that flew.
+    # A failed solve never flies. The plant gets the previous plan's next thrust while that
+    # plan is at most three samples old and stays above the floor; else the LQR's rollout from
+    # the state planned from. The log names the law that flew.
     failed = np.flatnonzero(~result.success)
     assert set(fail_at) <= set(failed)
     assert result.failures().get("Forced_Failure", 0) == len(fail_at)
-    for i in failed:
-        before = result.planned_controls[i - 1][1] if i else np.full(4, A_HOVER)
-        assert np.array_equal(result.controls[i * S], before), i
-        assert result.law[i] in ("shifted", "hold") and result.fallback[i]
-    assert set(result.law[result.success]) <= {"nmpc", "shifted"}  # shifted: a NaN plan
-    assert np.array_equal(result.fallback, result.law != "nmpc")
+    age = None  # samples since the plan now flying was solved; None for no shiftable plan
+    for i in range(M):
+        law = result.law[i]
+        if law in ("nmpc", "nmpc-soft"):
+            assert result.success[i] and not result.fallback[i]
+            age = 0
+            continue
+        assert result.fallback[i] and law in ("shifted", "lqr"), (i, law)
+        shiftable = age is not None and age < 3
+        if shiftable:
+            previous = result.predictions[i - 1]
+            shiftable = np.concatenate([previous[2:], previous[-1:]])[:, Z].min() >= 0
+        assert law == ("shifted" if shiftable else "lqr"), (i, law, age)
+        if law == "shifted":
+            assert np.array_equal(result.controls[i * S], result.planned_controls[i - 1][1]), i
+            age += 1
+        else:
+            assert np.array_equal(result.predictions[i][0], result.estimated[i]), i
+            age = None
+    assert set(result.law[result.success]) <= {"nmpc", "nmpc-soft", "shifted"}  # a NaN plan
+    assert np.array_equal(result.fallback, ~np.isin(result.law, ("nmpc", "nmpc-soft")))
 
 
 @given(

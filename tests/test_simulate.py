@@ -1,12 +1,16 @@
 """Tests of quadlab.simulate: the multi-rate closed loop and its log.
 
-Every built-in scenario, flown with the defaults, must reach its target without touching an
-obstacle (true clearance, not the buffered constraint). Failed solves are forced with a controller
-that cuts IPOPT to one iteration on chosen samples; the loop must log them, fly the controller's
-fallback (the previous plan advanced one sample, or hover thrust before any plan), record which
-law flew, and recover. The loop's steps (the argument check, the sensor, one sample, the plant
-steps) are tested one by one as well. Disturbances are checked against physics: a constant force
-on a hovering vehicle gives a parabola, a heavier plant sags below the target.
+Every built-in scenario, flown with the defaults (the EKF, the target correction, the hold
+weights), must reach its target without touching an obstacle (true clearance, not the buffered
+constraint). Failed solves are forced with a controller that cuts IPOPT to one iteration on
+chosen samples; the loop must log them, fly the controller's fallback (the previous plan
+advanced one sample for at most three samples, then the LQR at hover, which is also the law
+before any plan), record which law flew, and recover. The floor is an obstacle: a fall through
+it after take-off ends the flight as a crash, while a plant resting on it before take-off is
+carried. The loop's steps (the argument check, the sensor, one sample, the plant steps) are
+tested one by one as well. Disturbances are checked against physics: a constant force on a
+hovering vehicle gives a parabola; the nominal loop (``estimator=None``) leaves a heavier plant
+below the target, while the default loop is offset-free under steady wind and mass errors.
 """
 
 from __future__ import annotations
@@ -19,7 +23,22 @@ import pytest
 
 from quadlab import scenarios
 from quadlab import simulate as sim
-from quadlab.dynamics import POS, VEL, VX, Z, hover_state, hover_thrust
+from quadlab.dynamics import (
+    PHI,
+    POS,
+    PSI,
+    THETA,
+    VEL,
+    VX,
+    VZ,
+    Z,
+    hover_state,
+    hover_thrust,
+    make_dynamics,
+)
+from quadlab.estimation import steady_target
+from quadlab.integrators import make_rk4
+from quadlab.lqr import hover_lqr
 from quadlab.nmpc import NMPC
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.scenarios import Scenario
@@ -36,6 +55,21 @@ def advanced(rows: np.ndarray) -> np.ndarray:
     return np.concatenate([rows[1:], rows[-1:]])
 
 
+def lqr_hold_point(s: np.ndarray, s_ref: np.ndarray) -> np.ndarray:
+    """Where the LQR fallback holds, as documented: the position where it took over (not
+    below the floor) and its heading, at rest, with the steady tilt of s_ref."""
+    hold = np.zeros(12)
+    hold[POS] = s[POS]
+    hold[Z] = max(s[Z], 0.0)
+    hold[PHI], hold[THETA], hold[PSI] = s_ref[PHI], s_ref[THETA], s[PSI]
+    return hold
+
+
+def model_step(params: QuadParams, dt: float):
+    """The prediction model's RK4 step ``(s, [a; d]) -> s_next`` over dt, built here."""
+    return make_rk4(make_dynamics(params, disturbance=True), dt)
+
+
 class Flaky:
     """A controller that hands the solves at chosen sample indices to a crippled twin.
 
@@ -46,10 +80,10 @@ class Flaky:
         self.good, self.bad, self.fail_at = good, bad, set(fail_at)
         self.calls = 0
 
-    def solve(self, s0, s_ref, warm_start=None):
+    def solve(self, s0, s_ref, warm_start=None, **kwargs):
         solver = self.bad if self.calls in self.fail_at else self.good
         self.calls += 1
-        return solver.solve(s0, s_ref, warm_start)
+        return solver.solve(s0, s_ref, warm_start, **kwargs)
 
     def __getattr__(self, name):
         return getattr(self.good, name)
@@ -98,9 +132,22 @@ def test_log_is_multi_rate_and_consistent(flight):
     assert np.allclose(flight.solve_t, flight.t[::STEPS][:M])
     assert flight.predictions.shape == (M, MPCConfig().N + 1, 12)
     assert flight.planned_controls.shape == (M, MPCConfig().N, 4)
-    # Without noise the NMPC sees the true state, and each plan starts there.
+    assert flight.estimated.shape == (M, 12) and flight.disturbance.shape == (M, 3)
+    assert flight.ending == "completed"
+    # Without noise the sensor reads the true state; each plan starts at the estimate.
     assert np.array_equal(flight.measured, flight.states[::STEPS][:M])
-    assert np.allclose(flight.predictions[:, 0], flight.measured)
+    assert np.allclose(flight.predictions[:, 0], flight.estimated, rtol=0, atol=1e-9)
+    # The estimator starts at take-off: until then the controller plans from the measurement
+    # with d = 0. After it, with no disturbance, the estimate stays on the true state and d
+    # near 0 (the plant's ten RK4 steps and the model's one differ by ~1e-6 per sample).
+    grounded = flight.measured[:, Z] <= sim.TAKE_OFF_HEIGHT
+    first_air = int(np.argmin(grounded))
+    assert grounded[0] and not grounded[first_air] and grounded[:first_air].all()
+    assert np.array_equal(flight.estimated[: first_air + 1], flight.measured[: first_air + 1])
+    assert np.all(flight.disturbance[: first_air + 1] == 0)
+    error = flight.estimated - flight.measured
+    assert np.abs(error[:, POS]).max() < 1e-4 and np.abs(error).max() < 1e-3
+    assert 0 < np.abs(flight.disturbance).max() < 0.02  # N, against 4.9 N of weight
 
 
 def test_first_planned_thrust_is_held_for_a_sample(flight):
@@ -187,7 +234,7 @@ def test_fallback_flies_the_shifted_previous_plan(failing_mid_flight):
         assert np.array_equal(rows, np.tile(plan[19][j], (STEPS, 1)))
 
 
-def test_failure_before_any_plan_holds_hover_thrust_then_recovers(caplog):
+def test_failure_before_any_plan_flies_the_lqr_at_the_start_then_recovers(caplog):
     sc = scenarios.get("three-pillars")
     controller = Flaky(
         NMPC(obstacles=sc.obstacles), NMPC(obstacles=sc.obstacles, solver_options=CUT), {0, 1}
@@ -195,9 +242,12 @@ def test_failure_before_any_plan_holds_hover_thrust_then_recovers(caplog):
     with caplog.at_level(logging.WARNING, logger="quadlab.simulate"):
         result = closed_loop(controller, sc, t_end=1.0)
     assert result.fallback[:2].all() and result.success[2:].all()
-    assert result.law[:2].tolist() == ["hold", "hold"] and set(result.law[2:]) == {"nmpc"}
-    assert np.allclose(result.controls[: 2 * STEPS], A_HOVER)
-    assert sum("no plan yet" in r.getMessage() for r in caplog.records) == 2
+    assert result.law[:2].tolist() == ["lqr", "lqr"] and set(result.law[2:]) == {"nmpc"}
+    # With no plan to shift, the LQR holds the start; at its hold point it gives its trim,
+    # hover thrust (no estimate before take-off).
+    assert np.array_equal(lqr_hold_point(sc.start, sc.target), sc.start)
+    assert np.allclose(result.controls[: 2 * STEPS], A_HOVER, rtol=0, atol=1e-12)
+    assert sum("flying the lqr fallback" in r.getMessage() for r in caplog.records) == 2
     # Hovering at the start for 0.2 s leaves the vehicle where it was.
     assert np.allclose(result.states[2 * STEPS], sc.start, atol=1e-9)
     assert result.states[-1][Z] > sc.start[Z] + 0.1
@@ -209,9 +259,12 @@ def test_a_flight_where_every_solve_fails_goes_on_to_the_end(caplog):
         result = closed_loop(NMPC(obstacles=sc.obstacles, solver_options=CUT), sc, t_end=1.0)
     assert len(result.t) == round(1.0 / DT_PLANT) + 1
     assert not result.success.any() and result.fallback.all()
-    assert result.law.tolist() == ["hold"] * 10  # never a plan to advance
+    assert result.law.tolist() == ["lqr"] * 10  # never a plan to advance
     assert result.summary().success_rate == 0.0 and result.summary().n_fallbacks == 10
-    assert np.all(np.isfinite(result.states))
+    assert np.all(np.isfinite(result.states)) and result.ending == "completed"
+    # The LQR holds the vehicle at its start, on the floor.
+    assert np.allclose(result.states, sc.start, atol=1e-9)
+    assert not result.summary().crashed
     assert len([r for r in caplog.records if "solve failed" in r.getMessage()]) == 10
 
 
@@ -239,8 +292,8 @@ class NonFinitePlan:
     def __init__(self, nmpc: NMPC, bad_at) -> None:
         self.nmpc, self.bad_at, self.calls = nmpc, set(bad_at), 0
 
-    def solve(self, s0, s_ref, warm_start=None):
-        sol = self.nmpc.solve(s0, s_ref, warm_start)
+    def solve(self, s0, s_ref, warm_start=None, **kwargs):
+        sol = self.nmpc.solve(s0, s_ref, warm_start, **kwargs)
         if self.calls in self.bad_at:
             sol = replace(sol, U=np.full_like(sol.U, np.nan))
         self.calls += 1
@@ -276,6 +329,110 @@ def test_a_plant_state_that_stops_being_finite_ends_the_flight(monkeypatch, capl
     assert np.all(np.isfinite(result.states)) and len(result.solve_t) == 3
     assert any("no longer finite" in r.getMessage() for r in caplog.records)
     assert not result.summary().reached
+
+
+def test_a_run_of_failures_ends_in_the_lqr_and_recovers(two_pillar_pair, caplog):
+    # Ten failed solves in a row mid-flight (t = 1.0-1.9 s, at speed) under a steady wind, so
+    # that the estimate d and the steady thrusts it implies are not zero.
+    good, bad, sc = two_pillar_pair
+    first, last = 10, 19
+    plant = Plant(wind=Wind(mean=(0.5, 0.0, 0.0)))
+    with caplog.at_level(logging.WARNING, logger="quadlab.simulate"):
+        result = closed_loop(Flaky(good, bad, range(first, last + 1)), sc, plant=plant)
+    law = result.law.tolist()
+    # The shifted plan flies for three samples, then the LQR, and the NMPC as soon as a solve
+    # succeeds again.
+    assert law[:first] == ["nmpc"] * first
+    assert law[first : first + 3] == ["shifted"] * 3
+    assert law[first + 3 : last + 1] == ["lqr"] * (last - first - 2)
+    assert set(law[last + 1 :]) == {"nmpc"} and result.success[last + 1 :].all()
+    assert np.flatnonzero(~result.success).tolist() == list(range(first, last + 1))
+    assert sum("lqr fallback" in r.getMessage() for r in caplog.records) == last - first - 2
+    for i in range(first, first + 3):
+        assert np.array_equal(result.planned_controls[i], advanced(result.planned_controls[i - 1]))
+    # Each LQR sample's first thrust, recomputed: the law at hover with the heading where it
+    # took over, holding that point, trimmed with the steady thrusts that the estimate implies.
+    took_over = first + 3
+    s_ref, _ = steady_target(sc.target, result.disturbance[took_over], good.params)
+    hold = lqr_hold_point(result.estimated[took_over], s_ref)
+    lqr = hover_lqr(good.params, good.config, psi=hold[PSI])
+    step = model_step(good.params, good.dt)
+    for i in range(took_over, last + 1):
+        s, d = result.estimated[i], result.disturbance[i]
+        _, a_ref = steady_target(sc.target, d, good.params)
+        expected = lqr.control(s, hold, a_ref)
+        assert np.allclose(result.planned_controls[i][0], expected, rtol=0, atol=1e-12), i
+        assert np.array_equal(result.controls[i * STEPS], result.planned_controls[i][0])
+        predicted = np.asarray(step(s, np.r_[expected, d])).ravel()
+        assert np.allclose(result.predictions[i][1], predicted, rtol=0, atol=1e-9), i
+    assert np.linalg.norm(result.disturbance[took_over] - (0.5, 0.0, 0.0)) < 0.05
+    # The LQR brakes the vehicle, which never crashes, and the NMPC then flies it home.
+    speed = np.linalg.norm(result.states[::STEPS][:, VEL], axis=1)
+    assert speed[took_over] > 1.0 and speed[last + 1] < 0.5 * speed[took_over]
+    summary = result.summary()
+    assert result.ending == "completed" and not summary.crashed and not summary.lost
+    assert summary.reached and not summary.collided, summary
+    assert summary.n_fallbacks == last - first + 1
+
+
+class CutsThrust:
+    """Wraps an NMPC; from the first sample above ``height`` [m] on, its plans have no thrust."""
+
+    def __init__(self, nmpc: NMPC, height: float) -> None:
+        self.nmpc, self.height = nmpc, height
+        self.cut_at: int | None = None
+        self.calls = 0
+
+    def solve(self, s0, s_ref, warm_start=None, **kwargs):
+        sol = self.nmpc.solve(s0, s_ref, warm_start, **kwargs)
+        if self.cut_at is None and s0[Z] > self.height:
+            self.cut_at = self.calls
+        self.calls += 1
+        return sol if self.cut_at is None else replace(sol, U=np.zeros_like(sol.U))
+
+    def __getattr__(self, name):
+        return getattr(self.nmpc, name)
+
+
+def test_a_fall_through_the_floor_is_a_crash_that_ends_the_flight(caplog):
+    sc = scenarios.get("two-pillars")
+    controller = CutsThrust(NMPC(obstacles=sc.obstacles), height=0.5)
+    with caplog.at_level(logging.ERROR, logger="quadlab.simulate"):
+        result = closed_loop(controller, sc, t_end=4.0)
+    # Without thrust the vehicle falls at g (no drag): z(t) = z0 + vz0 t - g t^2 / 2 from the
+    # cut on, and the flight ends at the first plant step below the floor.
+    k0 = controller.cut_at * STEPS
+    z0, vz0, g = result.states[k0, Z], result.states[k0, VZ], QuadParams().g
+    assert z0 > 0.5 and controller.cut_at > 0
+    t = result.t[k0:] - result.t[k0]
+    assert np.allclose(result.states[k0:, Z], z0 + vz0 * t - g * t**2 / 2, rtol=0, atol=1e-9)
+    t_floor = (vz0 + np.sqrt(vz0**2 + 2 * g * z0)) / g
+    assert len(result.t) == k0 + int(np.floor(t_floor / DT_PLANT)) + 2
+    assert result.states[-1][Z] < 0 <= result.states[-2][Z]
+    assert result.t[-1] < 4.0 and len(result.solve_t) < 40
+    assert result.ending == "floor"
+    assert any("hit the floor" in r.getMessage() for r in caplog.records)
+    summary = result.summary()
+    assert summary.crashed and summary.collided and summary.lost and not summary.reached
+    assert summary.min_clearance > 0  # it missed the pillars: the floor alone is the crash
+    assert "LOST" in str(summary)
+
+
+def test_a_plant_too_heavy_to_take_off_rests_on_the_floor_and_has_not_crashed():
+    # 15 times the mass weighs 73.6 N; the four rotors give 60 N at most.
+    sc = scenarios.get("two-pillars")
+    heavy = Plant(params=QuadParams().scaled(mass=15.0))
+    result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=2.0, plant=heavy)
+    assert result.ending == "completed" and len(result.t) == 201
+    # Without the floor it would sink at once; the floor carries it for the whole flight.
+    step = make_plant_step(heavy, DT_PLANT)
+    assert np.asarray(step(sc.start, np.r_[result.controls[0], 0.0, 0.0, 0.0])).ravel()[Z] < 0
+    assert np.all(result.states[:, Z] == 0) and np.all(result.states[:, VZ] == 0)
+    summary = result.summary()
+    assert not summary.crashed and not summary.lost and not summary.reached
+    # Its reaction would look like a disturbance: the estimator waits for a take-off.
+    assert np.all(result.disturbance == 0)
+    assert np.array_equal(result.estimated, result.measured)
 
 
 # -- disturbances, mismatch, noise, determinism ------------------------------------------------
@@ -324,43 +481,63 @@ def test_push_acts_on_the_steps_that_start_inside_its_window():
     assert np.allclose(both.disturbance(t), f + np.array([0.5, 0.0, 0.0]))
 
 
-def test_heavier_plant_settles_below_the_target_lighter_above():
-    # No integral action: the hover-thrust reference is the model's, so a mass error leaves a
-    # steady height offset whose sign follows the error.
+def test_nominal_loop_leaves_a_heavier_plant_below_the_target_a_lighter_above():
+    # The nominal loop has no integral action: the hover-thrust reference is the model's, so a
+    # mass error leaves a steady height offset whose sign follows the error.
     sc = scenarios.get("two-pillars")
     controller = NMPC(obstacles=sc.obstacles)
     dz = {}
     for mass in (0.9, 1.1):
         plant = Plant(params=QuadParams().scaled(mass=mass))
-        result = closed_loop(controller, sc, plant=plant)
+        result = closed_loop(controller, sc, plant=plant, estimator=None)
         dz[mass] = result.states[-1][Z] - sc.target[Z]
         assert result.summary().min_clearance > 0
     assert dz[1.1] < -0.005 and dz[0.9] > 0.005
 
 
-def test_mismatch_shows_in_the_one_step_prediction_error():
+def test_mismatch_shows_in_the_one_step_prediction_error_until_the_estimate_learns_it():
     sc = scenarios.get("two-pillars")
     controller = NMPC(obstacles=sc.obstacles)
+    heavier = Plant(params=QuadParams().scaled(mass=1.2))
 
-    def worst_z_error(plant):
-        result = closed_loop(controller, sc, t_end=2.0, plant=plant)
+    def z_errors(plant, estimator):
+        """Worst one-step z prediction error [m] over the flight, and over its last 0.5 s."""
+        result = closed_loop(controller, sc, t_end=3.0, plant=plant, estimator=estimator)
         t_next, predicted = result.one_step_predictions()
         idx = np.round(t_next / DT_PLANT).astype(int)[:-1]
-        return np.abs(predicted[:-1, Z] - result.states[idx, Z]).max()
+        error = np.abs(predicted[:-1, Z] - result.states[idx, Z])
+        return error.max(), error[t_next[:-1] > 2.5].max()
 
-    assert worst_z_error(Plant(params=QuadParams().scaled(mass=1.2))) > 3 * worst_z_error(None)
+    nominal, nominal_late = z_errors(heavier, None)
+    assert nominal > 3 * z_errors(None, None)[0]
+    # The nominal model never learns the missing weight; the EKF's d does, and the predictions
+    # of the corrected model fit the heavier plant again.
+    assert nominal_late > 5e-3
+    assert z_errors(heavier, "ekf")[1] < 0.1 * nominal_late
 
 
-def test_noise_is_what_the_nmpc_sees_not_what_the_plant_does():
+@pytest.mark.parametrize("estimator", [None, "ekf"])
+def test_noise_is_what_the_nmpc_sees_not_what_the_plant_does(estimator):
     sc = scenarios.get("two-pillars")
     std = np.r_[np.full(3, 0.01), np.full(9, 0.0)]
     plant = Plant(noise_std=tuple(std), noise_seed=3)
-    result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=3.0, plant=plant)
-    noise = result.measured - result.states[::STEPS][: len(result.measured)]
+    nmpc = NMPC(obstacles=sc.obstacles)
+    result = closed_loop(nmpc, sc, t_end=3.0, plant=plant, estimator=estimator)
+    truth = result.states[::STEPS][: len(result.measured)]
+    noise = result.measured - truth
     assert np.all(noise[:, 3:] == 0) and np.all(noise[:, :3] != 0)
     assert 0.005 < noise[:, :3].std() < 0.02
     ok = result.success
-    assert np.allclose(result.predictions[ok, 0], result.measured[ok])
+    # The plans start where the controller believes the vehicle is.
+    assert np.allclose(result.predictions[ok, 0], result.estimated[ok], rtol=0, atol=1e-9)
+    if estimator is None:
+        assert np.array_equal(result.estimated, result.measured)
+        return
+    # Once airborne, the EKF filters the position noise: its estimate sits closer to the truth.
+    filtered = np.flatnonzero(np.any(result.estimated != result.measured, axis=1))
+    assert filtered.size > 0.7 * len(truth)
+    estimate_error = (result.estimated - truth)[filtered, :3].std()
+    assert estimate_error < 0.7 * noise[filtered, :3].std()
 
 
 def test_same_inputs_give_bit_identical_results():
@@ -373,6 +550,8 @@ def test_same_inputs_give_bit_identical_results():
         push=Push((0.0, 0.5, 0.0), 1.0, 0.2),
     )
     runs = [closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=2.5, plant=plant) for _ in range(2)]
+    # The default loop: the estimator and the target correction are part of what repeats.
+    assert np.abs(runs[0].disturbance).max() > 0.1
     for f in fields(SimResult):
         if f.name != "solve_time":
             assert np.array_equal(getattr(runs[0], f.name), getattr(runs[1], f.name)), f.name
@@ -380,6 +559,117 @@ def test_same_inputs_give_bit_identical_results():
         NMPC(obstacles=sc.obstacles), sc, t_end=2.5, plant=replace(plant, noise_seed=10)
     )
     assert not np.array_equal(other.states, runs[0].states)
+
+
+# -- offset-free control and soft state bounds -------------------------------------------------
+
+HOP = Scenario("hop", (), hover_state(0, 0, 0), hover_state(1.0, 0, 1.0), 4.0)
+"""A take-off from the floor and a 1 m hop: short, and every disturbance shows in 4 s."""
+
+_DIAGONAL = 2**-0.5
+STEADY_DISTURBANCES = [
+    pytest.param(Plant(wind=Wind(mean=(1.0, 0.0, 0.0))), (1.0, 0.0, 0.0), id="wind+x"),
+    pytest.param(Plant(wind=Wind(mean=(0.0, -1.0, 0.0))), (0.0, -1.0, 0.0), id="wind-y"),
+    pytest.param(
+        Plant(wind=Wind(mean=(-_DIAGONAL, -_DIAGONAL, 0.0))),
+        (-_DIAGONAL, -_DIAGONAL, 0.0),
+        id="wind-x-y",
+    ),
+    pytest.param(
+        Plant(wind=Wind(mean=(_DIAGONAL, -_DIAGONAL, 0.0))),
+        (_DIAGONAL, -_DIAGONAL, 0.0),
+        id="wind+x-y",
+    ),
+    # A wrong mass is a vertical force: the weight the model does not know, (m - m_plant) g.
+    pytest.param(
+        Plant(params=QuadParams().scaled(mass=0.7)),
+        (0.0, 0.0, 0.3 * QuadParams().m * QuadParams().g),
+        id="mass*0.7",
+    ),
+    pytest.param(
+        Plant(params=QuadParams().scaled(mass=1.4)),
+        (0.0, 0.0, -0.4 * QuadParams().m * QuadParams().g),
+        id="mass*1.4",
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def hop_nmpc():
+    return NMPC()
+
+
+@pytest.mark.parametrize(("plant", "force"), STEADY_DISTURBANCES)
+def test_the_default_loop_is_offset_free_and_the_nominal_is_not(hop_nmpc, plant, force):
+    target = HOP.target[POS]
+    result = closed_loop(hop_nmpc, HOP, plant=plant)
+    assert result.success.all() and result.ending == "completed"
+    assert np.linalg.norm(result.states[-1][POS] - target) < 5e-3
+    # The estimate has found the force that the plant feels and the model lacks.
+    assert np.allclose(result.disturbance[-1], force, rtol=0, atol=0.05)
+    nominal = closed_loop(hop_nmpc, HOP, plant=plant, estimator=None)
+    assert np.linalg.norm(nominal.states[-1][POS] - target) > 0.05
+    assert np.all(nominal.disturbance == 0)
+
+
+def test_the_target_correction_removes_the_offset_that_the_control_weight_leaves():
+    # A 2 N downdraft on a vehicle holding its target: the steady thrusts rise above hover
+    # thrust, and the attitude stays level (so the steady state is the target itself and
+    # only a_ref differs). With d estimated but a_ref left at hover (correct_target=False),
+    # the R term pulls the plan towards hover thrust and the vehicle settles off the target,
+    # by an offset that shrinks with R. With the steady (s_ref, a_ref) it settles on it.
+    # hold=None keeps each controller's own R throughout.
+    start = hover_state(0.0, 0.0, 1.0)
+    sc = Scenario("downdraft", (), start, start, 6.0)
+    plant = Plant(wind=Wind(mean=(0.0, 0.0, -2.0)))
+    s_ref, a_ref = steady_target(start, (0.0, 0.0, -2.0))
+    assert np.array_equal(s_ref, start) and np.all(a_ref > A_HOVER + 0.4)
+    offset = {}
+    for r in (30.0, 3.0):
+        nmpc = NMPC(config=MPCConfig(r_diag=(r,) * 4))
+        for correct in (False, True):
+            result = closed_loop(nmpc, sc, plant=plant, correct_target=correct, hold=None)
+            assert np.allclose(result.disturbance[-1], (0.0, 0.0, -2.0), atol=1e-3)
+            offset[r, correct] = np.linalg.norm(result.states[-1][POS] - start[POS])
+    assert offset[30.0, False] > 0.05 and offset[3.0, False] > 2e-3
+    assert offset[3.0, False] < 0.2 * offset[30.0, False]
+    assert offset[30.0, True] < 1e-3 and offset[3.0, True] < 1e-3
+
+
+@pytest.fixture(scope="module")
+def windy_nominal_flights():
+    """Three-pillars' start and target without the pillars (the velocity bound is what fails,
+    0.3 s into the flight), under a steady 1 N wind along +x: the nominal loop with soft and
+    with hard state bounds."""
+    sc = Scenario("open", (), hover_state(0, 0, 0), hover_state(6, 6, 2), 10.0)
+    plant = Plant(wind=Wind(mean=(1.0, 0.0, 0.0)))
+    soft = NMPC()
+    hard = NMPC(config=MPCConfig(soft_states=False), retry_soft=False)
+    return tuple(
+        closed_loop(nmpc, sc, t_end=3.0, plant=plant, estimator=None) for nmpc in (soft, hard)
+    )
+
+
+def test_soft_state_bounds_keep_every_solve_feasible_under_wind(windy_nominal_flights):
+    soft, _ = windy_nominal_flights
+    assert MPCConfig().soft_states
+    assert soft.success.all() and set(soft.law) == {"nmpc"}
+    # The wind pushes the plant past the 2 m/s bound; the slack absorbs it.
+    assert np.abs(soft.states[:, VEL]).max() > 2.0 and soft.max_slack.max() > 0.01
+    summary = soft.summary()
+    assert not summary.lost and not summary.collided and soft.ending == "completed"
+
+
+def test_hard_state_bounds_make_the_nlp_infeasible_under_the_same_wind(windy_nominal_flights):
+    # The contrast (MPCConfig(soft_states=False), no soft retry): once the plant overshoots
+    # the velocity bound, the NLP is infeasible. The fallback catches it now: three shifted
+    # samples, the LQR, then the NMPC again.
+    _, hard = windy_nominal_flights
+    failed = np.flatnonzero(~hard.success)
+    assert failed.size and set(hard.status[failed]) == {"Infeasible_Problem_Detected"}
+    assert hard.solve_t[failed[0]] == pytest.approx(0.3)
+    assert set(hard.law[failed]) <= {"shifted", "lqr"}
+    assert not hard.summary().lost
 
 
 # -- bad arguments ---------------------------------------------------------------------------
@@ -485,30 +775,55 @@ def test_a_failed_sample_flies_the_previous_plan_one_sample_on(two_pillar_pair, 
     assert np.array_equal(warm.W, plan.W)
 
 
-def test_a_failed_sample_before_any_plan_holds_hover_thrust(two_pillar_pair):
+def test_a_failed_sample_before_any_plan_flies_the_lqr_rollout(two_pillar_pair):
     _, bad, sc = two_pillar_pair
-    sol, plan = sim._solve_or_fall_back(bad, sc.start, sc.target, None, None, 0.0)
-    assert not sol.success and plan.law == "hold"
-    assert plan.U.shape == (bad.N, 4) and np.all(plan.U == A_HOVER)
-    assert np.array_equal(plan.X, np.tile(sc.start, (bad.N + 1, 1)))
-    assert bad.next_warm_start(plan) is None  # the next solve starts cold
+    # Moving and off the hold point's attitude, so that the LQR has work to do.
+    s = hover_state(0.5, 0.2, 1.0)
+    s[VX], s[PHI] = 0.8, 0.05
+    sol, plan = sim._solve_or_fall_back(bad, s, sc.target, None, None, 0.0)
+    assert not sol.success and plan.law == "lqr" and np.isnan(plan.cost)
+    assert plan.U.shape == (bad.N, 4) and plan.X.shape == (bad.N + 1, 12)
+    # It holds where it took over, and each planned thrust is the LQR's on the rollout.
+    hold = lqr_hold_point(s, sc.target)
+    lqr = hover_lqr(bad.params, bad.config, psi=hold[PSI])
+    step = model_step(bad.params, bad.dt)
+    assert np.array_equal(plan.X[0], s)
+    for k in range(bad.N):
+        assert np.allclose(plan.U[k], lqr.control(plan.X[k], hold), rtol=0, atol=1e-12), k
+        s_next = np.asarray(step(plan.X[k], np.r_[plan.U[k], 0.0, 0.0, 0.0])).ravel()
+        assert np.allclose(plan.X[k + 1], s_next, rtol=0, atol=1e-12), k
+    assert not np.allclose(plan.U[0], A_HOVER, atol=0.01)
+    # The rollout brakes the vehicle towards the hold point.
+    assert np.linalg.norm(plan.X[-1][VEL]) < 0.5 * np.linalg.norm(s[VEL])
+    assert np.linalg.norm(plan.X[-1][POS] - hold[POS]) < 0.2
+    # The next solve starts from the rollout, without multipliers.
+    warm = bad.next_warm_start(plan)
+    assert warm.lam_x is None and warm.lam_g is None
+    U, X = bad.nlp.layout.unpack(warm.W)
+    assert np.array_equal(U, plan.U) and np.array_equal(X, plan.X)
 
 
-def test_each_hold_holds_at_its_own_measurement():
-    # A second failure without a plan is a new hold at the new measurement, not the old hold
-    # advanced; the noise makes the two measurements differ.
+def test_the_lqr_keeps_the_hold_point_where_it_took_over():
+    # A second failure in a row holds the point of the first, not the new measurement; the
+    # noise makes the two measurements differ, and the LQR's thrusts feed back on each.
     sc = scenarios.get("three-pillars")
     controller = Flaky(
         NMPC(obstacles=sc.obstacles), NMPC(obstacles=sc.obstacles, solver_options=CUT), {0, 1}
     )
     plant = Plant(noise_std=0.001, noise_seed=1)
     result = closed_loop(controller, sc, t_end=0.3, plant=plant)
-    assert result.law.tolist() == ["hold", "hold", "nmpc"]
-    assert not np.array_equal(result.measured[0], result.measured[1])
-    N = MPCConfig().N
+    assert result.law.tolist() == ["lqr", "lqr", "nmpc"]
+    measured = result.measured
+    assert not np.array_equal(measured[0], measured[1])
+    hold = lqr_hold_point(measured[0], sc.target)
+    lqr = hover_lqr(controller.params, controller.config, psi=hold[PSI])
     for i in (0, 1):
-        assert np.array_equal(result.predictions[i], np.tile(result.measured[i], (N + 1, 1)))
-        assert np.all(result.planned_controls[i] == A_HOVER)
+        assert np.array_equal(result.predictions[i][0], measured[i])
+        expected = lqr.control(measured[i], hold)
+        assert np.allclose(result.planned_controls[i][0], expected, rtol=0, atol=1e-12), i
+        assert not np.allclose(expected, A_HOVER, rtol=0, atol=1e-6)
+    other = lqr.control(measured[1], lqr_hold_point(measured[1], sc.target))
+    assert not np.allclose(result.planned_controls[1][0], other, rtol=0, atol=1e-9)
 
 
 def test_plant_steps_hold_the_thrust_and_stop_at_a_non_finite_state(plain):
@@ -540,11 +855,42 @@ def test_plant_steps_hold_the_thrust_and_stop_at_a_non_finite_state(plain):
     assert np.all(np.isfinite(fresh.states))
 
 
-def test_a_result_saved_without_law_or_max_slack_loads_with_none(flight, tmp_path):
+class _NoBar:
+    def update(self, k):
+        pass
+
+
+def test_plant_steps_rest_on_the_floor_before_take_off_and_crash_after(plain):
+    on_ground = Scenario("ground", (), hover_state(0, 0, 0), hover_state(1, 0, 1), 1.0)
+    run = sim._check_run(plain, on_ground, 0.3, None, None, None)
+    a = np.zeros(4)  # no thrust: the plant falls at g
+    step = make_plant_step(run.plant, DT_PLANT)
+    still = np.zeros((31, 3))
+    # On the ground, never airborne: the floor stops the fall, and the flight goes on.
+    record = sim._FlightLog(run)
+    assert not record.airborne
+    assert sim._plant_steps(step, record, still, a, 0, 30, _NoBar()) is None
+    assert np.all(record.states == hover_state(0, 0, 0)) and record.ending == "completed"
+    # Once it has flown, the same fall ends the flight at the first state below z = 0.
+    record = sim._FlightLog(run)
+    record.states[0] = hover_state(0, 0, 0.1)
+    record.airborne = True
+    g = QuadParams().g
+    first_below = int(np.floor(np.sqrt(2 * 0.1 / g) / DT_PLANT)) + 1  # 0.1 = g t^2 / 2
+    assert first_below == 15
+    assert sim._plant_steps(step, record, still, a, 0, 30, _NoBar()) == first_below
+    assert record.ending == "floor"
+    assert record.states[first_below][Z] < 0 <= record.states[first_below - 1][Z]
+
+
+def test_a_result_saved_without_the_optional_fields_loads_with_none(flight, tmp_path):
     path = flight.save(tmp_path / "full")
+    optional = ("law", "max_slack", "estimated", "disturbance", "ending")
     with np.load(path) as data:
-        kept = {k: data[k] for k in data.files if k not in ("law", "max_slack")}
+        kept = {k: data[k] for k in data.files if k not in optional}
     np.savez(tmp_path / "older.npz", **kept)
     back = SimResult.load(tmp_path / "older.npz")
     assert back.law is None and back.max_slack is None
+    assert back.estimated is None and back.disturbance is None and back.ending == "completed"
     assert np.array_equal(back.fallback, flight.fallback)
+    assert back.summary() == flight.summary()
