@@ -61,3 +61,13 @@ def as_count(answer, what: str) -> int:
 def close(a: float, b: float, rtol: float, atol: float = 1e-9) -> bool:
     """|a - b| <= atol + rtol |b|."""
     return abs(a - b) <= atol + rtol * abs(b)
+
+
+def learner_function(check: str, fn, signature: str) -> bool:
+    """Whether the learner handed ``check`` a function: False for the placeholder None, True for
+    a callable, and ``ValueError`` naming the check and the expected signature otherwise."""
+    if fn is None:
+        return False
+    if not callable(fn):
+        raise ValueError(f"{check} needs a function {signature}, got {type(fn).__name__}")
+    return True

@@ -41,6 +41,7 @@ from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    learner_function,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -490,10 +491,8 @@ def check_rhs(fn: Callable, params: QuadParams | None = None, trials: int = 4,
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    if fn is None:
+    if not learner_function("check_rhs", fn, "fn(s, a, params)"):
         return _FILL_IN
-    if not callable(fn):
-        raise ValueError(f"check_rhs needs a function fn(s, a, params), got {type(fn).__name__}")
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     rng = np.random.default_rng(seed)
     got, want, traps = [], [], {}

@@ -25,6 +25,7 @@ from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    learner_function,
     verdict,
 )
 from ._feedback import as_count as _as_count
@@ -314,11 +315,8 @@ def check_defects(
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    if fn is None:
+    if not learner_function("check_defects", fn, "fn(s, a, s_next, dt)"):
         return _FILL_IN
-    if not callable(fn):
-        raise ValueError(f"check_defects needs a function fn(s, a, s_next, dt), got "
-                         f"{type(fn).__name__}")
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     config = MPCConfig() if config is None else instance("config", config, MPCConfig)
     rng = np.random.default_rng(seed)

@@ -25,6 +25,7 @@ from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    learner_function,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -471,11 +472,8 @@ def check_cylinder_constraint(
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    if fn is None:
+    if not learner_function("check_cylinder_constraint", fn, "fn(x, y, z, cylinder, config)"):
         return _FILL_IN
-    if not callable(fn):
-        raise ValueError(f"check_cylinder_constraint needs a function fn(x, y, z, cylinder, "
-                         f"config), got {type(fn).__name__}")
     cfg = _config(config)
     rng = np.random.default_rng(seed)
     for cyl in (instance("cylinders", c, Cylinder) for c in cylinders):

@@ -15,7 +15,7 @@ import numpy as np
 from ..estimation import EKF, N_AUGMENTED, N_DISTURBANCE
 from ..params import QuadParams
 from ..sizes import N_STATES
-from ._feedback import FILL_IN, Feedback, as_count, as_number, close, verdict
+from ._feedback import FILL_IN, Feedback, as_count, as_number, close, learner_function, verdict
 
 __all__ = [
     "MASS_ERROR",
@@ -94,10 +94,8 @@ def check_ekf_correct(fn: Callable, trials: int = 5, seed: int = 0) -> Feedback:
     augmented state z = [s; d] (15,) with covariance P (15, 15), the full-state measurement
     y = s + v (12,) and its covariance R (12, 12). Checked on random inputs against the
     package's :meth:`quadlab.estimation.EKF.correct`."""
-    if fn is None:
+    if not learner_function("check_ekf_correct", fn, "fn(z, P, y, R)"):
         return FILL_IN
-    if not callable(fn):
-        raise ValueError(f"check_ekf_correct needs a function, got {type(fn).__name__}")
     rng = np.random.default_rng(seed)
     ekf = EKF()
     for _ in range(trials):

@@ -31,6 +31,7 @@ from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    learner_function,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -339,11 +340,8 @@ def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feed
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    if fn is None:
+    if not learner_function("check_warm_start_shift", fn, "fn(U, X)"):
         return _FILL_IN
-    if not callable(fn):
-        raise ValueError(f"check_warm_start_shift needs a function fn(U, X), got "
-                         f"{type(fn).__name__}")
     rng = np.random.default_rng(seed)
     for trial in range(trials):
         N = (MPCConfig().N, 7)[trial % 2]
@@ -620,11 +618,9 @@ def check_closed_loop_sample(fn: Callable, seed: int = 0) -> Feedback:
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    if fn is None:
+    signature = "fn(controller, s, target, previous, warm)"
+    if not learner_function("check_closed_loop_sample", fn, signature):
         return _FILL_IN
-    if not callable(fn):
-        raise ValueError("check_closed_loop_sample needs a function fn(controller, s, target, "
-                         f"previous, warm), got {type(fn).__name__}")
     for hint in (_scripted_hint(fn, np.random.default_rng(seed)), _real_hint(fn)):
         if isinstance(hint, Feedback):
             return hint
