@@ -47,6 +47,8 @@ __all__ = [
     "GID_CYLINDER",
     "GID_CYLINDER_CAP",
     "GID_HOVER",
+    "GID_PATH",
+    "GID_REFERENCE",
     "GID_TARGET",
     "GID_THRUST_BOUND",
     "GID_ZERO",
@@ -60,6 +62,7 @@ __all__ = [
     "plot_solve_times",
     "plot_solver_stats",
     "plot_states",
+    "plot_top_view",
 ]
 
 GID_CYLINDER = "cylinder"
@@ -74,12 +77,19 @@ GID_HOVER = "hover-thrust"
 GID_BUDGET = "budget"
 GID_BUFFER = "buffer"
 GID_ZERO = "zero"
+GID_PATH = "planned-path"
+"""gid of a guided flight's planned path."""
+GID_REFERENCE = "reference"
+"""gid of the reference handed to the NMPC (node 0 of each sample's stage references)."""
 
 _TEX_NAMES = {
     "phi": r"\phi", "theta": r"\theta", "psi": r"\psi", "vx": "v_x", "vy": "v_y", "vz": "v_z",
 }
 _OBSTACLE_COLOUR = "0.55"
 _PREDICTION_COLOUR = "C1"
+_PATH_STYLE = {"color": "k", "ls": "--", "lw": 1.2, "gid": GID_PATH, "label": "planned path"}
+_REFERENCE_STYLE = {"color": "C4", "ls": ":", "lw": 1.6, "gid": GID_REFERENCE,
+                    "label": "reference"}
 
 
 def _state_label(i: int) -> str:
@@ -174,7 +184,8 @@ def plot_flight_3d(
     Figure
         Cylinders are shaded surfaces at their true heights (gid ``GID_CYLINDER`` for the side,
         one per cylinder), boxes translucent cuboids (gid ``GID_BOX``); the axes have equal
-        scale.
+        scale. A guided flight adds its planned path (gid ``GID_PATH``) and the reference
+        (gid ``GID_REFERENCE``).
     """
     every = integer("every", every, minimum=1)
     if ax is None:
@@ -189,12 +200,73 @@ def plot_flight_3d(
     for i, pred in enumerate(result.predictions[::every]):
         ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.7, ms=2.0, alpha=0.6,
                 label="NMPC predictions" if i == 0 else None)
+    _draw_guidance(ax, result, dims=3)
     ax.plot(*result.states[:, POS].T, color="C0", lw=2.2, label="flown path")
     ax.scatter(*result.states[0, POS], color="C2", s=40, marker="o", label="start")
     ax.scatter(*result.target[POS], color="C3", s=90, marker="*", label="target",
                gid=GID_TARGET)
     ax.set_title(result.scenario if title is None else title)
     ax.legend(loc="upper left", fontsize="small")
+    return fig
+
+
+def _draw_guidance(ax, result: SimResult, dims: int, labels: bool = True) -> None:
+    """The planned path and the reference (node 0 of every sample) of a guided flight."""
+    axes = slice(X, Z + 1) if dims == 3 else slice(X, Y + 1)
+    if result.path is not None:
+        style = _PATH_STYLE if labels else {**_PATH_STYLE, "label": None}
+        ax.plot(*np.asarray(result.path)[:, axes].T, **style)
+    if result.references is not None and len(result.references):
+        style = _REFERENCE_STYLE if labels else {**_REFERENCE_STYLE, "label": None}
+        ax.plot(*result.references[:, 0, axes].T, **style)
+
+
+def plot_top_view(
+    results: SimResult | Mapping[str, SimResult], ax=None, title: str | None = None
+) -> Figure:
+    """The flights seen from above: obstacles as outlines, the flown paths, and for guided
+    flights the planned path and the reference.
+
+    Parameters
+    ----------
+    results : SimResult or mapping of label to SimResult
+        One flight, or several over the same obstacles (plain vs guided, say); the first's
+        obstacles, start and target are drawn.
+    ax : Axes, optional
+        Draw into this 2D axes; by default a new figure is made.
+    title : str, optional
+        Default: the scenario's name.
+
+    Returns
+    -------
+    Figure
+        Equal scale in x and y. Cylinders are circles (gid ``GID_CYLINDER``), boxes rectangles
+        (gid ``GID_BOX``), paths ``GID_PATH``, references ``GID_REFERENCE``.
+    """
+    if isinstance(results, SimResult):
+        results = {"flown path": results}
+    if not results:
+        raise ValueError("plot_top_view needs at least one SimResult")
+    first = next(iter(results.values()))
+    fig, ax = plt.subplots(figsize=(6.0, 5.5)) if ax is None else (ax.figure, ax)
+    style = {"facecolor": _OBSTACLE_COLOUR, "alpha": 0.45, "edgecolor": "0.3"}
+    for cx, cy, r, *_ in first.cylinders:
+        ax.add_patch(plt.Circle((cx, cy), r, gid=GID_CYLINDER, **style))
+    for x0, x1, y0, y1, *_ in first.boxes:
+        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, gid=GID_BOX, **style))
+    labelled = False
+    for i, (label, result) in enumerate(results.items()):
+        ax.plot(result.states[:, X], result.states[:, Y], color=f"C{i}", lw=2.0, label=label)
+        _draw_guidance(ax, result, dims=2, labels=not labelled)
+        labelled = labelled or result.path is not None
+    ax.plot(*first.states[0, X:Y + 1], "o", color="C2", label="start")
+    ax.plot(*first.target[X:Y + 1], "*", color="C3", ms=14, label="target", gid=GID_TARGET)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(first.scenario if title is None else title)
+    ax.legend(fontsize="small", loc="best")
     return fig
 
 

@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 from . import guidance as _guidance
 from . import scenarios
 from ._validate import boolean, choice, instance, integer, nonnegative, positive, seed, vector
-from .dynamics import POS, VEL, VZ, Z, make_dynamics
+from .dynamics import POS, VEL, VX, VY, VZ, Z, make_dynamics
 from .estimation import EKF, MHE, EstimatorKind, make_estimator, steady_target
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, min_clearance
@@ -765,8 +765,9 @@ def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar
             record.ending = "non-finite"
             return k
         if s_next[Z] < 0 and not record.airborne:
-            # Resting on the floor: its reaction stops the sink, nothing else changes.
+            # Resting on the floor: its reaction stops the sink and its grip the slide.
             s_next[Z], s_next[VZ] = 0.0, max(s_next[VZ], 0.0)
+            s_next[VX] = s_next[VY] = 0.0
         record.airborne = record.airborne or s_next[Z] > TAKE_OFF_HEIGHT
         record.states[k + 1] = s_next
         if s_next[Z] < 0:
@@ -784,13 +785,24 @@ def _hold_weights(run: _Run, s: np.ndarray) -> HoldWeights | None:
     return hold
 
 
-def _estimate(estimator, measured: np.ndarray, a_applied) -> tuple[np.ndarray, np.ndarray | None]:
+# On the floor its reaction holds the vehicle up, so the model cannot tell an upward or a
+# sideways disturbance from it; only a missing thrust (a heavier plant, d_z < 0) is visible.
+_FLOOR_D_LOWER = np.array([0.0, 0.0, -np.inf])
+_FLOOR_D_UPPER = np.zeros(3)
+
+
+def _estimate(
+    estimator, measured: np.ndarray, a_applied, flying: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
     """The state to plan from and the disturbance estimate: the estimator's, or the raw
-    measurement and None without one."""
+    measurement and None without one. Before take-off the estimate is projected onto what the
+    floor lets it see (see ``_FLOOR_D_*``), and the raw measurement is planned from."""
     if estimator is None:
         return measured, None
     est = estimator.update(measured, a_applied)
-    return est.s, est.d
+    if flying:
+        return est.s, est.d
+    return measured, estimator.project(_FLOOR_D_LOWER, _FLOOR_D_UPPER)
 
 
 def _fly(controller, run: _Run, progress: bool) -> SimResult:
@@ -807,9 +819,7 @@ def _fly(controller, run: _Run, progress: bool) -> SimResult:
         for k in range(0, n, run.steps_per_solve):
             t = record.t[k]
             measured = sensor.measure(record.states[k])
-            # On the floor, its reaction force would look like a disturbance: estimate from
-            # take-off on, starting afresh (a_applied None) at the first airborne sample.
-            s, d = _estimate(run.estimator if flying else None, measured, a if flying else None)
+            s, d = _estimate(run.estimator, measured, a, flying)
             flying = flying or measured[Z] > TAKE_OFF_HEIGHT
             s_ref, a_ref = _reference(run, controller, d)
             if run.guide is not None:  # the stage references of the path or trajectory

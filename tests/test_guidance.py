@@ -436,3 +436,43 @@ def test_random_walls_across_the_line_are_flown_round_or_reported(x, thick, half
         assert not path.reachable and half > 15 and top > 6
     else:
         assert summary.reached and summary.min_clearance > 0, (result.guidance, summary)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plots of a guided flight
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_plots_draw_the_planned_path_and_the_reference():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from quadlab import plotting
+
+    sc = scenarios.get("cup")
+    nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
+    guided = closed_loop(nmpc, sc, t_end=1.0)
+    plain = closed_loop(nmpc, sc, t_end=1.0, guidance=None)
+
+    def lines(fig, gid):
+        return [line for ax in fig.axes for line in ax.get_lines() if line.get_gid() == gid]
+
+    fig3d = plotting.plot_flight_3d(guided)
+    (path,) = lines(fig3d, plotting.GID_PATH)
+    np.testing.assert_allclose(np.column_stack(path.get_data_3d()), guided.path)
+    (ref,) = lines(fig3d, plotting.GID_REFERENCE)
+    np.testing.assert_allclose(np.column_stack(ref.get_data_3d()), guided.references[:, 0, :3])
+    assert not lines(plotting.plot_flight_3d(plain), plotting.GID_PATH)
+
+    top = plotting.plot_top_view({"plain": plain, "guided": guided})
+    ax = top.axes[0]
+    (path,) = lines(top, plotting.GID_PATH)
+    np.testing.assert_allclose(np.column_stack(path.get_data()), guided.path[:, :2])
+    boxes = [p for p in ax.patches if p.get_gid() == plotting.GID_BOX]
+    assert len(boxes) == len(sc.obstacles)
+    assert ax.get_aspect() == 1.0
+    with pytest.raises(ValueError, match="at least one"):
+        plotting.plot_top_view({})
+    plt.close("all")
