@@ -191,6 +191,17 @@ class EKF:
         self._z: np.ndarray | None = None
         self._P = self.tuning.initial_covariance()
 
+    def project(self, lower, upper) -> np.ndarray:
+        """Clip the disturbance estimate into [lower, upper] (3,) [N], and return it.
+
+        A projection of the estimate onto what is physically possible: on the floor, the
+        floor's upward reaction would otherwise read as an upward disturbance force.
+        """
+        if self._z is not None:
+            self._z[N_STATES:] = np.clip(self._z[N_STATES:], lower, upper)
+            return self._z[N_STATES:].copy()
+        return np.zeros(N_DISTURBANCE)
+
     def predict(self, z: np.ndarray, P: np.ndarray, a) -> tuple[np.ndarray, np.ndarray]:
         """The prior over one sample: ``z- = f(z, a)``, ``P- = A P A' + Q``."""
         z_next, A = self.model(z, a)
@@ -323,6 +334,15 @@ class MHE:
             return Estimate(ekf.s, ekf.d, ekf.cov, time.perf_counter() - t0)
         z = self._solve()
         return Estimate(z[:N_STATES], z[N_STATES:], ekf.cov, time.perf_counter() - t0)
+
+    def project(self, lower, upper) -> np.ndarray:
+        """Clip the disturbance estimate into [lower, upper] (3,) [N] (see :meth:`EKF.project`).
+        The window restarts: its measurements were taken with the floor's reaction on."""
+        d = self._ekf.project(lower, upper)
+        self._ys, self._as, self._w = self._ys[-1:], [], None
+        if self._prior is not None:
+            self._prior[N_STATES:] = np.clip(self._prior[N_STATES:], lower, upper)
+        return d
 
     def _solve(self) -> np.ndarray:
         lay = self.layout

@@ -430,9 +430,27 @@ def test_a_plant_too_heavy_to_take_off_rests_on_the_floor_and_has_not_crashed():
     assert np.all(result.states[:, Z] == 0) and np.all(result.states[:, VZ] == 0)
     summary = result.summary()
     assert not summary.crashed and not summary.lost and not summary.reached
-    # Its reaction would look like a disturbance: the estimator waits for a take-off.
-    assert np.all(result.disturbance == 0)
+    # On the floor only a missing thrust is visible: the estimate points down, never up or
+    # sideways, and it grows towards the real deficit of weight the model does not know.
+    d = result.disturbance
+    assert np.all(d[:, :2] == 0) and np.all(d[:, 2] <= 0)
+    assert d[-1, 2] < d[5, 2] < 0
     assert np.array_equal(result.estimated, result.measured)
+
+
+def test_a_plant_twice_as_heavy_takes_off_and_reaches_its_target():
+    # Its weight is 9.8 N against the model's 4.9 N: only an estimate on the floor, which sees
+    # the missing thrust, lets the controller lift it off.
+    sc = scenarios.get("two-pillars")
+    result = closed_loop(
+        NMPC(obstacles=sc.obstacles), sc, plant=Plant(params=QuadParams().scaled(mass=2.0))
+    )
+    summary = result.summary()
+    assert not summary.lost and not summary.collided
+    assert summary.final_error < 0.05
+    np.testing.assert_allclose(
+        result.disturbance[-1, 2], -QuadParams().m * QuadParams().g, rtol=0.02
+    )
 
 
 # -- disturbances, mismatch, noise, determinism ------------------------------------------------
