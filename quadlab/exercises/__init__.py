@@ -6,6 +6,7 @@ notebook; all checks are re-exported here.
 """
 
 from ._feedback import Feedback
+from .guidance import DURATION_PATH, check_path_duration, check_time_law
 from .model import (
     FORCE_MOMENT_THRUSTS,
     check_force_moments,
@@ -63,6 +64,7 @@ from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 
 __all__ = [
     "BOUND_STATES",
+    "DURATION_PATH",
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
     "FLIGHT_START",
@@ -93,6 +95,7 @@ __all__ = [
     "check_mass_disturbance",
     "check_mismatch_thrust",
     "check_observable_disturbances",
+    "check_path_duration",
     "check_plant_steps_per_solve",
     "check_problem_size",
     "check_rhs",
@@ -106,6 +109,7 @@ __all__ = [
     "check_substep_error_ratio",
     "check_switch_height",
     "check_switch_width",
+    "check_time_law",
     "check_warm_start_shift",
     "check_which_is_fastest",
     "check_wind_tilt",
