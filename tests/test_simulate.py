@@ -837,10 +837,16 @@ def test_the_lqr_keeps_the_hold_point_where_it_took_over():
     lqr = hover_lqr(controller.params, controller.config, psi=hold[PSI])
     for i in (0, 1):
         assert np.array_equal(result.predictions[i][0], measured[i])
-        expected = lqr.control(measured[i], hold)
+        # The trim is the steady thrust under the estimate the loop handed over (on the floor
+        # it sees only a missing thrust, d_z <= 0).
+        a_trim = steady_target(sc.target, result.disturbance[i], controller.params)[1]
+        expected = lqr.control(measured[i], hold, a_trim)
         assert np.allclose(result.planned_controls[i][0], expected, rtol=0, atol=1e-12), i
         assert not np.allclose(expected, A_HOVER, rtol=0, atol=1e-6)
-    other = lqr.control(measured[1], lqr_hold_point(measured[1], sc.target))
+    other = lqr.control(
+        measured[1], lqr_hold_point(measured[1], sc.target),
+        steady_target(sc.target, result.disturbance[1], controller.params)[1],
+    )
     assert not np.allclose(result.planned_controls[1][0], other, rtol=0, atol=1e-9)
 
 
