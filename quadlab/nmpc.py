@@ -574,6 +574,7 @@ class NMPC:
         self._lqr_psi: float | None = None
         self._F = None
         self._hold: np.ndarray | None = None
+        self._track: MPCSolution | None = None
         _check_thrust_bounds(self.params, self.config)
         if layout is None:
             layout = "stagewise" if solver == "fatrop" else "seed"
@@ -809,10 +810,11 @@ class NMPC:
         MPCSolution
             The previous plan advanced one sample (``law="shifted"``, see
             :meth:`MPCSolution.advanced`) while it is at most ``max_shifted`` samples old and
-            stays above the floor; otherwise the LQR at hover holding the position where it
-            took over, rolled out over the horizon on the model (``law="lqr"``). Its cost is
-            nan; the next solve is warm started from it, and the NMPC flies again as soon as
-            a solve succeeds.
+            stays above the floor; otherwise the LQR at hover (``law="lqr"``), rolled out over
+            the horizon on the model. The LQR follows what is left of the last good plan and
+            then rests at its last node; without such a plan it rests where it took over. Its
+            cost is nan; the next solve is warm started from it, and the NMPC flies again as
+            soon as a solve succeeds.
         """
         s0 = _validate.state("s0", s0)
         # A stage-wise reference: the LQR holds still, so it takes the reference's last node.
@@ -820,14 +822,27 @@ class NMPC:
             s_ref = np.asarray(s_ref)[-1]
         if a_ref is not None and np.ndim(a_ref) == 2:
             a_ref = np.asarray(a_ref)[-1]
-        if previous is not None and previous.law in _SHIFTABLE and previous.age < self.max_shifted:
+        shiftable = previous is not None and previous.law in _SHIFTABLE
+        if shiftable and previous.age < self.max_shifted:
             plan = previous.advanced()
             # An open-loop plan must never fly the vehicle into the ground.
             if np.min(plan.X[1:, Z]) >= 0:
                 return plan
         if previous is None or previous.law != "lqr" or self._hold is None:
-            self._hold = _hold_point(s0, s_ref)
+            self._enter_lqr(previous if shiftable else None, s0, s_ref)
+        elif self._track is not None:
+            self._track = self._track.advanced()
         return self._lqr_plan(s0, d, a_ref)
+
+    def _enter_lqr(self, previous: MPCSolution | None, s0: np.ndarray, s_ref) -> None:
+        """Where the LQR goes: along what is left of the last good plan (its nodes keep clear
+        of the obstacles), to rest at its last node; or, without one, to rest where it is. A
+        vehicle that took over at speed would otherwise brake blindly through an obstacle."""
+        track = None if previous is None else previous.advanced()
+        if track is not None and np.min(track.X[:, Z]) < 0:
+            track = None
+        self._track = track
+        self._hold = _hold_point(s0 if track is None else track.X[-1], s_ref)
 
     def _lqr_plan(self, s0: np.ndarray, d, a_ref) -> MPCSolution:
         """The LQR at hover around the hold point, rolled out over the horizon on the model."""
@@ -842,13 +857,22 @@ class NMPC:
         U = np.zeros((self.N, N_INPUTS))
         X[0] = s0
         for k in range(self.N):
-            U[k] = self._lqr.control(X[k], self._hold, a_ref)
+            goal, trim = self._lqr_reference(k, a_ref)
+            U[k] = self._lqr.control(X[k], goal, trim)
             X[k + 1] = np.asarray(self._F(X[k], np.concatenate([U[k], force]))).ravel()
         nlp = self.nlp
         return MPCSolution(
             U, X, float("nan"), "lqr", False, 0, 0.0, self._pack(U, X),
             np.zeros(nlp.n_w), np.zeros(nlp.n_g), nlp.layout, nlp.glayout, law="lqr",
         )
+
+    def _lqr_reference(self, k: int, a_ref):
+        """The LQR's reference at stage k: the tracked plan's node and thrust while the plan
+        lasts (``age + k < N``), then the hold point and the steady trim."""
+        track = self._track
+        if track is not None and track.age + k < self.N:
+            return track.X[k], track.U[k]
+        return self._hold, a_ref
 
     def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
         """The guess for the solve after ``plan``.

@@ -62,7 +62,7 @@ def test_placeholders_and_bad_answers():
     assert not check_mass_disturbance(None)
     assert not check_ekf_correct(None)
     assert "Replace None" in check_ekf_correct(lambda z, P, y, R: None).message
-    with pytest.raises(ValueError, match="the disturbance d_z must be a real number, got .-1.5."):
+    with pytest.raises(ValueError, match=r"the disturbance d_z must be a real number, got .-1\.5."):
         check_mass_disturbance("-1.5")
     with pytest.raises(ValueError, match="needs a function"):
         check_ekf_correct(3.0)

@@ -455,9 +455,10 @@ def test_control_reference_is_what_the_nlp_weighs(tunable, mode, a_ref):
     np.testing.assert_array_equal(tunable.control_reference(), np.full(N_INPUTS, a_ref))
     P = tunable.parameters(START, NEAR)
     blocks = tunable.nlp.playout.unpack(P)
-    np.testing.assert_array_equal(blocks["a_ref"], np.full(N_INPUTS, a_ref))
+    # One row per stage, every stage the same for a point-to-point solve.
+    np.testing.assert_array_equal(blocks["a_ref"], np.full((CONFIG.N, N_INPUTS), a_ref))
     np.testing.assert_array_equal(blocks["s0"], START)
-    np.testing.assert_array_equal(blocks["s_ref"], NEAR)
+    np.testing.assert_array_equal(blocks["s_ref"], np.tile(NEAR, (CONFIG.N + 1, 1)))
     cfg = tunable.config
     np.testing.assert_array_equal(blocks["q"], cfg.q_diag)
     np.testing.assert_array_equal(blocks["r"], cfg.r_diag)

@@ -186,7 +186,7 @@ def test_rti_fallback_and_warm_start_obey_the_controller_contract(rti):
 def test_rti_control_reference_is_the_nlps(rti):
     np.testing.assert_array_equal(rti.control_reference(), np.full(N_INPUTS, hover_thrust(PARAMS)))
     blocks = rti.nlp.playout.unpack(rti.nmpc.parameters(START, TARGET))
-    np.testing.assert_array_equal(blocks["a_ref"], rti.control_reference())
+    np.testing.assert_array_equal(blocks["a_ref"], np.tile(rti.control_reference(), (rti.N, 1)))
 
 
 # ---------------------------------------------------------------------------------------------

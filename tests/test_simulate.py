@@ -350,25 +350,28 @@ def test_a_run_of_failures_ends_in_the_lqr_and_recovers(two_pillar_pair, caplog)
     assert sum("lqr fallback" in r.getMessage() for r in caplog.records) == last - first - 2
     for i in range(first, first + 3):
         assert np.array_equal(result.planned_controls[i], advanced(result.planned_controls[i - 1]))
-    # Each LQR sample's first thrust, recomputed: the law at hover with the heading where it
-    # took over, holding that point, trimmed with the steady thrusts that the estimate implies.
+    # Each LQR sample's first thrust, recomputed: the law at hover follows what is left of the
+    # last good plan (the shifted plan of the sample before, advanced once more per sample),
+    # its node and its thrust as the reference and the trim, while the plan lasts.
     took_over = first + 3
+    track_X = advanced(result.predictions[took_over - 1])
+    track_U = advanced(result.planned_controls[took_over - 1])
     s_ref, _ = steady_target(sc.target, result.disturbance[took_over], good.params)
-    hold = lqr_hold_point(result.estimated[took_over], s_ref)
+    hold = lqr_hold_point(track_X[-1], s_ref)
     lqr = hover_lqr(good.params, good.config, psi=hold[PSI])
     step = model_step(good.params, good.dt)
-    for i in range(took_over, last + 1):
+    for j, i in enumerate(range(took_over, last + 1)):
         s, d = result.estimated[i], result.disturbance[i]
-        _, a_ref = steady_target(sc.target, d, good.params)
-        expected = lqr.control(s, hold, a_ref)
+        assert 4 + j < good.N  # the tracked plan still has nodes of its own
+        expected = lqr.control(s, track_X[0], track_U[0])
         assert np.allclose(result.planned_controls[i][0], expected, rtol=0, atol=1e-12), i
         assert np.array_equal(result.controls[i * STEPS], result.planned_controls[i][0])
         predicted = np.asarray(step(s, np.r_[expected, d])).ravel()
         assert np.allclose(result.predictions[i][1], predicted, rtol=0, atol=1e-9), i
+        # The vehicle stays close to the node the plan had for it.
+        assert np.linalg.norm(result.states[i * STEPS][:3] - track_X[0][:3]) < 0.3, i
+        track_X, track_U = advanced(track_X), advanced(track_U)
     assert np.linalg.norm(result.disturbance[took_over] - (0.5, 0.0, 0.0)) < 0.05
-    # The LQR brakes the vehicle, which never crashes, and the NMPC then flies it home.
-    speed = np.linalg.norm(result.states[::STEPS][:, VEL], axis=1)
-    assert speed[took_over] > 1.0 and speed[last + 1] < 0.5 * speed[took_over]
     summary = result.summary()
     assert result.ending == "completed" and not summary.crashed and not summary.lost
     assert summary.reached and not summary.collided, summary
