@@ -133,3 +133,12 @@ def _ekf_hint(z, P, y, want_z, want_P, got_z, got_P) -> str:
     if not np.allclose(got_P, want_P, atol=1e-8):
         return "the covariance differs: (I - K H) P (I - K H)' + K R K' equals (I - K H) P."
     return ""
+
+
+def _right_mass_disturbance(mass_factor: float = MASS_ERROR) -> tuple[float]:
+    p = QuadParams()
+    return (-(mass_factor - 1.0) * p.m * p.g,)
+
+
+_ANSWERS = {"check_mass_disturbance": _right_mass_disturbance}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer."""

@@ -255,3 +255,20 @@ def check_exact_penalty(answer) -> Feedback:
         "Too low: the soft plan would buy slack. The threshold is the largest multiplier of the "
         "obstacle rows of g in the hard plan (sol.lam_g at nmpc.nlp.glayout.obstacles).",
     )
+
+
+def _right_mismatch_thrust(params: QuadParams | None = None) -> tuple[float]:
+    return (MISMATCH_MASS * hover_thrust(QuadParams() if params is None else params),)
+
+
+def _right_wind_tilt(params: QuadParams | None = None) -> tuple[float]:
+    p = QuadParams() if params is None else params
+    return (math.atan(WIND_FORCE / (p.m * p.g)),)
+
+
+_ANSWERS = {
+    "check_exact_penalty": lambda: (_PENALTY_MULTIPLIER,),
+    "check_mismatch_thrust": _right_mismatch_thrust,
+    "check_wind_tilt": _right_wind_tilt,
+}
+"""Check name -> the right numbers, a function of the check's arguments other than the answer."""
