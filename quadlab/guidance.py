@@ -230,6 +230,11 @@ class PlannedPath:
         """Length of the path [m]."""
         return float(self.arc_length[-1])
 
+    def at(self, arc) -> np.ndarray:
+        """Positions (K, 3) [m] at the arc lengths (K,) [m], clipped to the path."""
+        arc = np.clip(np.atleast_1d(np.asarray(arc, dtype=float)), 0.0, self.length)
+        return _along(self.points, self.arc_length, arc)[0]
+
 
 @dataclass(frozen=True, eq=False)
 class _Grid:
@@ -296,11 +301,10 @@ def _graph(grid: _Grid) -> csr_matrix:
 def _visible(a: np.ndarray, b: np.ndarray, keep: tuple, margin: float, step: float) -> bool:
     """Whether the segment a-b keeps ``margin`` from the keep-out region, or, where an end is
     nearer than that, at least that end's clearance; sampled every ``step`` metres with the
-    exact clearance."""
+    exact clearance. (A vehicle pressed against a constraint, at or just inside the keep-out
+    surface, may leave it, but never go deeper.)"""
     ends = min_clearance(np.stack([a, b]), keep)
     need = min(margin, float(ends.min()))
-    if need <= 0:
-        return False
     n = max(2, math.ceil(float(np.linalg.norm(b - a)) / step) + 1)
     pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
     return bool(np.min(min_clearance(pts, keep)) >= need - 0.5 * step)

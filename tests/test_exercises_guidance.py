@@ -11,7 +11,7 @@ import pytest
 from quadlab.exercises import DURATION_PATH, check_path_duration, check_time_law
 
 LENGTH, SPEED, ACCEL = DURATION_PATH
-# Worked by hand: 0.75 s to reach 1.5 m/s over 0.5625 m, the same to brake, cruise in between.
+# Worked by hand: 0.8 s to reach 1.2 m/s over 0.48 m, the same to brake, cruise in between.
 RIGHT_DURATION = 2 * SPEED / ACCEL + (LENGTH - SPEED**2 / ACCEL) / SPEED
 
 
@@ -98,6 +98,8 @@ def test_time_law_reports_shapes_and_errors():
 def test_placeholders_and_bad_answers():
     assert not check_path_duration(None)
     assert not check_time_law(None)
+    template = check_time_law(lambda t, length, speed, accel: None)
+    assert not template and "Replace None" in template.message
     with pytest.raises(ValueError, match="the duration must be a real number"):
         check_path_duration("8")
     with pytest.raises(ValueError, match="check_time_law needs a function"):

@@ -23,7 +23,7 @@ from ._feedback import FILL_IN, Feedback, as_number, close, learner_function, ve
 
 __all__ = ["DURATION_PATH", "check_path_duration", "check_time_law"]
 
-DURATION_PATH = (12.0, 1.5, 2.0)
+DURATION_PATH = (15.0, 1.2, 1.5)
 """The path of the duration exercise: length [m], cruise speed [m/s], acceleration [m/s^2]."""
 
 
@@ -82,6 +82,8 @@ def check_time_law(fn: Callable, trials: int = 6, seed: int = 0) -> Feedback:
         want_s, want_v, _ = trapezoid(t, length, speed, accel)
         try:
             got = fn(t.copy(), length, speed, accel)
+            if got is None:  # the notebook's template, not yet written
+                return FILL_IN
             got_s, got_v = (np.asarray(v, dtype=float) for v in got)
         except Exception as exc:  # the learner's code: any error becomes a hint
             return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
