@@ -12,19 +12,24 @@ It is constant, positive definite and needs no second derivatives of the dynamic
 obstacle constraints, so the QP is convex. The full step is taken (no line search). The price:
 the plan is optimal only once the iterates have settled, and its dynamics hold up to the
 linearisation error of one step.
+
+Each step is two calls: one Function returns H, the gradient, g and its Jacobian at w (compiled
+to C and cached on disk with ``compiled=True``, see :mod:`quadlab.codegen`), and one persistent
+QP solver (:func:`casadi.conic`) solves for dw, warm-started from the shifted plan's
+multipliers. Every QP's iteration count and status go to :attr:`RTIController.qp_log`.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterable
-from dataclasses import replace
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import casadi as ca
 import numpy as np
 
-from . import _validate
+from . import _validate, codegen
 from .layout import LayoutName
 from .nmpc import NLP, NMPC, MPCSolution, WarmStart, build_nlp
 from .obstacles import Obstacle
@@ -32,19 +37,71 @@ from .params import MPCConfig, QuadParams
 
 log = logging.getLogger(__name__)
 
-__all__ = ["QP_SOLVERS", "QPSolver", "RTIController", "gauss_newton_hessian"]
+__all__ = [
+    "QP_SOLVERS",
+    "QPRecord",
+    "QPSolver",
+    "RTIController",
+    "gauss_newton_hessian",
+    "rti_functions",
+]
 
 QPSolver = Literal["hpipm", "osqp", "qrqp"]
 
+# The iteration cap of each QP solver; a QP that reaches it is flagged in the log.
+QP_ITERATION_CAP: dict[QPSolver, int] = {"hpipm": 50, "osqp": 4000, "qrqp": 1000}
+
 # The QP solvers that suit the RTI, with quiet options; hpipm exploits the stage structure.
+# hpipm's speed_abs mode checks absolute residuals with fewer safeguards than its robust
+# default: 0.9 against 1.1 ms per QP on three-pillars with the same 9 iterations.
 QP_SOLVERS: dict[QPSolver, dict] = {
-    "hpipm": {"error_on_fail": False},
-    "osqp": {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6}},
-    "qrqp": {"error_on_fail": False, "print_iter": False, "print_header": False},
+    "hpipm": {
+        "error_on_fail": False,
+        "hpipm": {"mode": "speed_abs", "iter_max": QP_ITERATION_CAP["hpipm"]},
+    },
+    "osqp": {
+        "error_on_fail": False,
+        "osqp": {
+            "verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6,
+            "max_iter": QP_ITERATION_CAP["osqp"],
+        },
+    },
+    "qrqp": {
+        "error_on_fail": False, "print_iter": False, "print_header": False,
+        "max_iter": QP_ITERATION_CAP["qrqp"],
+    },
 }
 
-# sqpmethod stops after max_iter = 1 with this status; for an RTI that is the normal outcome.
-_STEP_TAKEN = ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
+
+class QPRecord(NamedTuple):
+    """One QP of the RTI.
+
+    Attributes
+    ----------
+    iterations : int
+        The QP solver's iterations (-1 if it raised).
+    status : str
+        Its return status.
+    capped : bool
+        Whether it stopped at its iteration cap.
+    solve : int
+        The index of the controller's solve (the sample) the QP belongs to, from 0.
+    """
+
+    iterations: int
+    status: str
+    capped: bool
+    solve: int
+
+
+class _Step(NamedTuple):
+    """One Gauss-Newton step: whether it may be taken, the new point, and its QP's record."""
+
+    ok: bool
+    W: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    record: QPRecord
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -74,6 +131,27 @@ def gauss_newton_hessian(nlp: NLP) -> ca.Function:
     )
 
 
+def rti_functions(nlp: NLP) -> tuple[ca.Function, ca.Function]:
+    """What the RTI evaluates: the linearisation each step, and the cost of the plan.
+
+    Returns
+    -------
+    linearisation : casadi.Function
+        ``(w (n_w,), p) -> (H (n_w, n_w), grad J (n_w,), g (n_g,), dg/dw (n_g, n_w))``, H the
+        full symmetric Gauss-Newton Hessian d^2 J / dw^2.
+    cost : casadi.Function
+        ``(w, p) -> J``, the objective without the slack penalty (as ``nlp.cost``).
+    """
+    W, P, J, g = (nlp.problem[k] for k in ("x", "p", "f", "g"))
+    lin = ca.Function(
+        "rti_linearisation", [W, P],
+        [ca.hessian(J, W)[0], ca.gradient(J, W), g, ca.jacobian(g, W)],
+        ["w", "p"], ["hess", "grad", "g", "jac_g"],
+    )
+    cost = ca.Function("rti_cost", [W, P], [nlp.cost(W, P)], ["w", "p"], ["cost"])
+    return lin, cost
+
+
 class RTIController:
     """An NMPC that takes one Gauss-Newton SQP step per sample.
 
@@ -94,6 +172,20 @@ class RTIController:
         SQP steps of the first, cold solve (no previous plan to linearise at), >= 1. Three
         keep that solve short; against ten, they raised the closed-loop cost of the five
         scenarios by 0.5 % in total (1.6 % at most, on floating-pillar) when this was written.
+    compiled : bool
+        Evaluate the linearisation from C compiled with the system compiler and cached on
+        disk (:func:`quadlab.codegen.compile_functions`); without a compiler it runs
+        interpreted, and says so once in the log. Default False.
+    qp_options : dict, optional
+        Merged over the QP solver's entry of :data:`QP_SOLVERS` (one level deep, so
+        ``{"hpipm": {"mode": "robust"}}`` keeps the iteration cap).
+
+    Attributes
+    ----------
+    qp_log : list of QPRecord
+        Every QP solved, in order: iterations, status, whether it hit the cap, and the solve.
+    compiled : bool
+        Whether the linearisation runs compiled (False after a fallback to interpreted).
     """
 
     def __init__(
@@ -103,22 +195,23 @@ class RTIController:
         obstacles: Iterable[Obstacle] = (),
         qpsol: QPSolver = "hpipm",
         first_iterations: int = 3,
+        compiled: bool = False,
+        qp_options: dict | None = None,
     ) -> None:
+        t0 = time.perf_counter()
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
         first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
+        compiled = _validate.boolean("compiled", compiled)
         params = QuadParams() if params is None else params
         # The QP keeps the state bounds hard: hpipm's stage-wise layout has no slacks.
         config = MPCConfig(soft_states=False) if config is None else config
         obstacles = tuple(obstacles)
         layout: LayoutName = "stagewise" if qpsol == "hpipm" else "seed"
-        # The Hessian Function is built on its own copy of the NLP: it only has to agree with
-        # the controller's NLP in its inputs and sparsity, which the same layout guarantees.
+        # The NMPC holds the parameters, the first guess and the fallback; its own sqpmethod
+        # solver is the same step taken by CasADi, kept for comparison.
         hessian = gauss_newton_hessian(build_nlp(params, config, obstacles, layout=layout))
         options = {
-            "max_iter": 1,
-            "max_iter_ls": 0,
-            "hess_lag": hessian,
-            "qpsol": qpsol,
+            "max_iter": 1, "max_iter_ls": 0, "hess_lag": hessian, "qpsol": qpsol,
             "qpsol_options": QP_SOLVERS[qpsol],
         }
         self.nmpc = NMPC(
@@ -126,6 +219,28 @@ class RTIController:
         )
         self.qpsol = qpsol
         self.first_iterations = first_iterations
+        self.qp_cap = QP_ITERATION_CAP[qpsol]
+        self._lin, self._cost = rti_functions(self.nlp)
+        self.compiled = False
+        if compiled:
+            self._load_compiled()
+        self._qp = ca.conic(
+            "rti_qp", qpsol,
+            {"h": self._lin.sparsity_out("hess"), "a": self._lin.sparsity_out("jac_g")},
+            _merged(QP_SOLVERS[qpsol], qp_options),
+        )
+        self.qp_log: list[QPRecord] = []
+        self._solves = 0
+        self.build_time = time.perf_counter() - t0
+
+    def _load_compiled(self) -> None:
+        """Swap the interpreted linearisation and cost for compiled ones, if a compiler (or
+        the cache) has them."""
+        library = codegen.compile_functions("rti", [self._lin, self._cost])
+        if library is not None:
+            self._lin, self._cost = library["rti_linearisation"], library["rti_cost"]
+            self.compiled = True
+            self.library = library
 
     # The closed loop and the benchmark read these.
     @property
@@ -154,9 +269,9 @@ class RTIController:
         return self.nmpc.nlp
 
     @property
-    def build_time(self) -> float:
-        """Wall time of building the SQP solver [s]."""
-        return self.nmpc.build_time
+    def last_qp_iterations(self) -> int | None:
+        """The iterations of the last QP solved (None before the first)."""
+        return self.qp_log[-1].iterations if self.qp_log else None
 
     def control_reference(self, a_steady=None) -> np.ndarray:
         """The a_ref (4,) of the control cost [N] (see :meth:`NMPC.control_reference`)."""
@@ -170,24 +285,83 @@ class RTIController:
         ``d``, ``a_ref`` and ``weights`` are the disturbance estimate, the steady thrusts and
         the hold weights, as in :meth:`NMPC.solve`.
 
-        The solution's ``success`` says that the QP was solved and the step is finite, its
-        ``iterations`` counts the SQP steps taken (fewer than planned if one failed) and
-        ``solve_time`` adds up their wall times [s].
+        The solution's ``success`` says that every QP was solved (or stopped at its cap,
+        logged as a warning) and the step is finite, its ``iterations`` counts the SQP steps
+        taken (fewer than planned if one failed) and ``solve_time`` is the wall time of the
+        steps [s]. The QPs' own iterations go to :attr:`qp_log`.
         """
+        s0 = _validate.state("s0", s0)
+        p = self.nmpc.parameters(s0, s_ref, d, a_ref, weights)
+        W, lam_x, lam_g = self._start(s0, warm_start)
         planned = 1 if warm_start is not None else self.first_iterations
-        total_time, ok, sol, taken = 0.0, False, None, 0
-        while taken < planned:
-            sol = self.nmpc.solve(s0, s_ref, warm_start, d, a_ref, weights)
+        t0 = time.perf_counter()
+        taken, step = 0, None
+        while taken < planned and (step is None or step.ok):
+            step = self._step(W, p, lam_x, lam_g)
+            self.qp_log.append(step.record)
             taken += 1
-            total_time += sol.solve_time
-            ok = sol.status in _STEP_TAKEN and bool(np.all(np.isfinite(sol.W)))
-            if not ok:
-                break
-            warm_start = WarmStart(sol.W, sol.lam_x, sol.lam_g)
-        status = "RTI_Step" if ok else sol.status
-        if not ok:
-            log.info("RTI step failed: %s", sol.status)
-        return replace(sol, success=ok, status=status, iterations=taken, solve_time=total_time)
+            if step.ok:
+                W, lam_x, lam_g = step.W, step.lam_x, step.lam_g
+        solve_time = time.perf_counter() - t0
+        self._solves += 1
+        if not step.ok:
+            log.info("RTI step failed: %s", step.record.status)
+        U, X = self.nlp.layout.unpack(W)
+        return MPCSolution(
+            U, X, float(self._cost(W, p)), "RTI_Step" if step.ok else step.record.status,
+            step.ok, taken, solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
+        )
+
+    def _start(self, s0: np.ndarray, warm_start: WarmStart | None):
+        """The point of the first linearisation and its multipliers: the warm start's, or a
+        hover plan at s0 with zero multipliers."""
+        nlp = self.nlp
+        if warm_start is None:
+            return self.nmpc.initial_guess(s0), np.zeros(nlp.n_w), np.zeros(nlp.n_g)
+        if not isinstance(warm_start, WarmStart):
+            raise ValueError(f"warm_start must be a WarmStart or None, got {warm_start!r}")
+        W = _validate.vector("warm_start.W", np.ravel(warm_start.W), nlp.n_w)
+        lam_x = np.zeros(nlp.n_w) if warm_start.lam_x is None else warm_start.lam_x
+        lam_g = np.zeros(nlp.n_g) if warm_start.lam_g is None else warm_start.lam_g
+        return (W, _validate.vector("warm_start.lam_x", np.ravel(lam_x), nlp.n_w),
+                _validate.vector("warm_start.lam_g", np.ravel(lam_g), nlp.n_g))
+
+    def _step(self, W: np.ndarray, p: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> _Step:
+        """One full Gauss-Newton step from W: the QP in dw, warm-started at dw = 0 with the
+        given multipliers (the QP's multipliers are the NLP's after a full step)."""
+        nlp = self.nlp
+        try:
+            H, grad, g, jac = self._lin(W, p)
+            g = g.full().ravel()
+            out = self._qp(
+                h=H, g=grad, a=jac, lbx=nlp.lbw - W, ubx=nlp.ubw - W, lba=nlp.lbg - g,
+                uba=nlp.ubg - g, x0=np.zeros(nlp.n_w), lam_x0=lam_x, lam_a0=lam_g,
+            )
+            stats = self._qp.stats()
+        except RuntimeError as exc:
+            # An evaluation error (NaN, inf) inside CasADi: a failed step like any other.
+            status = f"exception: {exc}".splitlines()[0]
+            return _Step(False, W, lam_x, lam_g, QPRecord(-1, status, False, self._solves))
+        record = self._record(stats)
+        W_new = W + out["x"].full().ravel()
+        ok = (bool(stats.get("success", False)) or record.capped) and bool(
+            np.all(np.isfinite(W_new))
+        )
+        return _Step(ok, W_new, out["lam_x"].full().ravel(), out["lam_a"].full().ravel(), record)
+
+    def _record(self, stats: dict) -> QPRecord:
+        """The log entry of one QP; a QP at its iteration cap is flagged and warned about."""
+        iterations = int(stats.get("iter_count", -1))
+        status = str(stats.get("return_status", stats.get("unified_return_status", "unknown")))
+        capped = iterations >= self.qp_cap or stats.get("unified_return_status") == (
+            "SOLVER_RET_LIMITED"
+        )
+        if capped:
+            log.warning(
+                "RTI's QP stopped at its cap of %d iterations (status %s) in solve %d",
+                self.qp_cap, status, self._solves,
+            )
+        return QPRecord(iterations, status, capped, self._solves)
 
     def fallback(
         self, previous: MPCSolution | None, s0, d=None, a_ref=None, s_ref=None
@@ -199,3 +373,14 @@ class RTIController:
         """The point the next QP is linearised at: a solved plan shifted with its multipliers,
         a fallback plan as :meth:`NMPC.next_warm_start` gives it."""
         return self.nmpc.next_warm_start(plan)
+
+
+def _merged(defaults: dict, user: dict | None) -> dict:
+    """``defaults`` with ``user`` merged over it, nested dicts merged one level deep."""
+    options = {k: dict(v) if isinstance(v, dict) else v for k, v in defaults.items()}
+    for key, value in (user or {}).items():
+        if isinstance(value, dict) and isinstance(options.get(key), dict):
+            options[key].update(value)
+        else:
+            options[key] = value
+    return options

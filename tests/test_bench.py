@@ -4,7 +4,6 @@ and the benchmark's report holds every configuration and scenario. No timing is 
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -203,18 +202,19 @@ def test_rti_converges_to_the_nlp_solution_when_iterated():
 
 
 class CountedSteps:
-    """Wraps an RTI controller's inner SQP solve: counts the steps taken, and can fail one."""
+    """Wraps an RTI controller's Gauss-Newton step: counts the steps taken, and can fail one."""
 
     def __init__(self, rti: RTIController, fail_at: int | None = None) -> None:
-        self.solve, self.calls, self.fail_at = rti.nmpc.solve, 0, fail_at
-        rti.nmpc.solve = self
+        self.step, self.calls, self.fail_at = rti._step, 0, fail_at
+        rti._step = self
 
-    def __call__(self, *args, **kwargs):
+    def __call__(self, *args):
         self.calls += 1
-        sol = self.solve(*args, **kwargs)
+        step = self.step(*args)
         if self.calls == self.fail_at:
-            sol = replace(sol, status="Infeasible_Problem_Detected", success=False)
-        return sol
+            record = step.record._replace(status="Infeasible_Problem_Detected")
+            step = step._replace(ok=False, record=record)
+        return step
 
 
 def test_rti_reports_the_sqp_steps_it_took():

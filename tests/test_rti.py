@@ -6,8 +6,6 @@ against a tightly converged IPOPT solve; the step count against the solver calls
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -32,19 +30,20 @@ def rti() -> RTIController:
     return RTIController(PARAMS, HARD)
 
 
-class CountingSolve:
-    """Wraps ``NMPC.solve``: counts the calls and makes call number ``fail_at`` fail."""
+class CountingStep:
+    """Wraps ``RTIController._step``: counts the Gauss-Newton steps and makes step number
+    ``fail_at`` fail (its QP reporting an infeasible problem)."""
 
-    def __init__(self, solve, fail_at: int | None = None) -> None:
-        self.solve, self.fail_at, self.calls, self.times = solve, fail_at, 0, []
+    def __init__(self, step, fail_at: int | None = None) -> None:
+        self.step, self.fail_at, self.calls = step, fail_at, 0
 
-    def __call__(self, *args, **kwargs):
-        sol = self.solve(*args, **kwargs)
+    def __call__(self, *args):
+        step = self.step(*args)
         self.calls += 1
-        self.times.append(sol.solve_time)
         if self.calls == self.fail_at:
-            sol = replace(sol, status="Infeasible_Problem_Detected")
-        return sol
+            record = step.record._replace(status="Infeasible_Problem_Detected")
+            step = step._replace(ok=False, record=record)
+        return step
 
 
 # ---------------------------------------------------------------------------------------------
@@ -55,25 +54,30 @@ class CountingSolve:
 @pytest.mark.parametrize("first_iterations", [1, 4])
 def test_iterations_count_the_steps_taken(monkeypatch, first_iterations):
     rti = RTIController(PARAMS, HARD, first_iterations=first_iterations)
-    spy = CountingSolve(rti.nmpc.solve)
-    monkeypatch.setattr(rti.nmpc, "solve", spy)
+    spy = CountingStep(rti._step)
+    monkeypatch.setattr(rti, "_step", spy)
     cold = rti.solve(START, TARGET)
     assert cold.success, cold.status
     assert cold.iterations == spy.calls == first_iterations
-    assert cold.solve_time == pytest.approx(sum(spy.times), rel=1e-12)
+    # One QP per step, logged against the solve it belongs to.
+    assert [q.solve for q in rti.qp_log] == [0] * first_iterations
     warm = rti.solve(cold.X[1], TARGET, rti.next_warm_start(cold))
     assert warm.iterations == spy.calls - first_iterations == 1
+    assert len(rti.qp_log) == first_iterations + 1 and rti.qp_log[-1].solve == 1
+    assert rti.last_qp_iterations == rti.qp_log[-1].iterations > 0
 
 
 def test_a_failed_step_ends_the_iteration_and_is_counted(monkeypatch):
     rti = RTIController(PARAMS, HARD, first_iterations=5)
-    spy = CountingSolve(rti.nmpc.solve, fail_at=2)
-    monkeypatch.setattr(rti.nmpc, "solve", spy)
+    spy = CountingStep(rti._step, fail_at=2)
+    monkeypatch.setattr(rti, "_step", spy)
     sol = rti.solve(START, TARGET)
     assert spy.calls == 2
     assert sol.iterations == 2
     assert not sol.success and sol.status == "Infeasible_Problem_Detected"
-    assert sol.solve_time == pytest.approx(sum(spy.times), rel=1e-12)
+    # The plan is the point the failed step started from: the first step's.
+    one = RTIController(PARAMS, HARD, first_iterations=1).solve(START, TARGET)
+    np.testing.assert_allclose(sol.W, one.W, atol=1e-9)
 
 
 def test_rti_converges_to_the_nlp_solution_when_iterated():
