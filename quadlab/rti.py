@@ -15,8 +15,14 @@ linearisation error of one step.
 
 Each step is two calls: one Function returns H, the gradient, g and its Jacobian at w (compiled
 to C and cached on disk with ``compiled=True``, see :mod:`quadlab.codegen`), and one persistent
-QP solver (:func:`casadi.conic`) solves for dw, warm-started from the shifted plan's
+QP solver (:func:`casadi.conic`) solves for dw from dw = 0, handed the shifted plan's
 multipliers. Every QP's iteration count and status go to :attr:`RTIController.qp_log`.
+
+hpipm runs in its ``speed_abs`` mode. On the flights of two-pillars and three-pillars its
+default ``robust`` mode hit the 50-iteration cap on some QPs, speed_abs needed 7 at most.
+CasADi's hpipm interface takes no dual guess: the shifted multipliers left the iteration
+count unchanged, and hpipm's primal-dual warm start (``warm_start=2``) stopped at its minimum
+step with a wrong step; the primal guess dw = 0 is what the linearisation point already is.
 """
 
 from __future__ import annotations
@@ -53,7 +59,8 @@ QP_ITERATION_CAP: dict[QPSolver, int] = {"hpipm": 50, "osqp": 4000, "qrqp": 1000
 
 # The QP solvers that suit the RTI, with quiet options; hpipm exploits the stage structure.
 # hpipm's speed_abs mode checks absolute residuals with fewer safeguards than its robust
-# default: 0.9 against 1.1 ms per QP on three-pillars with the same 9 iterations.
+# default: 0.9 against 1.1 ms per QP on a converged three-pillars point, with the same 9
+# iterations; in flight robust hit the cap of 50 where speed_abs needed at most 7.
 QP_SOLVERS: dict[QPSolver, dict] = {
     "hpipm": {
         "error_on_fail": False,
@@ -219,7 +226,8 @@ class RTIController:
         )
         self.qpsol = qpsol
         self.first_iterations = first_iterations
-        self.qp_cap = QP_ITERATION_CAP[qpsol]
+        qp_options = _merged(QP_SOLVERS[qpsol], qp_options)
+        self.qp_cap = _iteration_cap(qpsol, qp_options)
         self._lin, self._cost = rti_functions(self.nlp)
         self.compiled = False
         if compiled:
@@ -227,7 +235,7 @@ class RTIController:
         self._qp = ca.conic(
             "rti_qp", qpsol,
             {"h": self._lin.sparsity_out("hess"), "a": self._lin.sparsity_out("jac_g")},
-            _merged(QP_SOLVERS[qpsol], qp_options),
+            qp_options,
         )
         self.qp_log: list[QPRecord] = []
         self._solves = 0
@@ -327,8 +335,8 @@ class RTIController:
                 _validate.vector("warm_start.lam_g", np.ravel(lam_g), nlp.n_g))
 
     def _step(self, W: np.ndarray, p: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> _Step:
-        """One full Gauss-Newton step from W: the QP in dw, warm-started at dw = 0 with the
-        given multipliers (the QP's multipliers are the NLP's after a full step)."""
+        """One full Gauss-Newton step from W: the QP in dw from dw = 0 and the given
+        multipliers (the QP's multipliers are the NLP's after a full step)."""
         nlp = self.nlp
         try:
             H, grad, g, jac = self._lin(W, p)
@@ -373,6 +381,15 @@ class RTIController:
         """The point the next QP is linearised at: a solved plan shifted with its multipliers,
         a fallback plan as :meth:`NMPC.next_warm_start` gives it."""
         return self.nmpc.next_warm_start(plan)
+
+
+def _iteration_cap(qpsol: QPSolver, options: dict) -> int:
+    """The QP solver's iteration cap in its (merged) options."""
+    if qpsol == "hpipm":
+        return int(options["hpipm"]["iter_max"])
+    if qpsol == "osqp":
+        return int(options["osqp"]["max_iter"])
+    return int(options["max_iter"])
 
 
 def _merged(defaults: dict, user: dict | None) -> dict:

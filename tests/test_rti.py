@@ -6,10 +6,13 @@ against a tightly converged IPOPT solve; the step count against the solver calls
 
 from __future__ import annotations
 
+import logging
+
 import casadi as ca
 import numpy as np
 import pytest
 
+from quadlab import scenarios
 from quadlab._validate import choices
 from quadlab.dynamics import hover_state, hover_thrust
 from quadlab.layout import shift_rows
@@ -17,6 +20,7 @@ from quadlab.nmpc import NMPC, build_nlp
 from quadlab.obstacles import Cylinder
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.rti import QP_SOLVERS, QPSolver, RTIController, gauss_newton_hessian
+from quadlab.simulate import closed_loop
 from quadlab.sizes import N_INPUTS, N_STATES
 
 PARAMS = QuadParams()
@@ -101,6 +105,36 @@ def test_the_default_rti_keeps_the_state_bounds_hard():
     assert nlp.glayout.state_lower.size == 0
     with pytest.raises(ValueError, match=r"soft_states=False"):
         RTIController(PARAMS, MPCConfig())
+
+
+# ---------------------------------------------------------------------------------------------
+# The QP: its log, its cap
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["two-pillars", "three-pillars"])
+def test_every_qp_of_a_flight_is_logged_and_stays_below_its_cap(name):
+    sc = scenarios.get(name)
+    rti = RTIController(PARAMS, HARD, sc.obstacles)
+    result = closed_loop(rti, sc, t_end=2.0, estimator=None)
+    # One QP per step: first_iterations for the cold solve, one for each later sample.
+    assert len(rti.qp_log) == sum(result.iterations) == len(result.iterations) + 2
+    assert [q.solve for q in rti.qp_log] == [0, 0, 0, *range(1, len(result.iterations))]
+    iterations = np.array([q.iterations for q in rti.qp_log])
+    assert not any(q.capped for q in rti.qp_log)
+    assert iterations.min() >= 1 and iterations.max() < rti.qp_cap == 50
+    assert all(q.status == "0" for q in rti.qp_log)  # hpipm's success
+
+
+def test_a_qp_at_its_cap_is_flagged_and_warned_about(caplog):
+    capped = {"hpipm": {"iter_max": 2}}
+    rti = RTIController(PARAMS, HARD, [Cylinder(0.5, 0.25, 0.2)], qp_options=capped)
+    assert rti.qp_cap == 2
+    with caplog.at_level(logging.WARNING, logger="quadlab.rti"):
+        rti.solve(START, TARGET)
+    assert [q.iterations for q in rti.qp_log] == [2, 2, 2]
+    assert all(q.capped for q in rti.qp_log)
+    assert sum("cap of 2 iterations" in r.getMessage() for r in caplog.records) == 3
 
 
 # ---------------------------------------------------------------------------------------------
