@@ -191,7 +191,9 @@ class BenchRow:
 
     Times are in seconds, the clearance in metres. ``solve_max_warm`` is the worst solve
     after the first: the first starts cold (no previous plan) and could be done before take-off.
-    ``cpu_*`` are process CPU times per solve. ``note`` says why a row holds no flight.
+    ``cpu_*`` are process CPU times per solve. ``qp_*`` count the iterations of every QP of a
+    controller that logs them (the RTI's ``qp_log``; NaN otherwise) and the QPs that stopped at
+    their cap. ``note`` says why a row holds no flight.
     """
 
     config: str
@@ -212,9 +214,13 @@ class BenchRow:
     max_defect: float = float("nan")
     cpu_median: float = float("nan")
     cpu_max: float = float("nan")
+    qp_iterations_median: float = float("nan")
+    qp_iterations_max: float = float("nan")
+    qp_capped: int = 0
     note: str = ""
     solve_times: tuple = field(default=(), repr=False)
     cpu_times: tuple = field(default=(), repr=False)
+    qp_iterations: tuple = field(default=(), repr=False)
 
     @property
     def safe(self) -> bool:
@@ -231,6 +237,18 @@ def _stats(times: np.ndarray, warm: np.ndarray) -> dict:
         "solve_max": float(np.max(times)),
         "solve_total": float(np.sum(times)),
         "solve_max_warm": float(np.max(warm)) if warm.size else float("nan"),
+    }
+
+
+def _qp_stats(iterations: Sequence[int], capped: int) -> dict:
+    """The QP iteration fields of a row, from every QP's iteration count."""
+    if not len(iterations):
+        return {}
+    return {
+        "qp_iterations_median": float(np.median(iterations)),
+        "qp_iterations_max": float(np.max(iterations)),
+        "qp_capped": int(capped),
+        "qp_iterations": tuple(int(i) for i in iterations),
     }
 
 
@@ -293,6 +311,10 @@ def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, S
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
         **_stats(times, times[1:]),
+        **_qp_stats(
+            [q.iterations for q in getattr(controller, "qp_log", ())],
+            sum(q.capped for q in getattr(controller, "qp_log", ())),
+        ),
     )
     return row, result
 
@@ -323,6 +345,7 @@ def _pooled(config: str, rows: Sequence[BenchRow]) -> BenchRow:
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
         **_stats(times, warm),
+        **_qp_stats([i for r in flown for i in r.qp_iterations], sum(r.qp_capped for r in flown)),
     )
 
 
@@ -429,6 +452,14 @@ class BenchResult:
         ]
         for name in self.configs:
             parts.append(f"  {name}: {presets.describe(name)}")
+        for name in self.configs:
+            r = self.row(name)
+            if r.qp_iterations:
+                parts.append(
+                    f"{name}: {len(r.qp_iterations)} QPs, iterations median "
+                    f"{r.qp_iterations_median:.0f}, max {r.qp_iterations_max:.0f}, "
+                    f"{r.qp_capped} at the iteration cap"
+                )
         if self.memory is not None:
             m = self.memory
             parts.append(
@@ -458,7 +489,7 @@ class BenchResult:
             d = asdict(r)
             if r.scenario == "all":
                 # The pooled rows' samples repeat the per-scenario ones.
-                del d["solve_times"], d["cpu_times"]
+                del d["solve_times"], d["cpu_times"], d["qp_iterations"]
             else:
                 d["solve_times"] = [round(t, 6) for t in r.solve_times]
                 d["cpu_times"] = [round(t, 6) for t in r.cpu_times]

@@ -260,3 +260,21 @@ def test_jit_options_need_a_compiler(monkeypatch):
     monkeypatch.setattr(nmpc.shutil, "which", lambda name: "/usr/bin/gcc")
     options = nmpc.jit_options(("-O0",))
     assert options["jit"] is True and options["jit_options"]["flags"] == ["-O0"]
+
+
+def test_rti_rows_count_the_qp_iterations_and_pool_them():
+    result = bench.run_bench(("two-pillars", "three-pillars"), ("rti", "default"), t_end=0.3,
+                             memory_flights=0)
+    rows = [result.row("rti", s) for s in ("two-pillars", "three-pillars")]
+    pooled = result.row("rti")
+    # Three QPs for the cold first solve, one for each of the two later samples.
+    assert [len(r.qp_iterations) for r in rows] == [5, 5]
+    assert pooled.qp_iterations == rows[0].qp_iterations + rows[1].qp_iterations
+    assert pooled.qp_iterations_max == max(pooled.qp_iterations) < 50
+    assert pooled.qp_iterations_median == float(np.median(pooled.qp_iterations))
+    assert pooled.qp_capped == 0
+    # A controller without a QP log has none.
+    assert np.isnan(result.row("default").qp_iterations_median)
+    assert "rti: 10 QPs, iterations median" in result.report()
+    assert not any(line.startswith("default: ") and "QPs" in line
+                   for line in result.report().splitlines())
