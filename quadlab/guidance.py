@@ -100,9 +100,9 @@ class GuidanceConfig:
     pad : float
         Room around the start, the target and the obstacles that the grid covers [m], > 0.
     cruise : float
-        Speed of the reference along the path [m/s], > 0, at most the smallest velocity bound
-        (2 m/s per axis by default). The default 1.5 m/s leaves the NMPC a quarter of the bound
-        to catch up with.
+        Speed of the reference along the path [m/s], > 0; capped at the smallest velocity
+        bound (2 m/s per axis by default). The default 1.5 m/s leaves the NMPC a quarter of
+        the bound to catch up with.
     accel_share : float
         Share of the tilt bound's acceleration g tan(theta_max) that the time law may use,
         in (0, 1]. The default 0.2 (1.96 m/s^2, a tilt of 11 degrees) keeps the reference
@@ -139,14 +139,10 @@ class GuidanceConfig:
         _validate.integer("GuidanceConfig.max_nodes", self.max_nodes, minimum=1000)
 
     def speed(self, config: MPCConfig) -> float:
-        """The cruise speed [m/s]; ``ValueError`` if it exceeds a velocity bound of ``config``."""
-        bound = min(min(abs(v) for v in config.state_lower[VEL]), min(config.state_upper[VEL]))
-        if self.cruise > bound:
-            raise ValueError(
-                f"GuidanceConfig.cruise = {self.cruise!r} m/s exceeds the velocity bound "
-                f"{bound!r} m/s of the MPCConfig"
-            )
-        return self.cruise
+        """The reference's cruise speed [m/s]: ``cruise``, or the smallest velocity bound of
+        ``config`` if that is lower (the speed along any direction then keeps every bound)."""
+        bound = min(min(-v for v in config.state_lower[VEL]), min(config.state_upper[VEL]))
+        return min(self.cruise, bound)
 
     def accel(self, config: MPCConfig, params: QuadParams | None = None) -> float:
         """The time law's acceleration [m/s^2]: a share of g tan(theta_max)."""
@@ -559,7 +555,7 @@ class PathGuide:
         self._params, self._config = controller.params, controller.config
         self._scenario = scenario
         self.plans = []
-        self._plan(0.0, scenario.start[POS], 0.0)
+        self._plan(0.0, scenario.start[POS], scenario.start[VEL])
 
     @property
     def path(self) -> PlannedPath:
@@ -571,31 +567,36 @@ class PathGuide:
         """``"planned"``, or ``"no path"`` when the first plan found none."""
         return "planned" if self.plans[0][1].reachable else "no path"
 
-    def _plan(self, t: float, start: np.ndarray, v0: float) -> None:
+    def _plan(self, t: float, start: np.ndarray, velocity: np.ndarray) -> None:
+        """Plan from ``start``; the time law starts at the speed along the new path."""
         plan = plan_path(start, self._scenario.target[POS], self._scenario.obstacles,
                          self._config, self.settings)
         if self.plans and not plan.reachable:
             return  # no way from here: keep flying the last path
-        self.plans.append((t, plan))
+        self.plans.append((float(t), plan))
         speed, accel = self.settings.speed(self._config), self.settings.accel(self._config,
                                                                                self._params)
+        v0 = 0.0
+        if plan.length > 0:
+            first = plan.points[1] - plan.points[0]
+            v0 = max(0.0, float(velocity @ first) / max(float(np.linalg.norm(first)), 1e-12))
         self._law = TimeLaw(plan.length, speed, accel, v0)
         self._arcs, self._progress = plan.arc_length, 0.0
         self._tau, self._t_last = 0.0, t
 
-    def references(self, t: float, s, d=None) -> tuple[np.ndarray, np.ndarray | None]:
+    def references(self, t: float, s, d=None) -> tuple[np.ndarray, np.ndarray]:
         """The stage references (N+1, 12) and thrusts (N, 4) at time t [s] for the state s
         (12,) under the estimated force d (3,) [N] (None: no estimate). Without a path, the
-        target (12,) and None: the plain point-to-point flight."""
+        steady target (12,) and its thrusts (4,): the plain point-to-point flight."""
         s = np.asarray(s, dtype=float)
         if not self.path.reachable:
-            return _stage_rows(self._scenario.target[None, POS], np.zeros((1, 3)),
-                               np.zeros((1, 3)), self._scenario.target[PSI], d,
-                               self._params)[0][0], None
+            S, A = _stage_rows(self._scenario.target[None, POS], np.zeros((1, 3)),
+                               np.zeros((1, 3)), self._scenario.target[PSI], d, self._params)
+            return S[0], A[0]
         sigma, dist = _project(self.path.points, self._arcs, s[POS], self._progress - 0.5,
                                self._progress + 1.0)
         if dist > self.settings.replan_distance and len(self.plans) < 50:
-            self._plan(t, s[POS], float(np.linalg.norm(s[VEL])))
+            self._plan(t, s[POS], s[VEL])
             sigma = 0.0
         self._progress = sigma
         # The law's time runs with the clock, held between where the vehicle is and ``lead``

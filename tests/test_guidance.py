@@ -476,3 +476,15 @@ def test_the_plots_draw_the_planned_path_and_the_reference():
     with pytest.raises(ValueError, match="at least one"):
         plotting.plot_top_view({})
     plt.close("all")
+
+
+def test_the_cruise_speed_keeps_the_velocity_bounds_and_the_accel_the_tilt_bound():
+    lower = list(CONFIG.state_lower)
+    lower[VX] = -0.8
+    slow = MPCConfig(state_lower=tuple(lower))
+    assert SETTINGS.speed(CONFIG) == SETTINGS.cruise == 1.5
+    assert SETTINGS.speed(slow) == 0.8
+    assert SETTINGS.accel(CONFIG) == pytest.approx(0.2 * 9.81 * math.tan(math.pi / 4))
+    for bad in ({"accel_share": 1.5}, {"cruise": 0.0}, {"margin": -0.1}, {"max_nodes": 10}):
+        with pytest.raises(ValueError, match=f"GuidanceConfig.{next(iter(bad))}"):
+            GuidanceConfig(**bad)
