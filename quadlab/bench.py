@@ -173,7 +173,7 @@ def memory_check(config: str = "default", scenario: str = "two-pillars", flights
     rss = []
     for _ in range(flights):
         controller = presets.build(preset.name, sc.obstacles)
-        closed_loop(controller, sc, t_end=t_end, estimator=None)
+        closed_loop(controller, sc, t_end=t_end, estimator=None, guidance=None)
         del controller
         gc.collect()
         rss.append(round(current_rss_mb(), 1))
@@ -290,7 +290,7 @@ def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, S
         return BenchRow(preset.name, sc.name, note=note), None
     build_time = getattr(controller, "build_time", time.perf_counter() - t0)
     timed = _CpuTimed(controller)
-    result = closed_loop(timed, sc, t_end=t_end, estimator=None)
+    result = closed_loop(timed, sc, t_end=t_end, estimator=None, guidance=None)
     s = result.summary()
     times = np.asarray(result.solve_time, dtype=float)
     cpu = np.asarray(timed.cpu_times)

@@ -279,6 +279,8 @@ def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None]
         ("rho", (), None),
         # The disturbance estimate (a world-frame force [N]); zero for a nominal controller.
         ("d", (3,), 0.0),
+        # The off-diagonal part of a full terminal weight (the LQR's P); zero for a diagonal one.
+        ("qf_cross", (N_STATES, N_STATES), 0.0),
     )
 
 
@@ -304,6 +306,9 @@ class ParameterLayout:
         The soft-constraint penalty (one entry).
     d : (3,) int ndarray
         The estimated world-frame disturbance force [N] in the prediction model (default 0).
+    qf_cross : (12, 12) int ndarray
+        The off-diagonal part of a full terminal weight (default 0; used by the NLP only with
+        ``MPCConfig(terminal_cost="lqr")``).
     size : int
         Length of P.
     """
@@ -317,6 +322,7 @@ class ParameterLayout:
     a_ref: np.ndarray
     rho: np.ndarray
     d: np.ndarray
+    qf_cross: np.ndarray
     size: int
 
     @classmethod

@@ -265,7 +265,7 @@ def build_nlp(
     lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
     traj = _decision_symbols(lay, play, F, multiple)
     g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
-    J = _objective(traj, play)
+    J = _objective(traj, play, config.terminal_cost == "lqr")
     penalty = _slack_penalty(traj) if config.soft or config.soft_states else 0
     lbw, ubw = _decision_bounds(lay, config, multiple)
     lbg, ubg = _constraint_bounds(glay, config)
@@ -375,16 +375,21 @@ def _state_bound_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, so
         rows.put(glay.state_upper[k], s - slack)
 
 
-def _objective(traj: _Trajectory, play: ParameterLayout) -> ca.SX:
+def _objective(traj: _Trajectory, play: ParameterLayout, full_terminal: bool = False) -> ca.SX:
     """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost, each node
-    against its own reference s_ref_k (and a_ref_k); point-to-point has every row equal."""
+    against its own reference s_ref_k (and a_ref_k); point-to-point has every row equal. A full
+    terminal weight (the LQR's P) adds its off-diagonal part ``qf_cross``."""
     par, S = traj.par, traj.S
     s_ref, a_ref = play.stage_symbols(traj.P, "s_ref"), play.stage_symbols(traj.P, "a_ref")
     J = 0
     for k, a in enumerate(traj.A):
         J += stage_cost(S[k] - s_ref[k], a - a_ref[k], par["q"], par["r"])
     eN = S[-1] - s_ref[-1]
-    return J + ca.dot(par["qf"] * eN, eN)
+    J += ca.dot(par["qf"] * eN, eN)
+    if full_terminal:
+        n = eN.numel()
+        J += ca.bilin(ca.reshape(par["qf_cross"], n, n), eN, eN)
+    return J
 
 
 def _slack_penalty(traj: _Trajectory) -> ca.SX:
@@ -575,6 +580,7 @@ class NMPC:
         self._F = None
         self._hold: np.ndarray | None = None
         self._track: MPCSolution | None = None
+        self._riccati: dict = {}
         _check_thrust_bounds(self.params, self.config)
         if layout is None:
             layout = "stagewise" if solver == "fatrop" else "seed"
@@ -631,11 +637,29 @@ class NMPC:
         """
         cfg = self.config
         w = cfg if weights is None else _validate.instance("weights", weights, HoldWeights)
+        qf, qf_cross = self.terminal_weight(w)
         return self.nlp.playout.pack(
             s0=s0, s_ref=stage_rows("s_ref", s_ref, self.N + 1, N_STATES), q=w.q_diag,
-            r=w.r_diag, qf=w.qf_diag, a_ref=self._control_references(a_ref),
-            rho=cfg.soft_penalty, d=np.zeros(3) if d is None else d,
+            r=w.r_diag, qf=qf, a_ref=self._control_references(a_ref),
+            rho=cfg.soft_penalty, d=np.zeros(3) if d is None else d, qf_cross=qf_cross,
         )
+
+    def terminal_weight(self, weights=None) -> tuple[np.ndarray, np.ndarray]:
+        """The terminal weight as its diagonal (12,) and its off-diagonal part (12, 12).
+
+        ``diag(qf_diag)`` and zeros for ``terminal_cost="diagonal"``; for ``"lqr"``, the
+        Riccati solution P of the LQR at hover with the stage weights (the config's, or those
+        of ``weights``), recomputed when they change.
+        """
+        w = self.config if weights is None else weights
+        if self.config.terminal_cost != "lqr":
+            return np.asarray(w.qf_diag), np.zeros((N_STATES, N_STATES))
+        key = (tuple(w.q_diag), tuple(w.r_diag))
+        if key not in self._riccati:
+            cfg = self.config.with_(q_diag=w.q_diag, r_diag=w.r_diag)
+            self._riccati[key] = hover_lqr(self.params, cfg).P
+        P = self._riccati[key]
+        return np.diag(P).copy(), P - np.diag(np.diag(P))
 
     def _control_references(self, a_ref) -> np.ndarray:
         """a_ref for P: :meth:`control_reference` of one row (4,), or the rows (N, 4) of a

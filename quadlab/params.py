@@ -23,12 +23,14 @@ __all__ = [
     "HoldWeights",
     "MPCConfig",
     "QuadParams",
+    "TerminalCost",
 ]
 
 # The variant names, typed once: every check and every list of choices reads them from here.
 ControlCost = Literal["absolute", "hover_deviation"]
 EulerRates = Literal["full", "small_angle"]
 BoxForm = Literal["seed", "sdf"]
+TerminalCost = Literal["diagonal", "lqr"]
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,12 @@ class MPCConfig:
         hence 1e4.
     euler_rates : {"full", "small_angle"}
         Euler-rate kinematics of the prediction model.
+    terminal_cost : {"diagonal", "lqr"}
+        ``"diagonal"``: the terminal weight is ``diag(qf_diag)``. ``"lqr"``: it is the Riccati
+        solution P of the LQR at hover with the stage weights Q and R (see :mod:`quadlab.lqr`):
+        the infinite-horizon cost-to-go of the linearised model, so that the finite horizon
+        approximates the infinite one and the closed loop inherits the LQR's stability near
+        hover. P is recomputed from Q and R (an NLP parameter); ``qf_diag`` is then unused.
     """
 
     N: int = 20
@@ -241,6 +249,7 @@ class MPCConfig:
     soft_states: bool = True
     soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
+    terminal_cost: TerminalCost = "diagonal"
 
     def __post_init__(self) -> None:
         integer("MPCConfig.N", self.N, minimum=1)
@@ -256,6 +265,7 @@ class MPCConfig:
         choice("MPCConfig.control_cost", self.control_cost, ControlCost)
         choice("MPCConfig.box_form", self.box_form, BoxForm)
         choice("MPCConfig.euler_rates", self.euler_rates, EulerRates)
+        choice("MPCConfig.terminal_cost", self.terminal_cost, TerminalCost)
         for name in ("bound_s0", "soft", "soft_states"):
             object.__setattr__(self, name, boolean(f"MPCConfig.{name}", getattr(self, name)))
 

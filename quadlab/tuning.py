@@ -314,7 +314,9 @@ def fly_tuned(
     """
     instance("cache", cache, ControllerCache)
     controller = cache.controller(structure, weights)
-    return closed_loop(controller, structure.get_scenario(), t_end=t_end, estimator=None)
+    return closed_loop(
+        controller, structure.get_scenario(), t_end=t_end, estimator=None, guidance=None
+    )
 
 
 @dataclass(frozen=True)

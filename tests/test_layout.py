@@ -224,21 +224,27 @@ def test_layouts_reject_what_they_cannot_hold():
 # The parameter vector P
 # ---------------------------------------------------------------------------------------------
 
-BLOCK_SHAPES = {
-    "s0": (N_STATES,), "s_ref": (N_STATES,), "q": (N_STATES,), "r": (N_INPUTS,),
-    "qf": (N_STATES,), "a_ref": (N_INPUTS,), "rho": (), "d": (3,),
-}
+def block_shapes(N: int) -> dict[str, tuple[int, ...]]:
+    """The shapes of P's blocks for horizon N: the references hold one row per node."""
+    return {
+        "s0": (N_STATES,), "s_ref": (N + 1, N_STATES), "q": (N_STATES,), "r": (N_INPUTS,),
+        "qf": (N_STATES,), "a_ref": (N, N_INPUTS), "rho": (), "d": (3,),
+        "qf_cross": (N_STATES, N_STATES),
+    }
 
 
 def test_parameter_layout_uses_every_index_once():
     play = ParameterLayout.build(20)
-    assert play.names == tuple(BLOCK_SHAPES)
-    # s0, s_ref, diag Q, diag Qf; diag R, a_ref; the penalty; the disturbance force.
-    assert play.size == 4 * N_STATES + 2 * N_INPUTS + 1 + 3
+    assert play.names == tuple(block_shapes(20))
+    # s0, diag Q, diag Qf; s_ref of 21 nodes; diag R; a_ref of 20 stages; rho; the force d;
+    # the off-diagonal terminal weight.
+    assert play.size == (
+        3 * N_STATES + 21 * N_STATES + N_INPUTS + 20 * N_INPUTS + 1 + 3 + N_STATES**2
+    )
     np.testing.assert_array_equal(
         every_index(*(getattr(play, name) for name in play.names)), np.arange(play.size)
     )
-    for name, shape in BLOCK_SHAPES.items():
+    for name, shape in block_shapes(20).items():
         assert getattr(play, name).shape == shape
 
 
@@ -247,7 +253,7 @@ def test_parameter_layout_uses_every_index_once():
 def test_parameter_pack_unpack_round_trip(N, seed):
     play = ParameterLayout.build(N)
     rng = np.random.default_rng(seed)
-    values = {name: rng.standard_normal(shape) for name, shape in BLOCK_SHAPES.items()}
+    values = {name: rng.standard_normal(shape) for name, shape in block_shapes(N).items()}
     P = play.pack(**values)
     assert P.shape == (play.size,)
     back = play.unpack(P)
@@ -262,12 +268,12 @@ def test_parameter_pack_broadcasts_a_number_over_its_block():
     values = dict(s0=0.0, s_ref=1.0, q=2.0, r=3.0, qf=4.0, a_ref=5.0, rho=6.0)
     P = play.pack(**values)
     for name, value in values.items():
-        np.testing.assert_array_equal(P[getattr(play, name)], np.full(BLOCK_SHAPES[name], value))
+        np.testing.assert_array_equal(P[getattr(play, name)], np.full(block_shapes(5)[name], value))
 
 
 def test_parameter_pack_names_what_is_wrong():
     play = ParameterLayout.build(5)
-    good = {name: np.zeros(shape) for name, shape in BLOCK_SHAPES.items()}
+    good = {name: np.zeros(shape) for name, shape in block_shapes(5).items()}
     with pytest.raises(ValueError, match="'rho'"):
         play.pack(**{k: v for k, v in good.items() if k != "rho"})
     with pytest.raises(ValueError, match="wind"):

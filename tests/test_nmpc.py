@@ -709,3 +709,42 @@ def test_stagewise_constraints_are_ordered_by_stage():
     for k in range(nlp.layout.N):
         np.testing.assert_array_equal(stage_of_variable[first[nlp.glayout.dynamics[k]]], k)
         np.testing.assert_array_equal(stage_of_variable[first[nlp.glayout.obstacles[k]]], k + 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# The terminal cost
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("N", [3, 5, 10])
+def test_lqr_terminal_cost_makes_the_horizon_cost_the_infinite_horizon_one(N):
+    # In the LQ limit (a tiny offset from hover, no active constraint), a terminal weight equal
+    # to the Riccati solution P makes the N-step optimum the infinite-horizon cost e' P e, for
+    # every N; a diagonal terminal weight does not.
+    config = MPCConfig(N=N, soft_states=False, terminal_cost="lqr")
+    target = hover_state(0.0, 0.0, 1.0)
+    s0 = target.copy()
+    s0[[0, 1, 7]] = (1e-3, -5e-4, 1e-3)
+    e = s0 - target
+    P = hover_lqr(PARAMS, config).P
+    lqr_cost = NMPC(PARAMS, config).solve(s0, target).cost
+    assert lqr_cost == pytest.approx(e @ P @ e, rel=1e-5)
+    diagonal = NMPC(PARAMS, config.with_(terminal_cost="diagonal")).solve(s0, target).cost
+    assert abs(diagonal - e @ P @ e) > 1e-3 * (e @ P @ e)
+
+
+def test_terminal_weight_is_the_riccati_solution_of_the_current_weights():
+    ctrl = NMPC(PARAMS, MPCConfig(N=4, terminal_cost="lqr"))
+    for q in (20.0, 80.0):
+        ctrl.retune(q_diag=(q,) * 12)
+        qf, cross = ctrl.terminal_weight()
+        P = hover_lqr(PARAMS, ctrl.config).P
+        np.testing.assert_allclose(np.diag(qf) + cross, P, rtol=1e-12, atol=1e-12)
+        blocks = ctrl.nlp.playout.unpack(ctrl.parameters(START, NEAR))
+        np.testing.assert_allclose(blocks["qf_cross"], cross, atol=0)
+    plain = NMPC(PARAMS, MPCConfig(N=4))
+    qf, cross = plain.terminal_weight()
+    np.testing.assert_array_equal(qf, plain.config.qf_diag)
+    assert not cross.any()
+    with pytest.raises(ValueError, match="terminal_cost must be one of 'diagonal', 'lqr'"):
+        MPCConfig(terminal_cost="riccati")

@@ -24,8 +24,11 @@ from quadlab.simulate import closed_loop
 
 
 def fly(name: str, t_end: float):
+    """A plain point-to-point flight (no planned path; test_guidance checks the guided plots)."""
     scenario = scenarios.get(name)
-    return closed_loop(NMPC(QuadParams(), MPCConfig(), scenario.obstacles), scenario, t_end=t_end)
+    return closed_loop(
+        NMPC(QuadParams(), MPCConfig(), scenario.obstacles), scenario, t_end=t_end, guidance=None
+    )
 
 
 @pytest.fixture(scope="module")

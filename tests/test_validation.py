@@ -53,6 +53,7 @@ def ctx(tmp_path_factory):
     np.savez(folder / "other.npz", a=np.zeros(3))
     np.save(folder / "single.npy", np.zeros(3))
     fields = {name: getattr(good, name) for name in good.__dataclass_fields__}
+    fields = {name: value for name, value in fields.items() if value is not None}
     np.savez(folder / "bad_shape.npz", **{**fields, "states": np.zeros((5, 11))})
     return SimpleNamespace(nmpc=nmpc, folder=folder, good=good)
 
