@@ -137,7 +137,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plotting import plot_controls, plot_flight_3d, plot_states
+    from .plotting import plot_controls, plot_flight_3d, plot_states, plot_top_view
     from .simulate import closed_loop
 
     names = scenarios.names() if args.all else (args.scenario,)
@@ -152,6 +152,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         rows.append((name, summary))
         for suffix, fig in (
             ("3d", plot_flight_3d(result, title=name)),
+            ("top", plot_top_view(result)),
             ("states", plot_states(result)),
             ("controls", plot_controls(result, controller.params)),
         ):
