@@ -17,7 +17,7 @@ def test_short_flight_writes_three_pngs_and_reports_the_missed_target(tmp_path, 
     code = main(["run", "--scenario", "two-pillars", "--t-end", "1", "--out", str(tmp_path),
                  "--no-progress"])
     assert code == 1  # a 1 s flight cannot reach the target
-    for suffix in ("3d", "states", "controls"):
+    for suffix in ("3d", "top", "states", "controls"):
         png = tmp_path / f"two-pillars_{suffix}.png"
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = capsys.readouterr().out
@@ -27,7 +27,7 @@ def test_short_flight_writes_three_pngs_and_reports_the_missed_target(tmp_path, 
 def test_full_flight_reaches_its_target_and_exits_0(tmp_path, capsys):
     code = main(["run", "--scenario", "two-pillars", "--out", str(tmp_path), "--no-progress"])
     assert code == 0
-    assert len(list(tmp_path.glob("*.png"))) == 3
+    assert len(list(tmp_path.glob("*.png"))) == 4  # 3d, top, states, controls
     assert "True" in capsys.readouterr().out
 
 
