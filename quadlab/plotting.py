@@ -366,7 +366,7 @@ def plot_solver_stats(result: SimResult, budget: float = 0.1) -> Figure:
         ax.plot(t, y, ".-", color="C0", lw=0.6, ms=4, label="solve")
         ax.plot(t[failed], y[failed], "x", color="C3", ms=8, mew=2, label="failed")
         ax.plot(t[fallback], y[fallback], "o", mfc="none", mec="C3", ms=11,
-                label="fell back on previous plan")
+                label="fallback flew (shifted plan or LQR)")
         ax.set_ylabel(label)
     ax_t.axhline(budget, color="k", ls="--", lw=1, gid=GID_BUDGET, label=f"budget {budget:g} s")
     ax_t.set_yscale("log")

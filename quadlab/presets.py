@@ -144,7 +144,7 @@ _PRESETS: dict[str, Preset] = {
         Preset(
             "default",
             "the course's setup: IPOPT with the NMPC's default options, shifted warm start "
-            "with multipliers, s_0 free, hover-deviation cost",
+            "with multipliers, s_0 free, soft state bounds, hover-deviation cost",
             _default,
         ),
         Preset(
