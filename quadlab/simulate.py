@@ -909,10 +909,10 @@ def closed_loop(
         plan advanced to the current sample for up to three samples, then the LQR at hover, see
         :meth:`quadlab.nmpc.NMPC.fallback`), the next solve is warm started from it, and a
         warning is logged; ``status``, ``success``, ``fallback`` and ``law`` record every
-        sample. A plant below the floor after take-off ends the flight as a crash. If the plant state stops being finite (a
-        vehicle tumbling through the Euler-angle singularity), the flight ends there with an
-        error in the log, and the result is shorter than ``t_end``; so it does after
-        ``give_up_after`` failed solves in a row.
+        sample. A plant below the floor after take-off ends the flight as a crash. If the
+        plant state stops being finite (a vehicle tumbling through the Euler-angle
+        singularity), the flight ends there with an error in the log, and the result is
+        shorter than ``t_end``; so it does after ``give_up_after`` failed solves in a row.
 
     Notes
     -----
