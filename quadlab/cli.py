@@ -117,7 +117,7 @@ def _plural(noun: str, n: int) -> str:
 
 
 def _cmd_scenarios() -> int:
-    print(f"{'name':16s} {'seed':>4s}  obstacles  description")
+    print(f"{'name':18s} {'seed':>4s}  obstacles   description")
     for name in scenarios.names():
         sc = scenarios.get(name)
         kinds: dict[str, int] = {}
@@ -126,7 +126,7 @@ def _cmd_scenarios() -> int:
             kinds[kind] = kinds.get(kind, 0) + 1
         obstacles = ", ".join(f"{n} {_plural(k, n)}" for k, n in kinds.items())
         seed = "-" if sc.seed_number is None else str(sc.seed_number)
-        print(f"{name:16s} {seed:>4s}  {obstacles:10s} {sc.description}")
+        print(f"{name:18s} {seed:>4s}  {obstacles:11s} {sc.description}")
     return 0
 
 
@@ -159,12 +159,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
             fig.savefig(out / f"{name}_{suffix}.png", dpi=80)
             plt.close(fig)
     print(
-        f"{'scenario':16s} {'reached':>7s} {'final err m':>11s} {'min clear m':>11s} "
+        f"{'scenario':18s} {'reached':>7s} {'final err m':>11s} {'min clear m':>11s} "
         f"{'success %':>9s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s}"
     )
     for name, s in rows:
         print(
-            f"{name:16s} {s.reached!s:>7s} {s.final_error:11.3f} {s.min_clearance:11.3f} "
+            f"{name:18s} {s.reached!s:>7s} {s.final_error:11.3f} {s.min_clearance:11.3f} "
             f"{100 * s.success_rate:9.1f} {1e3 * s.solve_median:9.1f} {1e3 * s.solve_p95:7.1f} "
             f"{1e3 * s.solve_max:7.1f}"
         )

@@ -168,7 +168,7 @@ _BUILT_IN = (
         seed_number=4,
         description=(
             "Seed scenario 4: two floating walls that cross at right angles; the "
-            "target lies above their top, in the quadrant they close off."
+            "target lies above their top, beyond the corner they make."
         ),
     ),
     Scenario(
