@@ -49,12 +49,19 @@ def assert_hides(feedback: Feedback, *values: float) -> None:
             assert s not in text, f"{s!r} leaks in {feedback.message!r}"
 
 
+SEED_NLP = MPCConfig(soft_states=False, bound_s0=True)  # notebook 08's seed formulation
+
+
 @pytest.fixture(scope="module")
-def infeasible_labels() -> set[str]:
+def seed_nmpc() -> NMPC:
+    return NMPC(config=SEED_NLP, retry_soft=False)
+
+
+@pytest.fixture(scope="module")
+def infeasible_labels(seed_nmpc) -> set[str]:
     """The states from which the NLP with bounds on s_0 finds no solution, by solving."""
-    nmpc = NMPC(config=MPCConfig(bound_s0=True))
     target = hover_state(1.0, 0.0, 2.0)
-    return {k for k, s in BOUND_STATES.items() if not nmpc.solve(s, target).success}
+    return {k for k, s in BOUND_STATES.items() if not seed_nmpc.solve(s, target).success}
 
 
 @pytest.fixture(scope="module")
@@ -164,6 +171,21 @@ def test_the_flown_wind_tilts_the_vehicle_by_that_angle():
 def test_answer_key_matches_the_solver(infeasible_labels):
     assert rob._outside_bounds(MPCConfig()) == infeasible_labels
     assert 0 < len(infeasible_labels) < len(BOUND_STATES)
+
+
+def test_an_s0_inside_the_bounds_can_still_be_infeasible(seed_nmpc):
+    # Climbing at 1.9 m/s at 5.9 m: even in free fall (g) the vehicle needs 1.9**2 / (2 g)
+    # = 0.18 m to stop, and the ceiling is 0.1 m away. Inside the box, yet no plan exists.
+    from quadlab.dynamics import VZ, Z
+
+    s0 = hover_state(0.0, 0.0, 5.9)
+    s0[VZ] = 1.9
+    lo, hi = np.array(SEED_NLP.state_lower), np.array(SEED_NLP.state_upper)
+    assert np.all((lo <= s0) & (s0 <= hi)) and s0[Z] + s0[VZ] ** 2 / (2 * PARAMS.g) > hi[Z]
+    assert not seed_nmpc.solve(s0, hover_state(1.0, 0.0, 2.0)).success
+    # So the hint for a feasible state chosen must not claim that the box alone decides.
+    fb = check_infeasible_states(set(BOUND_STATES))
+    assert "always" not in fb.message and "brake" in fb.message
 
 
 def test_infeasible_states_right_in_any_spelling(infeasible_labels):

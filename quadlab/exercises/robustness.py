@@ -186,6 +186,11 @@ def _outside_bounds(config: MPCConfig) -> set[str]:
 def check_infeasible_states(answer) -> Feedback:
     """Check which of ``BOUND_STATES`` make the seed's NLP (``bound_s0=True``) infeasible.
 
+    With s_0 bounded, every state outside the bounds is infeasible. A state inside them can be
+    infeasible too, when it is about to cross a bound faster than the vehicle can brake; none
+    of ``BOUND_STATES`` is, so the answer is the states outside the bounds (the tests solve
+    from each to confirm).
+
     Parameters
     ----------
     answer : str, iterable of str, or None
@@ -203,13 +208,19 @@ def check_infeasible_states(answer) -> Feedback:
         return verdict(True, "")
     hints = []
     if chosen - right:
+        # Not "an s_0 inside the box is always feasible": a state about to cross a bound
+        # faster than the vehicle can brake (climbing at 1.9 m/s at 5.9 m, under a 6 m
+        # ceiling) leaves no feasible s_1. No state of BOUND_STATES inside the box is one.
         hints.append(
-            "Some you chose sit inside every bound, if close to one; an s_0 inside the box can "
-            "always be kept."
+            "Some you chose sit inside every bound, if close to one. From each of these, a "
+            "plan can keep s_1..s_N inside the bounds too, so the NLP has a solution. (Inside "
+            "the box, only a state about to cross a bound faster than the vehicle can brake "
+            "leaves no solution; none of these is.)"
         )
     if right - chosen:
         hints.append(
-            "You missed some: compare every entry, positions and angles too, with "
+            "You missed some: with s_0 bounded, a measured state outside any bound leaves no "
+            "solution at all. Compare every entry, positions and angles too, with "
             "MPCConfig().state_lower and state_upper."
         )
     return verdict(False, " ".join(hints))
