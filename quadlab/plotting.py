@@ -605,3 +605,75 @@ def plot_position_error(results: Mapping[str, SimResult], log: bool = True) -> F
     ax.legend(fontsize="small")
     fig.tight_layout()
     return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Constraint fields (notebooks 03 and 04)
+# ---------------------------------------------------------------------------------------------
+
+GID_ZERO_LEVEL = "zero-level"
+"""gid of the zero contour of a constraint field: the boundary of what the NLP allows."""
+
+
+def _centred_levels(H: np.ndarray, levels, per_side: int = 8) -> np.ndarray:
+    """Contour levels that span both signs and include 0: the given ones, or ``per_side``
+    levels on each side up to the field's 2nd and 98th percentiles."""
+    if levels is None:
+        lo, hi = np.nanpercentile(H, [2, 98])
+        if not (lo < 0 < hi):
+            raise ValueError(f"the field must take both signs, got values in [{lo!r}, {hi!r}]")
+        levels = np.r_[np.linspace(lo, 0, per_side + 1), np.linspace(0, hi, per_side + 1)[1:]]
+    levels = np.unique(np.r_[np.asarray(levels, dtype=float).ravel(), 0.0])
+    if not (levels.size >= 3 and levels[0] < 0 < levels[-1] and np.all(np.isfinite(levels))):
+        raise ValueError(f"levels must be finite and span both signs of h, got {levels!r}")
+    return levels
+
+
+def plot_constraint_slice(ax, A, B, H, levels=None, cmap: str = "RdBu"):
+    """Filled contours of a constraint field h on a slice, on a diverging colour map centred on 0.
+
+    The norm (matplotlib's ``TwoSlopeNorm``) puts the map's neutral middle at h = 0 whatever
+    the range of the levels, so that the allowed side (h >= 0, blue with the default map) never
+    takes the colour of the forbidden side (h < 0, red): with levels from -0.15 to 0.45 a plain
+    linear norm would put the middle at 0.15 and paint the allowed band from 0 to 0.15 red. The
+    zero contour, the boundary of what the NLP allows, is drawn thick and black.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    A, B : (m, n) ndarray
+        Coordinates of the grid in the slice's plane [m] (as from ``np.meshgrid``).
+    H : (m, n) ndarray
+        The constraint's value at each grid point (m^2 for a cylinder, - or m for a box).
+    levels : 1-D array_like, optional
+        Contour levels, spanning both signs; 0 is added if missing. Default: eight levels on
+        each side of 0, up to the 2nd and 98th percentiles of H.
+    cmap : str
+        A diverging colour map whose middle is neutral. Default ``"RdBu"``.
+
+    Returns
+    -------
+    matplotlib.contour.QuadContourSet
+        The filled contours, for ``fig.colorbar``. The zero contour has gid ``GID_ZERO_LEVEL``.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, or the levels (given or found) do not span both signs.
+    """
+    from matplotlib.colors import TwoSlopeNorm
+
+    A, B, H = (np.asarray(v, dtype=float) for v in (A, B, H))
+    if not A.shape == B.shape == H.shape or H.ndim != 2:
+        raise ValueError(
+            f"A, B and H must be 2-D of one shape, got {A.shape}, {B.shape}, {H.shape}"
+        )
+    levels = _centred_levels(H, levels)
+    norm = TwoSlopeNorm(vmin=levels[0], vcenter=0.0, vmax=levels[-1])
+    filled = ax.contourf(A, B, H, levels=levels, cmap=cmap, norm=norm, extend="both")
+    zero = ax.contour(A, B, H, levels=[0.0], colors="k", linewidths=2)
+    zero.set_gid(GID_ZERO_LEVEL)
+    return filled
+
+
+__all__ += ["GID_ZERO_LEVEL", "plot_constraint_slice"]
