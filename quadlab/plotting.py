@@ -677,3 +677,77 @@ def plot_constraint_slice(ax, A, B, H, levels=None, cmap: str = "RdBu"):
 
 
 __all__ += ["GID_ZERO_LEVEL", "plot_constraint_slice"]
+
+
+def _draw_axis_cylinders(ax, cylinders: Mapping, buffer_xy: float, buffer_z: float):
+    """The cylinders of :func:`plot_axis_distance` as rectangles; returns their axis (cx, cy)."""
+    from matplotlib.patches import Rectangle
+
+    from .obstacles import Cylinder, grown
+
+    cyls = list(cylinders.items())
+    if not cyls or not all(isinstance(c, Cylinder) for _, c in cyls):
+        raise ValueError(f"cylinders must map labels to Cylinder objects, got {cylinders!r}")
+    cx, cy = cyls[0][1].cx, cyls[0][1].cy
+    if any(not np.isclose(c.cx, cx) or not np.isclose(c.cy, cy) for _, c in cyls):
+        raise ValueError("the cylinders of an axis-distance view must share one axis (cx, cy)")
+    for j, (label, cyl) in enumerate(cyls):
+        ax.add_patch(Rectangle((0.0, cyl.z_min), cyl.r, cyl.z_max - cyl.z_min, color=f"C{3 + j}",
+                               alpha=0.35, hatch="//" if j else None, label=label,
+                               gid=GID_CYLINDER))
+        if buffer_xy > 0 or buffer_z > 0:
+            big = grown(cyl, buffer_xy, buffer_z)
+            bottom = big.z_min if cyl.floating else cyl.z_min  # the ground is not grown into
+            ax.add_patch(Rectangle((0.0, bottom), big.r, big.z_max - bottom, fill=False,
+                                   ls="--", ec="0.3", lw=1, gid=GID_BUFFER))
+    return cx, cy
+
+
+def plot_axis_distance(ax, paths: Mapping, cylinders: Mapping, buffer_xy: float = 0.0,
+                       buffer_z: float = 0.0):
+    """A side view that cannot hide a detour: height against the distance from a cylinder's axis.
+
+    A side view projected on a vertical plane (x against z, say) draws a path that goes round a
+    pillar across the pillar, as if it flew through or under it. Plotted against the horizontal
+    distance from the axis, every cylinder on that axis is the rectangle [0, r] x [z_min, z_max],
+    and a path is inside a cylinder only where it is inside the rectangle: a detour stays to the
+    right of it, a pass over or under comes close to the axis above or below it.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    paths : mapping of str to (K, 3) array_like
+        Positions [m] of each path, by legend label.
+    cylinders : mapping of str to Cylinder
+        Cylinders that share one axis, by legend label (say, one obstacle read two ways). Each
+        is a shaded rectangle (gid ``GID_CYLINDER``; the second and later hatched, so that
+        overlapping ones stay readable), and its outline grown by the buffers is dashed (gid
+        ``GID_BUFFER``) when a buffer is > 0.
+    buffer_xy, buffer_z : float
+        The buffers [m], >= 0, as in ``MPCConfig``.
+
+    Returns
+    -------
+    matplotlib Axes
+        ``ax``, with labels and a legend.
+
+    Raises
+    ------
+    ValueError
+        If ``cylinders`` is empty, holds something other than a Cylinder, or its cylinders do not
+        share one axis; or if a path is not (K, 3).
+    """
+    cx, cy = _draw_axis_cylinders(ax, cylinders, buffer_xy, buffer_z)
+    for label, path in paths.items():
+        pts = np.asarray(path, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"path {label!r} must be (K, 3) positions, got shape {pts.shape}")
+        ax.plot(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy), pts[:, 2], "o-", ms=3, label=label)
+    ax.set_xlim(left=0.0)
+    ax.set_xlabel("horizontal distance from the axis [m]")
+    ax.set_ylabel("z [m]")
+    ax.legend(fontsize=8)
+    return ax
+
+
+__all__ += ["plot_axis_distance"]

@@ -90,3 +90,59 @@ def test_a_field_of_one_sign_or_the_wrong_shape_is_refused(ax):
         plotting.plot_constraint_slice(ax, A, B, np.abs(H) + 1.0)
     with pytest.raises(ValueError, match="one shape"):
         plotting.plot_constraint_slice(ax, A, B, H[:-1])
+
+
+# ---------------------------------------------------------------------------------------------
+# The axis-distance side view
+# ---------------------------------------------------------------------------------------------
+
+FLOATING = Cylinder(4.0, 4.0, 0.35, 0.5, 2.2)
+STANDING = Cylinder(4.0, 4.0, 0.35, 0.0, 2.2)
+
+
+def _rectangles(ax, gid):
+    return [p for p in ax.patches if p.get_gid() == gid]
+
+
+def test_a_detour_round_the_axis_stays_at_its_radius(ax):
+    # Half a circle of radius 0.6 round the axis at z = 1: in an x-z projection it crosses the
+    # cylinder; against the distance from the axis it is the single point d = 0.6.
+    angle = np.linspace(0, np.pi, 25)
+    detour = np.c_[4.0 + 0.6 * np.cos(angle), 4.0 + 0.6 * np.sin(angle), np.ones_like(angle)]
+    under = np.c_[np.linspace(3.0, 5.0, 9), np.full(9, 4.0), np.full(9, 0.2)]
+    plotting.plot_axis_distance(ax, {"detour": detour, "under": under}, {"standing": STANDING})
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert np.allclose(lines["detour"].get_xdata(), 0.6)
+    assert np.allclose(lines["under"].get_xdata(), np.abs(np.linspace(-1.0, 1.0, 9)))
+    assert np.allclose(lines["under"].get_ydata(), 0.2)
+
+
+def test_each_cylinder_and_its_grown_outline_are_drawn(ax):
+    plotting.plot_axis_distance(ax, {}, {"floating": FLOATING, "standing": STANDING},
+                                buffer_xy=0.08, buffer_z=0.05)
+    solid = _rectangles(ax, plotting.GID_CYLINDER)
+    grown_ = _rectangles(ax, plotting.GID_BUFFER)
+    assert [p.get_label() for p in solid] == ["floating", "standing"]
+    boxes = [(p.get_x(), p.get_y(), p.get_width(), p.get_height()) for p in solid]
+    assert np.allclose(boxes, [(0.0, 0.5, 0.35, 1.7), (0.0, 0.0, 0.35, 2.2)])
+    # The floating one grows below its bottom; the standing one does not grow into the ground.
+    outlines = [(p.get_y(), p.get_width(), p.get_y() + p.get_height()) for p in grown_]
+    assert np.allclose(outlines, [(0.45, 0.43, 2.25), (0.0, 0.43, 2.25)])
+    assert solid[1].get_hatch() and not solid[0].get_hatch()
+    assert {t.get_text() for t in ax.get_legend().get_texts()} == {"floating", "standing"}
+
+
+def test_no_buffer_no_outline(ax):
+    plotting.plot_axis_distance(ax, {}, {"standing": STANDING})
+    assert _rectangles(ax, plotting.GID_BUFFER) == []
+
+
+def test_bad_cylinders_or_paths_are_refused(ax):
+    with pytest.raises(ValueError, match="share one axis"):
+        plotting.plot_axis_distance(ax, {}, {"a": STANDING, "b": Cylinder(0.0, 0.0, 0.3)})
+    with pytest.raises(ValueError, match="Cylinder"):
+        plotting.plot_axis_distance(ax, {}, {})
+    with pytest.raises(ValueError, match="Cylinder"):
+        plotting.plot_axis_distance(ax, {}, {"box": Box(0, 1, 0, 1, 0, 1)})
+    with pytest.raises(ValueError, match=r"\(K, 3\)"):
+        plotting.plot_axis_distance(ax, {"flat": np.zeros((4, 2))}, {"standing": STANDING})
