@@ -28,6 +28,32 @@ def test_budget_fraction_accepts_the_fraction_and_its_rounding():
     assert check_budget_fraction(np.float64(0.25), solve_time=SOLVE, dt=DT)
 
 
+@pytest.mark.parametrize("median", [0.014937, 0.00125, 0.0031, 0.04996])
+def test_budget_fraction_accepts_the_fraction_read_off_the_table(median):
+    # The benchmark table prints milliseconds to one decimal; that rounded time, over the
+    # period, is the fraction a learner reads off it. The row's own table is the reference.
+    row = BenchRow("default", "all", n_solves=1, solve_times=(median,), solve_median=median,
+                   solve_max=median, solve_p95=median, solve_max_warm=median, solve_total=median,
+                   cpu_median=median, cpu_max=median)
+    run = BenchResult(rows=(row,), configs=("default",), scenarios=("all",), memory=None,
+                      peak_rss_mb=0.0, nproc=1, wall_time=0.0)
+    header, _, line = run.table().splitlines()
+    printed_ms = float(line.split()[header.split().index("med") + 1])  # "med ms" is two words
+    assert printed_ms == round(1e3 * median, 1)
+    assert check_budget_fraction(printed_ms / 1e3 / DT, solve_time=median, dt=DT)
+    assert check_budget_fraction(median / DT, solve_time=median, dt=DT)
+    # And its slips, worked out from the same printed time, are still named.
+    assert "percentage" in check_budget_fraction(printed_ms / DT / 10, solve_time=median).message
+    assert "milliseconds" in check_budget_fraction(printed_ms / DT, solve_time=median).message
+    assert "other way" in check_budget_fraction(DT * 1e3 / printed_ms, solve_time=median).message
+
+
+def test_budget_fraction_still_rejects_a_different_fraction():
+    # The rounding slack is half a printed unit, not a licence: 0.27 for 0.25 is wrong.
+    for answer in (0.27, 0.23, 0.252):  # 0.25 +- (5e-4 + 0.5 %) passes
+        assert hinted(check_budget_fraction(answer, solve_time=SOLVE, dt=DT)), answer
+
+
 @pytest.mark.parametrize(
     ("answer", "hint"),
     [

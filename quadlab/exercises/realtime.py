@@ -20,8 +20,16 @@ from ._feedback import as_number as _as_number
 __all__ = ["check_budget_fraction", "check_stage_sizes", "check_which_is_fastest"]
 
 
+_PRINTED_RESOLUTION = 1e-4  # s: the benchmark table prints milliseconds to one decimal
+
+_RTOL = 5e-3  # the relative error the numeric checks accept: a fraction rounded by the learner
+
+
 def check_budget_fraction(answer, solve_time: float, dt: float = 0.1) -> Feedback:
     """Check the fraction of the sampling period that one solve uses.
+
+    The exact fraction passes, and so does the one worked out from the time the benchmark
+    table prints (milliseconds to one decimal), each also rounded to 0.5 %.
 
     Parameters
     ----------
@@ -38,23 +46,25 @@ def check_budget_fraction(answer, solve_time: float, dt: float = 0.1) -> Feedbac
         return _FILL_IN
     value = _as_number(answer, "answer")
     right = solve_time / dt
-    if _near(value, 100 * right):
+    # How far the table's rounding moves the fraction, and each slip's value with it.
+    slack = _PRINTED_RESOLUTION / 2 / dt
+    if _near(value, 100 * right, 100 * slack):
         return verdict(False, "that is a percentage; give the fraction, a number near 0..1.")
-    if _near(value, 1 / right):
+    if _near(value, 1 / right, slack / right**2):
         return verdict(False, "you divided the period by the solve time; it is the other way.")
-    if _near(value, 1e3 * right) or _near(value, 1e-3 * right):
+    if _near(value, 1e3 * right, 1e3 * slack) or _near(value, 1e-3 * right, 1e-3 * slack):
         return verdict(
             False, "one time is in milliseconds and the other in seconds; use one unit for both."
         )
     return verdict(
-        _near(value, right),
+        _near(value, right, slack),
         "the fraction is the time one solve uses over the time available, the sampling period.",
     )
 
 
-def _near(value: float, target: float) -> bool:
-    """Within 0.1 % of ``target``: the rounding of a printed time, not a different answer."""
-    return abs(value - target) <= 1e-3 * abs(target)
+def _near(value: float, target: float, slack: float) -> bool:
+    """Within ``slack`` (what a printed time's rounding moves it) plus 0.5 % of ``target``."""
+    return abs(value - target) <= slack + _RTOL * abs(target)
 
 
 def check_stage_sizes(nx, nu, n_stages, N: int = 20) -> Feedback:
