@@ -21,7 +21,7 @@ from matplotlib.animation import FuncAnimation
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from ._validate import integer, positive
+from ._validate import boolean, integer, nonnegative, positive
 from .dynamics import (
     ANG,
     INPUT_NAMES,
@@ -48,6 +48,7 @@ __all__ = [
     "GID_CYLINDER_CAP",
     "GID_HOVER",
     "GID_PATH",
+    "GID_PREDICTION",
     "GID_REFERENCE",
     "GID_TARGET",
     "GID_THRUST_BOUND",
@@ -81,6 +82,8 @@ GID_PATH = "planned-path"
 """gid of a guided flight's planned path."""
 GID_REFERENCE = "reference"
 """gid of the reference handed to the NMPC (node 0 of each sample's stage references)."""
+GID_PREDICTION = "prediction"
+"""gid of one solve's predicted path (its N+1 nodes)."""
 
 _TEX_NAMES = {
     "phi": r"\phi", "theta": r"\theta", "psi": r"\psi", "vx": "v_x", "vy": "v_y", "vz": "v_z",
@@ -165,7 +168,12 @@ def _setup_3d(ax, result: SimResult) -> None:
 
 
 def plot_flight_3d(
-    result: SimResult, every: int = 5, ax=None, title: str | None = None
+    result: SimResult,
+    every: int = 5,
+    ax=None,
+    title: str | None = None,
+    *,
+    predictions_on_top: bool = False,
 ) -> Figure:
     """The flown path in 3D among the obstacles, with the NMPC's predictions.
 
@@ -178,6 +186,11 @@ def plot_flight_3d(
         Draw into this 3D axes; by default a new figure is made.
     title : str, optional
         Default: the scenario's name.
+    predictions_on_top : bool
+        The predictions lie almost on the flown path. By default they are drawn thin and under
+        it; with True the path is a wide light band and the predictions are drawn over it,
+        each coloured by its solve time (a colour bar says which), with a ring at its last
+        node, so that the reach of every horizon shows.
 
     Returns
     -------
@@ -185,9 +198,10 @@ def plot_flight_3d(
         Cylinders are shaded surfaces at their true heights (gid ``GID_CYLINDER`` for the side,
         one per cylinder), boxes translucent cuboids (gid ``GID_BOX``); the axes have equal
         scale. A guided flight adds its planned path (gid ``GID_PATH``) and the reference
-        (gid ``GID_REFERENCE``).
+        (gid ``GID_REFERENCE``). Each prediction is one line (gid ``GID_PREDICTION``).
     """
     every = integer("every", every, minimum=1)
+    predictions_on_top = boolean("predictions_on_top", predictions_on_top)
     if ax is None:
         fig, ax = _new_3d_axes()
     else:
@@ -195,19 +209,29 @@ def plot_flight_3d(
             raise ValueError("ax must be a 3D axes (projection='3d')")
         fig = ax.figure
     _setup_3d(ax, result)
-    # The predictions lie almost on the path: draw them first and thin, so the path stays
-    # visible on top of them.
-    for i, pred in enumerate(result.predictions[::every]):
-        ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.7, ms=2.0, alpha=0.6,
-                label="NMPC predictions" if i == 0 else None)
+    if not predictions_on_top:
+        _draw_predictions_under(ax, result, every)
     _draw_guidance(ax, result, dims=3)
-    ax.plot(*result.states[:, POS].T, color="C0", lw=2.2, label="flown path")
+    if predictions_on_top:
+        # A wide light band under the plans, so both show where they lie on top of each other.
+        ax.plot(*result.states[:, POS].T, color="0.65", lw=6.0, label="flown path")
+        _draw_predictions_3d(ax, result, every)
+    else:
+        ax.plot(*result.states[:, POS].T, color="C0", lw=2.2, label="flown path")
     ax.scatter(*result.states[0, POS], color="C2", s=40, marker="o", label="start")
     ax.scatter(*result.target[POS], color="C3", s=90, marker="*", label="target",
                gid=GID_TARGET)
     ax.set_title(result.scenario if title is None else title)
     ax.legend(loc="upper left", fontsize="small")
     return fig
+
+
+def _draw_predictions_under(ax, result: SimResult, every: int) -> None:
+    """The predictions lie almost on the path: drawn first and thin, the path stays visible on
+    top of them."""
+    for i, pred in enumerate(result.predictions[::every]):
+        ax.plot(*pred[:, POS].T, ".-", color=_PREDICTION_COLOUR, lw=0.7, ms=2.0, alpha=0.6,
+                label="NMPC predictions" if i == 0 else None, gid=GID_PREDICTION)
 
 
 def _draw_guidance(ax, result: SimResult, dims: int, labels: bool = True) -> None:
@@ -299,7 +323,11 @@ def plot_states(result: SimResult) -> Figure:
 
 
 def plot_controls(
-    result: SimResult, params: QuadParams | None = None, *, config: MPCConfig | None = None
+    result: SimResult,
+    params: QuadParams | None = None,
+    *,
+    config: MPCConfig | None = None,
+    zoom: float | None = None,
 ) -> Figure:
     """The four applied rotor thrusts with their bounds and the hover thrust.
 
@@ -311,34 +339,80 @@ def plot_controls(
         ``QuadParams()``.
     config : MPCConfig, optional
         The controller's thrust bounds, when they are tighter than the vehicle's.
+    zoom : float, optional
+        Also draw the first ``zoom`` seconds [s], > 0, of all four rotors in one panel of its
+        own on the right, scaled to the thrusts flown there, with a faint line at every solve:
+        the transient of a flight is over long before the end of its time axis.
 
     Returns
     -------
     Figure
-        Four panels; the bound lines have gid ``GID_THRUST_BOUND``, the hover line
-        ``GID_HOVER``.
+        Four panels (five with ``zoom``, the last one the zoom); the bound lines have gid
+        ``GID_THRUST_BOUND``, the hover line ``GID_HOVER``.
     """
     params = QuadParams() if params is None else params
     source = params if config is None else config
     bounds = (source.thrust_min, source.thrust_max)
     a_hover = hover_thrust(params)
-    fig, axes = plt.subplots(2, 2, figsize=(10, 5), sharex=True, sharey=True)
+    if zoom is None:
+        fig, axes = plt.subplots(2, 2, figsize=(10, 5), sharex=True, sharey=True)
+    else:
+        zoom = positive("zoom", zoom)
+        fig = plt.figure(figsize=(14, 5))
+        grid = fig.add_gridspec(2, 3, width_ratios=(1.0, 1.0, 1.3))
+        first = fig.add_subplot(grid[0, 0])
+        axes = np.array([[first, fig.add_subplot(grid[0, 1], sharex=first, sharey=first)],
+                         [fig.add_subplot(grid[1, j], sharex=first, sharey=first)
+                          for j in range(2)]])
     for i, ax in enumerate(axes.flat):
-        ax.step(result.t, result.controls[:, i], where="post", color="C0", lw=1.2,
-                label="applied")
-        for j, b in enumerate(bounds):
-            ax.axhline(b, color="k", ls=":", lw=1, gid=GID_THRUST_BOUND,
-                       label="bounds" if j == 0 else None)
-        ax.axhline(a_hover, color="C2", ls="--", lw=1, gid=GID_HOVER, label="hover thrust")
-        ax.set_ylabel(f"${INPUT_NAMES[i][0]}_{INPUT_NAMES[i][1]}$ [N]")
-        margin = 0.05 * (bounds[1] - bounds[0])
-        ax.set_ylim(bounds[0] - margin, bounds[1] + margin)
+        _thrust_panel(ax, result, i, bounds, a_hover)
+        if zoom is not None:  # shared axes as plt.subplots draws them, the zoom shaded
+            ax.axvspan(0.0, zoom, color="C1", alpha=0.12, lw=0)
+            ax.tick_params(labelbottom=i >= 2, labelleft=i % 2 == 0)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize="x-small", loc="upper right")
+    if zoom is not None:
+        _thrust_zoom(fig.add_subplot(grid[:, 2]), result, zoom, bounds, a_hover)
     fig.suptitle(f"{result.scenario}: rotor thrusts")
     fig.tight_layout()
     return fig
+
+
+def _thrust_label(i: int) -> str:
+    return f"${INPUT_NAMES[i][0]}_{INPUT_NAMES[i][1]}$"
+
+
+def _thrust_panel(ax, result: SimResult, i: int, bounds, a_hover: float) -> None:
+    """Rotor i's applied thrust over the whole flight, with the bounds and the hover thrust."""
+    ax.step(result.t, result.controls[:, i], where="post", color="C0", lw=1.2, label="applied")
+    for j, b in enumerate(bounds):
+        ax.axhline(b, color="k", ls=":", lw=1, gid=GID_THRUST_BOUND,
+                   label="bounds" if j == 0 else None)
+    ax.axhline(a_hover, color="C2", ls="--", lw=1, gid=GID_HOVER, label="hover thrust")
+    ax.set_ylabel(f"{_thrust_label(i)} [N]")
+    margin = 0.05 * (bounds[1] - bounds[0])
+    ax.set_ylim(bounds[0] - margin, bounds[1] + margin)
+
+
+def _thrust_zoom(ax, result: SimResult, zoom: float, bounds, a_hover: float) -> None:
+    """All four rotors over [0, zoom] s, scaled to what they did there."""
+    window = result.t <= zoom + 1e-9
+    for t in result.solve_t[result.solve_t < zoom]:
+        ax.axvline(t, color="0.85", lw=0.8, zorder=0)
+    for i in range(result.controls.shape[1]):
+        ax.step(result.t[window], result.controls[window, i], where="post", lw=1.4,
+                color=("C0", "C1", "C3", "C4")[i], label=_thrust_label(i))
+    ax.axhline(a_hover, color="C2", ls="--", lw=1, gid=GID_HOVER, label="hover thrust")
+    shown = np.concatenate([result.controls[window].ravel(), [a_hover]])
+    lo, hi = float(shown.min()), float(shown.max())
+    for b in bounds:
+        if lo - 0.1 * (hi - lo) <= b <= hi + 0.1 * (hi - lo):  # only a bound the thrusts near
+            ax.axhline(b, color="k", ls=":", lw=1, gid=GID_THRUST_BOUND)
+    pad = 0.08 * max(hi - lo, 0.1)
+    ax.set(xlim=(0.0, zoom), ylim=(lo - pad, hi + pad), xlabel="t [s]", ylabel="thrust [N]",
+           title=f"the first {zoom:g} s (grey lines: the solves)")
+    ax.legend(fontsize="x-small", loc="upper right", ncol=2)
 
 
 def plot_solver_stats(result: SimResult, budget: float = 0.1) -> Figure:
@@ -751,3 +825,229 @@ def plot_axis_distance(ax, paths: Mapping, cylinders: Mapping, buffer_xy: float 
 
 
 __all__ += ["plot_axis_distance"]
+
+
+# -- the receding horizon -------------------------------------------------------------------------
+
+GID_FLOWN_SAMPLE = "flown-sample"
+"""gid of the bars of :func:`plot_receding_horizon` that mark the sample each plan flew."""
+
+
+def _plan_colours(times: np.ndarray):
+    """The colour map and its norm over the solve times [s] of the plans drawn."""
+    from matplotlib.colors import Normalize
+
+    lo, hi = (float(times.min()), float(times.max())) if times.size else (0.0, 1.0)
+    return plt.get_cmap("viridis"), Normalize(lo, max(hi, lo + 1e-9))
+
+
+def _plan_colourbar(fig, cmap, norm, **where):
+    from matplotlib.cm import ScalarMappable
+
+    return fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), label="solve time of the plan [s]",
+                        **where)
+
+
+def _draw_predictions_3d(ax, result: SimResult, every: int) -> None:
+    """Every ``every``-th prediction over the path, coloured by its solve time, its last node
+    ringed (the reach of that horizon)."""
+    chosen = np.arange(0, len(result.solve_t), every)
+    if not chosen.size:
+        return
+    cmap, norm = _plan_colours(result.solve_t[chosen])
+    colours = cmap(norm(result.solve_t[chosen]))
+    for i, m in enumerate(chosen):
+        ax.plot(*result.predictions[m][:, POS].T, color=colours[i], lw=1.4, gid=GID_PREDICTION,
+                label="NMPC predictions" if i == 0 else None)
+    ends = result.predictions[chosen, -1][:, POS]
+    ax.scatter(*ends.T, s=16, facecolors="white", edgecolors=colours, linewidths=1.0,
+               depthshade=False, label="end of a horizon")
+    _plan_colourbar(ax.figure, cmap, norm, ax=ax, shrink=0.5, pad=0.12)
+
+
+def _intervals(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of True in a boolean array."""
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def _footprints(result: SimResult, buffer_xy: float, buffer_z: float):
+    """(number, over, bottom, top, grown bottom, grown top) of every obstacle: ``over`` (K,) is
+    True while the flown path is inside its footprint grown by ``buffer_xy``. Cylinders are
+    numbered first, then boxes; a grown obstacle that stands on the ground starts there."""
+    x, y = result.states[:, X], result.states[:, Y]
+    rows = [(np.hypot(x - cx, y - cy) <= r + buffer_xy, z0, z1)
+            for cx, cy, r, z0, z1 in result.cylinders]
+    rows += [((x0 - buffer_xy <= x) & (x <= x1 + buffer_xy)
+              & (y0 - buffer_xy <= y) & (y <= y1 + buffer_xy), z0, z1)
+             for x0, x1, y0, y1, z0, z1 in result.boxes]
+    for i, (over, z0, z1) in enumerate(rows):
+        yield i, over, z0, z1, (z0 - buffer_z if z0 > 0 else z0), z1 + buffer_z
+
+
+def _rh_top(ax, result: SimResult, chosen, colours, buffer_xy: float) -> None:
+    """Top view: obstacles, their grown outlines, the flown path under the plans."""
+    style = {"facecolor": _OBSTACLE_COLOUR, "alpha": 0.45, "edgecolor": "0.3"}
+    grown = {"fill": False, "edgecolor": "0.25", "ls": "--", "lw": 1.0, "gid": GID_BUFFER}
+    number = {"fontsize": 8, "ha": "center", "va": "bottom"}
+    for i, (cx, cy, r, *_) in enumerate(result.cylinders):
+        ax.add_patch(plt.Circle((cx, cy), r, gid=GID_CYLINDER, **style))
+        ax.add_patch(plt.Circle((cx, cy), r + buffer_xy, **grown))
+        ax.annotate(str(i), (cx, cy + r + buffer_xy), **number)
+    b = buffer_xy
+    for j, (x0, x1, y0, y1, *_) in enumerate(result.boxes):
+        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, gid=GID_BOX, **style))
+        ax.add_patch(plt.Rectangle((x0 - b, y0 - b), x1 - x0 + 2 * b, y1 - y0 + 2 * b, **grown))
+        ax.annotate(str(len(result.cylinders) + j), (0.5 * (x0 + x1), y1 + b), **number)
+    ax.plot(result.states[:, X], result.states[:, Y], color="0.8", lw=6, zorder=1,
+            solid_capstyle="round", label="flown path")
+    for m, colour in zip(chosen, colours, strict=True):
+        plan = result.predictions[m]
+        ax.plot(plan[:, X], plan[:, Y], color=colour, lw=1.0, zorder=2, gid=GID_PREDICTION)
+        ax.plot(plan[-1, X], plan[-1, Y], "o", mfc="white", mec=colour, ms=5, zorder=3)
+    ax.plot(*result.states[0, X:Y + 1], "o", color="C2", ms=8, label="start")
+    ax.plot(*result.target[X:Y + 1], "*", color="C3", ms=14, label="target", gid=GID_TARGET)
+    ax.plot([], [], "o", mfc="white", mec="k", ms=5, label="end of a horizon")
+    ax.plot([], [], ls="--", color="0.25", lw=1.0, label=f"grown by {buffer_xy:g} m")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="top view")
+    ax.legend(fontsize="x-small", loc="best")
+
+
+def _rh_height(ax, result: SimResult, chosen, colours, buffer_xy: float, buffer_z: float):
+    """z(t): the flown height under the plans, and every obstacle the path is over."""
+    ax.plot(result.t, result.states[:, Z], color="0.8", lw=6, zorder=1, label="flown z(t)")
+    nodes = result.dt * np.arange(result.predictions.shape[1])
+    for m, colour in zip(chosen, colours, strict=True):
+        t0, plan = result.solve_t[m], result.predictions[m]
+        ax.plot(t0 + nodes, plan[:, Z], color=colour, lw=1.0, zorder=2, gid=GID_PREDICTION)
+        ax.plot(t0 + nodes[-1], plan[-1, Z], "o", mfc="white", mec=colour, ms=5, zorder=3)
+    numbers: dict[tuple[float, float], list] = {}  # obstacles passed together share a label
+    for i, over, z0, z1, g0, g1 in _footprints(result, buffer_xy, buffer_z):
+        for a, b in _intervals(over):
+            t = result.t[a:b]
+            ax.fill_between(t, g0, g1, color=_OBSTACLE_COLOUR, alpha=0.2, lw=0, gid=GID_BUFFER)
+            ax.fill_between(t, z0, z1, color=_OBSTACLE_COLOUR, alpha=0.5, lw=0)
+            at = (round(float(t.mean()), 0), round(0.5 * (z0 + z1), 1))
+            numbers.setdefault(at, [float(t.mean()), 0.5 * (z0 + z1)]).append(str(i))
+    for t_mid, z_mid, *which in numbers.values():
+        ax.annotate(", ".join(which), (t_mid, z_mid), ha="center", fontsize=8)
+    ax.set(ylabel="z [m]", title="height over time; shaded: the obstacle under the path "
+           f"(lighter: grown by {buffer_z:g} m)")
+    ax.title.set_fontsize("small")
+    ax.tick_params(labelbottom=False)
+
+
+def _rh_bars(ax, result: SimResult, chosen, colours) -> None:
+    """One bar per plan over the time its horizon covers; the sample flown dark."""
+    horizon = result.dt * (result.predictions.shape[1] - 1)
+    for row, (m, colour) in enumerate(zip(chosen, colours, strict=True)):
+        ax.barh(row, horizon, left=result.solve_t[m], height=0.7, color=colour, alpha=0.3)
+        ax.barh(row, result.dt, left=result.solve_t[m], height=0.7, color=colour,
+                gid=GID_FLOWN_SAMPLE)
+    ax.set(xlabel="t [s]", ylabel="plan", yticks=[],
+           title="the time each plan covers (dark: the sample it flies)")
+    ax.title.set_fontsize("small")
+    ax.invert_yaxis()
+
+
+def plot_receding_horizon(
+    result: SimResult,
+    config: MPCConfig | None = None,
+    *,
+    every: int = 2,
+    t_max: float | None = None,
+) -> Figure:
+    """The receding horizon: the plans over the flight from above and as height over time, each
+    coloured by the time it was made, and the stretch of time each one covers.
+
+    Parameters
+    ----------
+    result : SimResult
+    config : MPCConfig, optional
+        The controller's settings; its buffers grow the obstacles drawn. Default ``MPCConfig()``.
+    every : int
+        Draw the plan of every ``every``-th solve, >= 1.
+    t_max : float, optional
+        Draw only the plans made up to ``t_max`` [s], >= 0, and end the time axes where the last
+        of them ends. Default: every plan.
+
+    Returns
+    -------
+    Figure
+        Left, the top view: the obstacles shaded (gid ``GID_CYLINDER``, ``GID_BOX``), grown by
+        ``buffer_xy`` dashed (gid ``GID_BUFFER``), numbered cylinders first; the flown path a
+        wide grey band; each plan a line (gid ``GID_PREDICTION``) with a ring at its last node.
+        Right, above: the same as z(t), each plan from its solve time to the end of its
+        horizon; where the flown path is over an obstacle's grown footprint, that obstacle is
+        shaded from its bottom to its top, and lighter to both grown by ``buffer_z`` (gid
+        ``GID_BUFFER``). Right, below: one bar per plan over the time it covers, dark over the
+        sample it flies (gid ``GID_FLOWN_SAMPLE``). A colour bar gives the solve times.
+    """
+    config = MPCConfig() if config is None else config
+    every = integer("every", every, minimum=1)
+    chosen = np.arange(0, len(result.solve_t), every)
+    if t_max is not None:
+        t_max = nonnegative("t_max", t_max)
+        chosen = chosen[result.solve_t[chosen] <= t_max + 1e-9]
+    if not chosen.size:
+        raise ValueError(f"plot_receding_horizon: no plan made up to t_max = {t_max!r}")
+    cmap, norm = _plan_colours(result.solve_t[chosen])
+    colours = cmap(norm(result.solve_t[chosen]))
+    fig = plt.figure(figsize=(13, 6), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.35), height_ratios=(2.2, 1.0))
+    ax_top, ax_z = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1])
+    ax_bars = fig.add_subplot(grid[1, 1], sharex=ax_z)
+    _rh_top(ax_top, result, chosen, colours, config.buffer_xy)
+    _rh_height(ax_z, result, chosen, colours, config.buffer_xy, config.buffer_z)
+    _rh_bars(ax_bars, result, chosen, colours)
+    horizon = result.dt * (result.predictions.shape[1] - 1)
+    ax_z.set_xlim(0.0, float(result.solve_t[chosen[-1]]) + horizon + 2 * result.dt)
+    _plan_colourbar(fig, cmap, norm, ax=[ax_z, ax_bars], shrink=0.9)
+    fig.suptitle(f"{result.scenario}: the receding horizon")
+    return fig
+
+
+# -- an animation that plays offline -------------------------------------------------------------
+
+
+def animation_gif(result: SimResult, frames: int = 40, dpi: int = 60, fps: float = 8.0) -> bytes:
+    """The animation of :func:`animate_flight` as an animated GIF, written by Pillow.
+
+    A GIF plays wherever an image shows, offline and without a kernel, and loads nothing from
+    the network (the HTML of :func:`animation_html` fetches its buttons' icons). Show it with
+    ``IPython.display.Image(data=..., format="gif")``. The figure is closed.
+
+    Parameters
+    ----------
+    result : SimResult
+    frames : int
+        Number of frames, >= 2, spread evenly over the flight.
+    dpi : int
+        Resolution [dots per inch], > 0; the figure is 5 x 4 inches.
+    fps : float
+        Frames per second, > 0; the GIF loops.
+
+    Returns
+    -------
+    bytes
+        The GIF file.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from matplotlib.animation import PillowWriter
+
+    fps = positive("fps", fps)
+    fig, anim = _animation(result, frames, dpi)
+    try:
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "flight.gif"
+            anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+            return path.read_bytes()
+    finally:
+        plt.close(fig)
+
+
+__all__ += ["GID_FLOWN_SAMPLE", "animation_gif", "plot_receding_horizon"]
