@@ -31,7 +31,7 @@ TEXT_OUTPUTS = ("text/plain", "text/markdown", "text/html", "text/latex")
 _UNKNOWN = object()  # an argument that names a notebook variable: it cannot be evaluated here
 
 # Notebooks that still show an answer before its exercise; the failure message lists where.
-KNOWN_LEAKS = {"04_box_obstacles.ipynb"}
+KNOWN_LEAKS: set[str] = set()
 
 
 @dataclass(frozen=True)
