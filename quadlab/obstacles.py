@@ -122,18 +122,18 @@ class Box:
 Obstacle = Cylinder | Box
 
 
-def smooth_step(u, k: float):
-    """Logistic step 1 / (1 + exp(-k u)), written with tanh so that it never overflows."""
-    return 0.5 * (1 + ca.tanh(0.5 * k * u))
+def smooth_step(u, beta: float):
+    """Logistic step 1 / (1 + exp(-beta u)), written with tanh so that it never overflows."""
+    return 0.5 * (1 + ca.tanh(0.5 * beta * u))
 
 
 def cylinder_constraint(cyl: Cylinder, x, y, z, config: MPCConfig):
     """The seed's sigmoid-switched cylinder constraint, extended to floating cylinders.
 
     ``h = dx^2 + dy^2 - S(z) (r + buffer_xy)^2 >= 0`` with
-    ``S(z) = sigmoid(k (z_top - z))`` and ``z_top = z_max + buffer_z``: S is 1 below the top and
+    ``S(z) = sigmoid(beta (z_top - z))`` and ``z_top = z_max + buffer_z``: S is 1 below the top and
     0 above it, which switches the constraint off over the cylinder. For a floating cylinder S also
-    holds a second switch ``sigmoid(k (z - z_bot))``, ``z_bot = z_min - buffer_z``, so that the
+    holds a second switch ``sigmoid(beta (z - z_bot))``, ``z_bot = z_min - buffer_z``, so that the
     space underneath is free. The seed used ``z_max`` without a vertical buffer and ignored
     ``z_min``.
 
@@ -141,10 +141,10 @@ def cylinder_constraint(cyl: Cylinder, x, y, z, config: MPCConfig):
     -------
     CasADi expression [m^2]
     """
-    k = config.cyl_steepness
-    s = smooth_step(cyl.z_max + config.buffer_z - z, k)
+    beta = config.cyl_steepness
+    s = smooth_step(cyl.z_max + config.buffer_z - z, beta)
     if cyl.floating:
-        s = s * smooth_step(z - (cyl.z_min - config.buffer_z), k)
+        s = s * smooth_step(z - (cyl.z_min - config.buffer_z), beta)
     dx, dy = x - cyl.cx, y - cyl.cy
     return dx**2 + dy**2 - s * (cyl.r + config.buffer_xy) ** 2
 

@@ -186,7 +186,7 @@ class MPCConfig:
     thrust_min, thrust_max : float
         Per-rotor thrust bounds of the controller [N]. Seed: [0, 15].
     cyl_steepness : float
-        Steepness k of the cylinders' sigmoid height switches [1/m], > 0. Seed: 100.
+        Steepness beta of the cylinders' sigmoid height switches [1/m], > 0. Seed: 100.
     box_form : {"seed", "sdf"}
         ``"seed"``: 1 - M prod(sigmoids); ``"sdf"``: a log-sum-exp smooth signed distance.
     box_beta : float

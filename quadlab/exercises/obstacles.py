@@ -136,7 +136,7 @@ def check_switch_height(
     (right,) = _right_switch_height(cylinder, cfg, edge)
     if value > 50 * max(abs(right), 1.0):
         return verdict(False, "Give the height in metres.")
-    fallback = "S is a logistic function of k times a height difference: where is it one half?"
+    fallback = "S is a logistic function of beta times a height difference: where is it one half?"
     return _grade(value, right, tol, traps, fallback)
 
 
@@ -148,7 +148,7 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
     answer : float or None
         The width of the band [m]. Accepted within 3 %.
     steepness : float
-        The switch's k [1/m], > 0. Default 100, the seed's.
+        The switch's steepness beta [1/m], > 0. Default 100, the seed's.
 
     Returns
     -------
@@ -162,14 +162,14 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
     if value <= 0:
         return verdict(False, "A width is positive: subtract the lower height from the higher.")
     if value > 30 * right:
-        return verdict(False, "Give the width in metres, and check how S depends on k.")
+        return verdict(False, "Give the width in metres, and check how S depends on beta.")
     traps = [
         (right / 2, "That is half the band: from S = 0.9 down to S = 1/2 only."),
-        (1 / k, "1/k is the switch's length scale, not its 90-10 width; solve S(z) = 0.9."),
-        (4 / k, "4/k is where the tangent at the middle reaches 0 and 1; solve S(z) = 0.9."),
+        (1 / k, "1/beta is the switch's length scale, not its 90-10 width; solve S(z) = 0.9."),
+        (4 / k, "4/beta is where the tangent at the middle reaches 0 and 1; solve S(z) = 0.9."),
         (2 * math.log10(9) / k, "Use the natural logarithm: S is built from exp."),
     ]
-    fallback = "Write S(z) = 1 / (1 + exp(k (z - z_top))), solve S = 0.9 and S = 0.1 for z."
+    fallback = "Write S(z) = 1 / (1 + exp(beta (z - z_top))), solve S = 0.9 and S = 0.1 for z."
     return _grade(value, right, 0.03 * right, traps, fallback)
 
 
