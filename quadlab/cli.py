@@ -151,10 +151,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         summary = result.summary()
         rows.append((name, summary))
         for suffix, fig in (
-            ("3d", plot_flight_3d(result, title=name)),
+            ("3d", plot_flight_3d(result, title=name, predictions_on_top=True)),
             ("top", plot_top_view(result)),
             ("states", plot_states(result)),
-            ("controls", plot_controls(result, controller.params)),
+            ("controls", plot_controls(result, controller.params, zoom=1.0)),
         ):
             fig.savefig(out / f"{name}_{suffix}.png", dpi=80)
             plt.close(fig)
