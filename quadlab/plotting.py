@@ -575,9 +575,11 @@ def _animation(result: SimResult, frames: int, dpi: int) -> tuple[Figure, FuncAn
 
 
 def animation_html(result: SimResult, frames: int = 60, dpi: int = 60) -> str:
-    """The animation of :func:`animate_flight` as self-contained HTML and JavaScript (no ffmpeg).
+    """The animation of :func:`animate_flight` as HTML and JavaScript (no ffmpeg).
 
     Display it with ``IPython.display.HTML``. The figure is closed, so it is not shown twice.
+    Its player loads its button icons from a CDN, so offline the buttons are blank: for a
+    notebook that must read offline, use :func:`animation_gif`.
     """
     fig, anim = _animation(result, frames, dpi)
     try:

@@ -204,7 +204,7 @@ def test_solver_stats_budget_line_log_scale_and_failures(pillars):
     fig = plotting.plot_solver_stats(broken, budget=0.05)
     for ax in fig.axes:
         failed = [ln for ln in ax.get_lines() if ln.get_label() == "failed"]
-        ringed = [ln for ln in ax.get_lines() if ln.get_label().startswith("fell back")]
+        ringed = [ln for ln in ax.get_lines() if ln.get_label().startswith("fallback flew")]
         np.testing.assert_allclose(failed[0].get_xdata(), pillars.solve_t[[2, 5]])
         np.testing.assert_allclose(ringed[0].get_xdata(), pillars.solve_t[[5]])
     (budget,) = with_gid(fig.axes[0], plotting.GID_BUDGET)
