@@ -530,8 +530,11 @@ def _nproc() -> int:
 
 
 def _scenarios(names: Iterable[str] | None) -> list[Scenario]:
-    """The scenarios of these names (None: every built-in one)."""
-    return [scenarios.get(n) for n in (scenarios.names() if names is None else names)]
+    """The scenarios of these names (None: the course's, every built-in one but the traps,
+    which the bench's plain point-to-point flights could not reach by design)."""
+    if names is None:
+        names = [n for n in scenarios.names() if n not in scenarios.TRAPS]
+    return [scenarios.get(n) for n in names]
 
 
 def _fly_all(

@@ -75,8 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the scenarios")
 
     b = sub.add_parser("bench", help="benchmark solver configurations on the scenarios")
+    course = [n for n in scenarios.names() if n not in scenarios.TRAPS]
     b.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
-                   metavar="NAME", help=f"default: all ({', '.join(scenarios.names())})")
+                   metavar="NAME", help=f"default: the course's ({', '.join(course)}; the traps "
+                   "are left to guidance)")
     b.add_argument("--configs", nargs="+", choices=presets.names(), default=None,
                    metavar="NAME", help=f"default: {' '.join(presets.COMPARED)} (all: "
                    f"{', '.join(presets.names())})")
