@@ -441,3 +441,68 @@ def test_cylinder_constraint_placeholders_and_broken_functions():
     assert "AttributeError" in check(lambda x, y, z, c, cfg: c.radius).message
     with pytest.raises(ValueError, match="fn"):
         check(0.38)
+
+
+# -- build it: the seed box's constraint (notebook 04) ----------------------------------------
+
+
+def _box_sig(u, beta):
+    return 1.0 / (1.0 + np.exp(-beta * u))
+
+
+def right_box(x, y, z, box, cfg, *, bxy=None, bz=None, beta=None, M=None, sign=1.0):
+    """The product of sigmoids written here from its formula, with optional slips."""
+    bxy = cfg.buffer_xy if bxy is None else bxy
+    bz = cfg.buffer_z if bz is None else bz
+    beta = cfg.box_beta if beta is None else beta
+    M = cfg.box_M if M is None else M
+    d = [x - (box.x_min - bxy), (box.x_max + bxy) - x, y - (box.y_min - bxy),
+         (box.y_max + bxy) - y, z - (box.z_min - bz), (box.z_max + bz) - z]
+    p = 1.0
+    for di in d:
+        p = p * _box_sig(sign * di, beta)
+    return 1.0 - M * p
+
+
+def test_box_check_accepts_the_formula_on_numbers_and_on_symbols():
+    assert exercises.check_box_constraint(right_box)
+
+    def symbolic(x, y, z, box, cfg):
+        d = [x - (box.x_min - cfg.buffer_xy), (box.x_max + cfg.buffer_xy) - x,
+             y - (box.y_min - cfg.buffer_xy), (box.y_max + cfg.buffer_xy) - y,
+             z - (box.z_min - cfg.buffer_z), (box.z_max + cfg.buffer_z) - z]
+        p = 1
+        for di in d:
+            p = p / (1 + ca.exp(-cfg.box_beta * di))
+        return 1 - cfg.box_M * p
+
+    assert exercises.check_box_constraint(symbolic)
+
+
+@pytest.mark.parametrize(
+    ("wrong", "keyword"),
+    [
+        # The seed README's -prod: (h - 1) / M of the code's h.
+        (lambda x, y, z, b, c: (right_box(x, y, z, b, c) - 1.0) / c.box_M, "README"),
+        (lambda x, y, z, b, c: -right_box(x, y, z, b, c), "sign"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, c, M=1.0), "M is missing"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, c, bxy=0.0, bz=0.0), "buffers are missing"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, c, bxy=c.buffer_z, bz=c.buffer_xy),
+         "swapped"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, c, sign=-1.0), "positive inside"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, c, beta=c.cyl_steepness), "box_beta"),
+        (lambda x, y, z, b, c: right_box(x, y, z, b, MPCConfig()), "config only"),
+    ],
+)
+def test_box_check_rejects_plausible_slips_with_a_hint(wrong, keyword):
+    feedback = exercises.check_box_constraint(wrong)
+    assert not feedback
+    assert feedback.message.startswith("Not yet. Hint:")
+    assert keyword in feedback.message
+
+
+def test_box_check_placeholder_and_bad_argument():
+    assert "Replace None" in exercises.check_box_constraint(None).message
+    assert "Replace None" in exercises.check_box_constraint(lambda x, y, z, b, c: None).message
+    with pytest.raises(ValueError, match="check_box_constraint needs a function"):
+        exercises.check_box_constraint(1.0)

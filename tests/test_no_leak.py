@@ -309,7 +309,7 @@ def test_each_tabled_answer_is_what_its_check_accepts(name, check, right):
 
 
 def test_every_numeric_check_of_notebooks_01_to_05_has_a_table_entry():
-    not_numeric = {"check_active_constraint", "check_closed_loop_sample",
+    not_numeric = {"check_active_constraint", "check_box_constraint", "check_closed_loop_sample",
                    "check_cylinder_constraint", "check_defects", "check_rhs",
                    "check_warm_start_shift"}
     for module in ("model", "nmpc", "obstacles", "simulation"):

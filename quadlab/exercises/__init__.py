@@ -23,9 +23,11 @@ from .nmpc import (
     check_problem_size,
 )
 from .obstacles import (
+    EXERCISE_BOX,
     EXERCISE_CYLINDER,
     EXERCISE_FLOATING,
     check_beta_for_margin,
+    check_box_constraint,
     check_cylinder_constraint,
     check_rim_radius,
     check_sdf_corner_excess,
@@ -65,6 +67,7 @@ from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 __all__ = [
     "BOUND_STATES",
     "DURATION_PATH",
+    "EXERCISE_BOX",
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
     "FLIGHT_START",
@@ -81,6 +84,7 @@ __all__ = [
     "Feedback",
     "check_active_constraint",
     "check_beta_for_margin",
+    "check_box_constraint",
     "check_budget_fraction",
     "check_closed_loop_sample",
     "check_cylinder_constraint",

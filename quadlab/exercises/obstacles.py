@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 
 from .._validate import choice, instance, positive, real
-from ..obstacles import Cylinder, constraint_field
+from ..obstacles import Box, Cylinder, constraint_field
 from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
@@ -32,10 +32,12 @@ from ._feedback import as_number as _as_number
 from .model import call_learner
 
 __all__ = [
+    "EXERCISE_BOX",
     "EXERCISE_CYLINDER",
     "EXERCISE_FLOATING",
     "SwitchEdge",
     "check_beta_for_margin",
+    "check_box_constraint",
     "check_cylinder_constraint",
     "check_rim_radius",
     "check_sdf_corner_excess",
@@ -49,6 +51,9 @@ EXERCISE_CYLINDER = Cylinder(0.0, 0.0, 0.3, 0.0, 1.5)
 
 EXERCISE_FLOATING = Cylinder(4.0, 4.0, 0.35, 0.5, 2.2)
 """The floating cylinder of notebook 03's exercises (the seed's scenario 3)."""
+
+EXERCISE_BOX = Box(1.0, 2.0, -1.0, 1.5, 0.5, 2.5)
+"""The box of notebook 04's build-it exercise."""
 
 
 SwitchEdge = Literal["top", "bottom"]
@@ -488,6 +493,112 @@ def check_cylinder_constraint(
                         "config instead of typing numbers.")
             if hint:
                 return verdict(False, hint)
+    return verdict(True, "")
+
+
+_OTHER_BOX_CONFIG = MPCConfig(box_beta=6.0, box_M=500.0, buffer_xy=0.12, buffer_z=0.1)
+"""Steepness, scale and buffers unlike the default, so that typed-in numbers show."""
+
+
+def _box_distances(box: Box, x, y, z, bxy: float, bz: float) -> list:
+    """The distances inside the six faces of the box grown by (bxy, bz), positive inside."""
+    return [x - (box.x_min - bxy), (box.x_max + bxy) - x, y - (box.y_min - bxy),
+            (box.y_max + bxy) - y, z - (box.z_min - bz), (box.z_max + bz) - z]
+
+
+def _box_traps(box: Box, cfg: MPCConfig, x, y, z) -> list[tuple[str, np.ndarray]]:
+    """(hint, h with that slip) for each plausible slip, at the points (x, y, z)."""
+    beta, M = cfg.box_beta, cfg.box_M
+
+    def product(ds, b=beta):
+        out = np.ones_like(x)
+        for d in ds:
+            out = out * _switch(d, b)
+        return out
+
+    grown = _box_distances(box, x, y, z, cfg.buffer_xy, cfg.buffer_z)
+    return [
+        ("that is the seed README's form, -prod: it has no M and no '1 -' and is negative "
+         "everywhere; the code's is 1 - M prod.", -product(grown)),
+        ("the sign: h >= 0 must hold outside the box, so 1 - M prod, not M prod - 1.",
+         M * product(grown) - 1),
+        ("M is missing: 1 - prod never reaches 0, since the product stays below 1.",
+         1 - product(grown)),
+        ("the buffers are missing: grow each face by buffer_xy (x, y) or buffer_z (z).",
+         1 - M * product(_box_distances(box, x, y, z, 0.0, 0.0))),
+        ("buffer_xy and buffer_z are swapped.",
+         1 - M * product(_box_distances(box, x, y, z, cfg.buffer_z, cfg.buffer_xy))),
+        ("each d_i must be positive inside its face: measure it from the face inwards.",
+         1 - M * product([-d for d in grown])),
+        ("the sigmoids' steepness is box_beta, not cyl_steepness.",
+         1 - M * product(grown, cfg.cyl_steepness)),
+    ]
+
+
+def _box_hint(fn: Callable, box: Box, cfg: MPCConfig, points) -> str | Feedback:
+    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
+    x, y, z = points
+    got = []
+    for args in zip(x, y, z, strict=True):
+        value = call_learner(fn, (*args, box, cfg), symbolic=(0, 1, 2))
+        if isinstance(value, Feedback):
+            return value
+        if value.shape != (1,) or not np.isfinite(value[0]):
+            return verdict(False, "return one finite number h for the point (x, y, z).")
+        got.append(value[0])
+    got, want = np.array(got), constraint_field(box, cfg)(x, y, z)
+    if np.allclose(got, want, rtol=1e-6, atol=1e-7):
+        return ""
+    for hint, slipped in _box_traps(box, cfg, x, y, z):
+        if not np.allclose(slipped, want) and np.allclose(got, slipped, rtol=1e-6, atol=1e-7):
+            return hint
+    return ("h differs: grow the box by the buffers, take d_i inside each face, and write "
+            "h = 1 - M prod_i sigmoid(beta d_i).")
+
+
+def check_box_constraint(
+    fn: Callable, config: MPCConfig | None = None, box: Box = EXERCISE_BOX, points: int = 30,
+    seed: int = 0,
+) -> Feedback:
+    """Build it: the seed's product-of-sigmoids box constraint ``fn(x, y, z, box, config) -> h``.
+
+    Parameters
+    ----------
+    fn : callable or None
+        ``fn(x, y, z, box, config)`` with a point (x, y, z) [m], a ``Box`` and an ``MPCConfig``
+        (its ``box_beta``, ``box_M``, ``buffer_xy`` and ``buffer_z``); it returns h, allowed
+        where h >= 0. Called on numbers, or on CasADi ``SX`` symbols if numbers fail.
+    config : MPCConfig, optional
+        Default ``MPCConfig()``. The check also uses a config with other beta, M and buffers.
+    box : Box
+        Default ``EXERCISE_BOX``.
+    points : int
+        Random points around the box, per config.
+    seed : int
+
+    Returns
+    -------
+    Feedback
+        "Right." when ``fn`` matches :func:`quadlab.obstacles.box_seed_constraint` at every
+        point; otherwise a hint.
+    """
+    if not learner_function("check_box_constraint", fn, "fn(x, y, z, box, config)"):
+        return _FILL_IN
+    cfg = _config(config).with_(box_form="seed")
+    box = instance("box", box, Box)
+    rng = np.random.default_rng(seed)
+    lo = np.array([box.x_min, box.y_min, box.z_min]) - 0.8
+    hi = np.array([box.x_max, box.y_max, box.z_max]) + 0.8
+    pts = rng.uniform(lo, hi, (points, 3)).T
+    for use in (cfg, _OTHER_BOX_CONFIG):
+        hint = _box_hint(fn, box, use, pts)
+        if isinstance(hint, Feedback):
+            return hint
+        if hint and use is _OTHER_BOX_CONFIG:
+            hint = ("right for this config only: read beta, M and the buffers from config "
+                    "instead of typing numbers.")
+        if hint:
+            return verdict(False, hint)
     return verdict(True, "")
 
 
