@@ -422,24 +422,33 @@ def _region_hint(got, want, cyl: Cylinder, cfg: MPCConfig, z) -> str:
             "config.cyl_steepness and its sign.")
 
 
-def _cylinder_hint(fn: Callable, cyl: Cylinder, cfg: MPCConfig, points) -> str | Feedback:
-    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
+def _field_hint(fn: Callable, obstacle, cfg: MPCConfig, points, traps, otherwise) -> str | Feedback:
+    """'' when ``fn`` equals the package's constraint of ``obstacle`` at every point; else the
+    hint of the first slip in ``traps`` (pairs of a hint and h with that slip) that ``fn``
+    matches, or ``otherwise(got, want)``; or the verdict on a function that fails."""
     x, y, z = points
     got = []
     for args in zip(x, y, z, strict=True):
-        value = call_learner(fn, (*args, cyl, cfg), symbolic=(0, 1, 2))
+        value = call_learner(fn, (*args, obstacle, cfg), symbolic=(0, 1, 2))
         if isinstance(value, Feedback):
             return value
         if value.shape != (1,) or not np.isfinite(value[0]):
             return verdict(False, "return one finite number h for the point (x, y, z).")
         got.append(value[0])
-    got, want = np.array(got), constraint_field(cyl, cfg)(x, y, z)
+    got, want = np.array(got), constraint_field(obstacle, cfg)(x, y, z)
     if np.allclose(got, want, rtol=1e-6, atol=1e-7):
         return ""
-    for hint, slipped in _cylinder_traps(cyl, cfg, x, y, z):
+    for hint, slipped in traps:
         if not np.allclose(slipped, want) and np.allclose(got, slipped, rtol=1e-6, atol=1e-7):
             return hint
-    return _region_hint(got, want, cyl, cfg, z)
+    return otherwise(got, want)
+
+
+def _cylinder_hint(fn: Callable, cyl: Cylinder, cfg: MPCConfig, points) -> str | Feedback:
+    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
+    x, y, z = points
+    return _field_hint(fn, cyl, cfg, points, _cylinder_traps(cyl, cfg, x, y, z),
+                       lambda got, want: _region_hint(got, want, cyl, cfg, z))
 
 
 def check_cylinder_constraint(
@@ -537,23 +546,11 @@ def _box_traps(box: Box, cfg: MPCConfig, x, y, z) -> list[tuple[str, np.ndarray]
 
 def _box_hint(fn: Callable, box: Box, cfg: MPCConfig, points) -> str | Feedback:
     """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
-    x, y, z = points
-    got = []
-    for args in zip(x, y, z, strict=True):
-        value = call_learner(fn, (*args, box, cfg), symbolic=(0, 1, 2))
-        if isinstance(value, Feedback):
-            return value
-        if value.shape != (1,) or not np.isfinite(value[0]):
-            return verdict(False, "return one finite number h for the point (x, y, z).")
-        got.append(value[0])
-    got, want = np.array(got), constraint_field(box, cfg)(x, y, z)
-    if np.allclose(got, want, rtol=1e-6, atol=1e-7):
-        return ""
-    for hint, slipped in _box_traps(box, cfg, x, y, z):
-        if not np.allclose(slipped, want) and np.allclose(got, slipped, rtol=1e-6, atol=1e-7):
-            return hint
-    return ("h differs: grow the box by the buffers, take d_i inside each face, and write "
-            "h = 1 - M prod_i sigmoid(beta d_i).")
+    return _field_hint(
+        fn, box, cfg, points, _box_traps(box, cfg, *points),
+        lambda got, want: "h differs: grow the box by the buffers, take d_i inside each face, "
+        "and write h = 1 - M prod_i sigmoid(beta d_i).",
+    )
 
 
 def check_box_constraint(
