@@ -46,6 +46,7 @@ __all__ = [
     "LayoutName",
     "ParameterLayout",
     "shift_rows",
+    "translate",
 ]
 
 
@@ -259,6 +260,67 @@ class ConstraintLayout:
             if idx.size:
                 out[idx] = shift_rows(lam_g[idx])
         return out
+
+
+def translate(
+    W, lam_x, lam_g, src: tuple[DecisionLayout, ConstraintLayout],
+    dst: tuple[DecisionLayout, ConstraintLayout], rho: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A primal-dual point of one multiple-shooting NLP in the layout of a harder or softer
+    twin of the same horizon and obstacles (hard and soft state bounds, hard and soft
+    obstacles), so that a switch between them keeps the warm start's multipliers.
+
+    W's thrusts and states carry over and new slacks start at 0. A state bound's multiplier
+    moves between a bound on W (``lam_x``, hard) and its two rows of g (``lam_g``, soft: the
+    negative part on the lower row, the positive part on the upper); the rows of s0, the
+    dynamics and the obstacles keep theirs. A new slack at 0 gets the multiplier of its
+    bound sigma >= 0 that stationarity asks for, ``-(rho - |multiplier of its row(s)|)``, with
+    CasADi's sign convention (``L = J + lam_x' W + lam_g' g``).
+
+    Parameters
+    ----------
+    W, lam_x : (src.size,) array_like
+    lam_g : (gsrc.size,) array_like
+    src, dst : (DecisionLayout, ConstraintLayout)
+        The layouts of the point and of the result.
+    rho : float
+        The exact penalty's weight.
+
+    Returns
+    -------
+    W, lam_x : (dst.size,) ndarray
+    lam_g : (gdst.size,) ndarray
+    """
+    (lay, glay), (lay2, glay2) = src, dst
+    W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
+    W2 = lay2.pack(*lay.unpack(W))
+    lam_x2 = lay2.pack(*lay.unpack(lam_x))
+    lam_g2 = np.zeros(glay2.size)
+    for name in ("init", "dynamics", "obstacles"):
+        a, b = getattr(glay, name), getattr(glay2, name)
+        if a.shape == b.shape:
+            lam_g2[b] = lam_g[a]
+    # The multiplier of each state bound of s_1..s_N, from wherever src keeps it.
+    if glay.state_lower.size:
+        m = lam_g[glay.state_lower] + lam_g[glay.state_upper]
+    else:
+        m = lam_x[lay.s[1:]]
+    if glay2.state_lower.size:
+        lam_x2[lay2.s[1:]] = 0.0
+        lam_g2[glay2.state_lower], lam_g2[glay2.state_upper] = np.minimum(m, 0), np.maximum(m, 0)
+        if lay2.slack_state.size:
+            lam_x2[lay2.slack_state] = -np.maximum(rho - np.abs(m), 0.0)
+    else:
+        lam_x2[lay2.s[1:]] = m
+    if lay2.slack_obs.size and not lay.slack_obs.size:
+        lam_x2[lay2.slack_obs] = -np.maximum(rho - np.abs(lam_g2[glay2.obstacles]), 0.0)
+    elif lay2.slack_obs.size:
+        lam_x2[lay2.slack_obs] = lam_x[lay.slack_obs]
+        W2[lay2.slack_obs] = W[lay.slack_obs]
+    if lay2.slack_state.size and lay.slack_state.size:
+        lam_x2[lay2.slack_state] = lam_x[lay.slack_state]
+        W2[lay2.slack_state] = W[lay.slack_state]
+    return W2, lam_x2, lam_g2
 
 
 # -- the parameter vector P --------------------------------------------------------------------

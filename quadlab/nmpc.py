@@ -32,10 +32,17 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from . import _validate, dynamics
+from . import _validate, codegen, dynamics
 from .dynamics import POS, PSI, VEL, Z, hover_thrust, make_dynamics
 from .integrators import make_rk4
-from .layout import ConstraintLayout, DecisionLayout, LayoutName, ParameterLayout, shift_rows
+from .layout import (
+    ConstraintLayout,
+    DecisionLayout,
+    LayoutName,
+    ParameterLayout,
+    shift_rows,
+    translate,
+)
 from .lqr import LQR, hover_lqr
 from .obstacles import Box, Cylinder, Obstacle, constraint
 from .params import HoldWeights, MPCConfig, QuadParams
@@ -531,12 +538,26 @@ class NMPC:
         Compile the NLP's functions with the system gcc (see :func:`jit_options`). Off by
         default: the build then takes minutes instead of a second.
     retry_soft : bool
-        When a solve with hard obstacle constraints fails, solve the same sample again with
-        the soft form (``MPCConfig.soft``) before any fallback. The soft twin is built at the
-        first failure. Default True.
+        When a solve fails, solve the same sample again with soft state bounds, then with
+        soft obstacles too (``MPCConfig.soft_states``, ``MPCConfig.soft``), before any
+        fallback; a measured state outside the state bounds starts at the soft-state twin.
+        Each twin is built at its first use (interpreted, also for a compiled controller).
+        Default True.
     max_shifted : int
         After a failure, fly the shifted previous plan for at most this many samples, >= 0;
         then (or at once, if the plan would fly into the floor) the LQR at hover. Default 3.
+    compiled : bool
+        Run the NLP's functions from C compiled by the system compiler, once per structure,
+        and cached on disk (:mod:`quadlab.codegen`): the first build of a structure takes
+        about 30 s of gcc, a cached one well under 1 s. Without a compiler the solver stays
+        interpreted and the log says so once. Default False.
+
+    Attributes
+    ----------
+    compiled : bool
+        Whether the solver's NLP functions run compiled.
+    build_time : float
+        Wall time of building the solver [s] (compiling or loading the library included).
     """
 
     def __init__(
@@ -553,6 +574,7 @@ class NMPC:
         jit: bool = False,
         retry_soft: bool = True,
         max_shifted: int = 3,
+        compiled: bool = False,
     ) -> None:
         global _BUILDS
         self.params = _validate.instance(
@@ -574,7 +596,7 @@ class NMPC:
         self.retry_soft = _validate.boolean("retry_soft", retry_soft)
         self.max_shifted = _validate.integer("max_shifted", max_shifted, minimum=0)
         self._twin_args = (solver, solver_options, transcription, layout, warm_start, cold_guess)
-        self._soft_twin: NMPC | None = None
+        self._soft_twins: dict[str, NMPC] = {}
         self._lqr: LQR | None = None
         self._lqr_psi: float | None = None
         self._F = None
@@ -591,8 +613,26 @@ class NMPC:
             self.solver = ca.nlpsol("nmpc", solver, self.nlp.problem, self.solver_options)
         except RuntimeError as exc:
             raise ValueError(f"solver {solver!r} rejected its options: {exc}") from None
+        self.compiled = False
+        if _validate.boolean("compiled", compiled):
+            self._load_compiled()
         self.build_time = time.perf_counter() - t0
         _BUILDS += 1
+
+    def _load_compiled(self) -> None:
+        """Swap the solver for one whose NLP functions (objective, constraints, their
+        derivatives and the Lagrangian's Hessian) run from a compiled library, cached on disk
+        by structure (:func:`quadlab.codegen.compile_functions`); without a compiler the
+        interpreted solver stays, which the log says once."""
+        # The library holds the NLP itself ("nlp") and the derivatives under the names the
+        # plugin looks them up by, as nlpsol's generate_dependencies writes it.
+        names = [n for n in _NLP_FUNCTIONS if self.solver.has_function(n)]
+        functions = [self.solver.oracle(), *(self.solver.get_function(n) for n in names)]
+        library = codegen.compile_functions("nlp", functions, flags=NLP_COMPILE_FLAGS)
+        if library is None:
+            return
+        self.solver = ca.nlpsol("nmpc", self.solver_name, str(library.path), self.solver_options)
+        self.compiled, self.library = True, library
 
     # -- parameters ---------------------------------------------------------------------------
     @property
@@ -695,9 +735,12 @@ class NMPC:
         """Solve the NLP from the measured state s0 (12,) towards s_ref: one target (12,) or
         one reference per node (N+1, 12), the tracking form.
 
-        When the hard-obstacle NLP fails and ``retry_soft`` is on, the same sample is solved
-        again with soft obstacle constraints; a success there comes back with
-        ``law="nmpc-soft"``, its wall time and iterations adding both attempts.
+        When the NLP fails and ``retry_soft`` is on, the same sample is solved again by a
+        softer twin NLP: first with soft state bounds (a success there is the exact-penalty
+        plan, ``law="nmpc"``), then with soft obstacles too (``law="nmpc-soft"``). A measured
+        state outside the state bounds goes straight to the soft-state twin, since no plan of
+        the hard NLP can bring it back inside in one interval. The wall time and iterations of
+        a retried sample add every attempt.
 
         Parameters
         ----------
@@ -718,42 +761,86 @@ class NMPC:
         Never raises for a solver failure: the returned solution's ``success`` is False and its
         ``status`` says why. Bad input raises ``ValueError``.
         """
+        s0 = _validate.state("s0", s0)
+        ladder = self._retries()
+        if ladder[:1] == ["states"] and self._outside_state_bounds(s0):
+            log.info("s0 outside the state bounds: solving with soft state bounds")
+            return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, None, weights)
         sol = self._solve_once(s0, s_ref, warm_start, d, a_ref, weights)
-        if not sol.success and self._can_retry_soft():
-            sol = self._retry_soft(s0, s_ref, warm_start, d, a_ref, sol, weights)
-        return sol
+        if sol.success:
+            return sol
+        return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, sol, weights)
 
-    def _can_retry_soft(self) -> bool:
-        return (
-            self.retry_soft and bool(self.obstacles) and not self.config.soft
-            and self.nlp.layout.name == "seed"
-        )
+    def _retries(self) -> list[str]:
+        """The softer twins a failed sample tries, in order: ``"states"`` (soft state
+        bounds), ``"obstacles"`` (soft obstacles and state bounds)."""
+        if not self.retry_soft or self.nlp.layout.name != "seed" or self.config.soft:
+            return []
+        ladder = [] if self.config.soft_states else ["states"]
+        return ladder + (["obstacles"] if self.obstacles else [])
 
-    def _retry_soft(
-        self, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution, weights=None
-    ) -> MPCSolution:
-        """The same sample with soft obstacles, from the hard solve's guess (no multipliers:
-        the soft NLP has more variables)."""
-        if self._soft_twin is None:
+    def _outside_state_bounds(self, s0: np.ndarray) -> bool:
+        """Whether s0 lies further outside a state bound than the hard NLP can take back.
+
+        The plant overshoots the plan's bounds by up to a few mm/s as it accelerates along
+        them (its 0.01 s RK4 against the prediction's 0.1 s one); on the five course scenarios
+        every such s0 (up to 6 mm/s over) gave a hard NLP that IPOPT solved, while the soft
+        twin from there took 6-14 iterations. Past the tolerance the soft twin goes first.
+        """
+        cfg, tol = self.config, _STATE_BOUND_TOLERANCE
+        return bool(np.any(s0 < np.subtract(cfg.state_lower, tol))
+                    or np.any(s0 > np.add(cfg.state_upper, tol)))
+
+    def _twin_config(self, kind: str) -> MPCConfig:
+        """The config of a soft twin, with the current weights."""
+        if kind == "states":
+            return self.config.with_(soft_states=True)
+        return self.config.with_(soft_states=True, soft=True)
+
+    def _twin(self, kind: str) -> NMPC:
+        """The soft twin of this kind, built at its first use."""
+        if kind not in self._soft_twins:
             solver, options, transcription, layout, warm, cold = self._twin_args
-            self._soft_twin = NMPC(
-                self.params, self.config.with_(soft=True), self.obstacles, solver, options,
+            self._soft_twins[kind] = twin = NMPC(
+                self.params, self._twin_config(kind), self.obstacles, solver, options,
                 transcription, layout, warm, cold, retry_soft=False,
             )
-            log.info("built the soft-obstacle twin in %.2f s", self._soft_twin.build_time)
-        twin = self._soft_twin
-        twin.config = self.config.with_(soft=True)  # the current weights
-        guess = None
-        if warm_start is not None:
-            guess = WarmStart(twin._pack(*self.nlp.layout.unpack(warm_start.W)))
-        sol = twin._solve_once(s0, s_ref, guess, d, a_ref, weights)
-        log.info("hard solve failed (%s); soft retry: %s", failed.status, sol.status)
-        total = failed.solve_time + sol.solve_time
-        if not sol.success:
-            return replace(failed, solve_time=total)
-        return replace(
-            sol, law="nmpc-soft", solve_time=total, iterations=failed.iterations + sol.iterations
-        )
+            log.info("built the soft twin (%s) in %.2f s", kind, twin.build_time)
+        twin = self._soft_twins[kind]
+        twin.config = self._twin_config(kind)  # retune may have changed the weights
+        return twin
+
+    def _translated(self, warm_start: WarmStart, twin: NMPC) -> WarmStart:
+        """This NLP's warm start in the layout of a twin (primal only for single shooting)."""
+        if self.nlp.transcription != "multiple" or warm_start.lam_x is None:
+            return WarmStart(twin._pack(*self.nlp.layout.unpack(warm_start.W)))
+        lam_g = np.zeros(self.nlp.n_g) if warm_start.lam_g is None else warm_start.lam_g
+        return WarmStart(*translate(
+            warm_start.W, warm_start.lam_x, lam_g, (self.nlp.layout, self.nlp.glayout),
+            (twin.nlp.layout, twin.nlp.glayout), self.config.soft_penalty,
+        ))
+
+    def _retry(
+        self, ladder, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution | None, weights=None
+    ) -> MPCSolution:
+        """Solve the sample with each twin of the ladder until one succeeds, from the warm
+        start translated into the twin's layout, multipliers included."""
+        total, iterations, sol = 0.0, 0, failed
+        if failed is not None:
+            total, iterations = failed.solve_time, failed.iterations
+        for kind in ladder:
+            twin = self._twin(kind)
+            guess = None if warm_start is None else self._translated(warm_start, twin)
+            attempt = twin._solve_once(s0, s_ref, guess, d, a_ref, weights)
+            total, iterations = total + attempt.solve_time, iterations + attempt.iterations
+            log.info("%s; soft twin (%s): %s",
+                     "s0 out of bounds" if sol is None else f"failed ({sol.status})",
+                     kind, attempt.status)
+            sol = attempt
+            if attempt.success:
+                law = "nmpc-soft" if kind == "obstacles" else "nmpc"
+                return replace(attempt, law=law, solve_time=total, iterations=iterations)
+        return replace(failed or sol, solve_time=total, iterations=iterations)
 
     def _solve_once(self, s0, s_ref, warm_start, d, a_ref, weights=None) -> MPCSolution:
         """One call of the NLP solver."""
@@ -910,7 +997,13 @@ class NMPC:
             return None
         if plan.layout is not self.nlp.layout:
             advanced = plan if plan.law == "shifted" else plan.advanced()
-            return WarmStart(self._pack(advanced.U, advanced.X))
+            if plan.law == "lqr" or self.nlp.transcription != "multiple":
+                return WarmStart(self._pack(advanced.U, advanced.X))
+            W, lam_x, lam_g = translate(
+                advanced.W, advanced.lam_x, advanced.lam_g, (plan.layout, plan.glayout),
+                (self.nlp.layout, self.nlp.glayout), self.config.soft_penalty,
+            )
+            return WarmStart(W, lam_x, lam_g)
         if plan.law in ("shifted", "lqr"):
             return WarmStart(plan.W, plan.lam_x if plan.law == "shifted" else None,
                              plan.lam_g if plan.law == "shifted" else None)
@@ -922,6 +1015,16 @@ class NMPC:
 
 
 _SHIFTABLE = ("nmpc", "nmpc-soft", "shifted")
+
+# The functions an nlpsol plugin evaluates, as CasADi names them in a compiled NLP library.
+_NLP_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
+# -O1: the exact Hessian makes the source large (about 7 MB for three pillars); gcc -O1
+# compiles it in about 30 s, -O2 takes several times longer for little gain.
+NLP_COMPILE_FLAGS = ("-O1", "-shared", "-fPIC")
+
+# How far outside a state bound [the state's unit: m, rad, m/s, rad/s] a measured s0 may lie
+# and still be handed to the hard NLP first (see NMPC._outside_state_bounds).
+_STATE_BOUND_TOLERANCE = 0.01
 
 
 def stage_rows(name: str, value, rows: int, width: int) -> np.ndarray:

@@ -207,10 +207,13 @@ class MPCConfig:
         exact L1 penalty. False by default: obstacles stay hard, and a controller whose hard
         solve fails retries the same sample with the soft form (:meth:`NMPC.solve`).
     soft_states : bool
-        Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty. True by
-        default, so that no measured state (a plant pushed past the velocity bound by a gust,
-        say) ever makes the NLP infeasible. Structure-exploiting solvers on the stage-wise
-        layout (fatrop, the RTI's hpipm) need it False.
+        Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty in the
+        NLP solved at every sample. False by default: the soft NLP has 240 more variables and
+        480 more rows, and took IPOPT 1.8 times as long per sample (median, course scenarios).
+        A measured state that makes the hard NLP infeasible (a plant pushed past the velocity
+        bound by a gust, say) is solved by the NMPC's soft twin instead (:meth:`NMPC.solve`),
+        so no state ever leaves the loop without a plan. Structure-exploiting solvers on the
+        stage-wise layout (fatrop, the RTI's hpipm) need it False.
     soft_penalty : float
         Weight rho of the L1 penalty on the slacks, > 0. The penalty is exact (the soft plan
         equals the hard one whenever the hard one exists) only while rho exceeds the largest
@@ -246,7 +249,7 @@ class MPCConfig:
     buffer_z: float = 0.05
     bound_s0: bool = False
     soft: bool = False
-    soft_states: bool = True
+    soft_states: bool = False
     soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
     terminal_cost: TerminalCost = "diagonal"
