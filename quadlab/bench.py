@@ -191,9 +191,13 @@ class BenchRow:
 
     Times are in seconds, the clearance in metres. ``solve_max_warm`` is the worst solve
     after the first: the first starts cold (no previous plan) and could be done before take-off.
-    ``cpu_*`` are process CPU times per solve. ``qp_*`` count the iterations of every QP of a
-    controller that logs them (the RTI's ``qp_log``; NaN otherwise) and the QPs that stopped at
-    their cap. ``note`` says why a row holds no flight.
+    ``cpu_*`` are process CPU times per solve. ``functions_median``, ``solver_median`` and
+    ``python_median`` split the wall time of a solve: the NLP's function evaluations (the
+    RTI's linearisation), the solver's own work (IPOPT's or fatrop's linear algebra, the QP)
+    and the Python around the solver call; medians over the solves, each part on its own
+    (NaN for functions where the solver does not time them). ``qp_*`` count the iterations
+    of every QP of a controller that logs them (the RTI's ``qp_log``; NaN otherwise) and the
+    QPs that stopped at their cap. ``note`` says why a row holds no flight.
     """
 
     config: str
@@ -214,6 +218,9 @@ class BenchRow:
     max_defect: float = float("nan")
     cpu_median: float = float("nan")
     cpu_max: float = float("nan")
+    functions_median: float = float("nan")
+    solver_median: float = float("nan")
+    python_median: float = float("nan")
     qp_iterations_median: float = float("nan")
     qp_iterations_max: float = float("nan")
     qp_capped: int = 0
@@ -221,6 +228,7 @@ class BenchRow:
     solve_times: tuple = field(default=(), repr=False)
     cpu_times: tuple = field(default=(), repr=False)
     qp_iterations: tuple = field(default=(), repr=False)
+    parts: tuple = field(default=(), repr=False)
 
     @property
     def safe(self) -> bool:
@@ -237,6 +245,23 @@ def _stats(times: np.ndarray, warm: np.ndarray) -> dict:
         "solve_max": float(np.max(times)),
         "solve_total": float(np.sum(times)),
         "solve_max_warm": float(np.max(warm)) if warm.size else float("nan"),
+    }
+
+
+def _part_stats(parts: Sequence[tuple[float, float, float]]) -> dict:
+    """The median of each part of the solves' wall time, from (function_time, solve_time,
+    wall time of solve) per solve: functions, solver (all of solve_time where the solver
+    does not time its functions) and Python."""
+    if not len(parts):
+        return {}
+    functions, solve, wall = np.asarray(parts, dtype=float).T
+    timed = np.isfinite(functions)
+    solver = np.where(timed, solve - np.where(timed, functions, 0.0), solve)
+    return {
+        "functions_median": float(np.median(functions[timed])) if timed.any() else float("nan"),
+        "solver_median": float(np.median(solver)),
+        "python_median": float(np.median(wall - solve)),
+        "parts": tuple(map(tuple, np.asarray(parts, dtype=float).tolist())),
     }
 
 
@@ -258,7 +283,10 @@ def _missing(preset: Preset) -> bool:
 
 
 class _CpuTimed:
-    """A controller proxy that records the process CPU time of every solve [s].
+    """A controller proxy that records, for every solve, the process CPU time and the parts
+    of its wall time [s]: the NLP's function evaluations (``MPCSolution.function_time``), the
+    solver's own work (the rest of ``solve_time``) and the Python around the solver call (the
+    wall time of ``solve`` beyond ``solve_time``: checks, packing P, unpacking the plan).
 
     Wall time counts the time the process waits for a core; on a loaded machine that
     dominates. CPU time does not, so it separates the solver's cost from the machine's load.
@@ -267,14 +295,17 @@ class _CpuTimed:
     def __init__(self, controller) -> None:
         self._controller = controller
         self.cpu_times: list[float] = []
+        self.parts: list[tuple[float, float, float]] = []
 
     def __getattr__(self, name):
         return getattr(self._controller, name)
 
     def solve(self, *args, **kwargs):
-        t0 = time.process_time()
+        t0, w0 = time.process_time(), time.perf_counter()
         sol = self._controller.solve(*args, **kwargs)
+        wall = time.perf_counter() - w0
         self.cpu_times.append(time.process_time() - t0)
+        self.parts.append((sol.function_time, sol.solve_time, wall))
         return sol
 
 
@@ -311,6 +342,7 @@ def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, S
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
         **_stats(times, times[1:]),
+        **_part_stats(timed.parts),
         **_qp_stats(
             [q.iterations for q in getattr(controller, "qp_log", ())],
             sum(q.capped for q in getattr(controller, "qp_log", ())),
@@ -345,6 +377,7 @@ def _pooled(config: str, rows: Sequence[BenchRow]) -> BenchRow:
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
         **_stats(times, warm),
+        **_part_stats([p for r in flown for p in r.parts]),
         **_qp_stats([i for r in flown for i in r.qp_iterations], sum(r.qp_capped for r in flown)),
     )
 
@@ -441,10 +474,33 @@ class BenchResult:
             lines.append(line)
         return "\n".join(lines)
 
+    def breakdown(self) -> str:
+        """Where a solve's wall time goes, per configuration (pooled): the medians of the
+        NLP's function evaluations, the solver's own work and the Python around it [ms]."""
+        head = (f"{'config':13s} {'med ms':>7s} {'functions':>9s} {'solver':>7s} {'python':>7s}"
+                f" {'iters':>5s}")
+        lines = [head, "-" * len(head)]
+        for name in self.configs:
+            r = self.row(name)
+            if not r.n_solves:
+                lines.append(f"{name:13s} {r.note}")
+                continue
+            lines.append(
+                f"{name:13s} {1e3 * r.solve_median:7.2f} {1e3 * r.functions_median:9.2f}"
+                f" {1e3 * r.solver_median:7.2f} {1e3 * r.python_median:7.2f}"
+                f" {r.iterations_median:5.0f}"
+            )
+        return "\n".join(lines)
+
     def report(self) -> str:
-        """The table, the legend, memory and the machine."""
+        """The table, the time breakdown, the legend, memory and the machine."""
         parts = [
             self.table(),
+            "",
+            self.breakdown(),
+            "functions: the NLP's function evaluations (RTI: its linearisation); solver: the",
+            "rest of the solver call (IPOPT's or fatrop's linear algebra, the QP); python: the",
+            "controller's Python around the call; each a median over the solves on its own.",
             "",
             "med/p95/max: wall time per solve; max2: worst after the first (cold) solve;",
             "cpu: process CPU time per solve (what the load does not inflate);",
@@ -489,10 +545,11 @@ class BenchResult:
             d = asdict(r)
             if r.scenario == "all":
                 # The pooled rows' samples repeat the per-scenario ones.
-                del d["solve_times"], d["cpu_times"], d["qp_iterations"]
+                del d["solve_times"], d["cpu_times"], d["qp_iterations"], d["parts"]
             else:
                 d["solve_times"] = [round(t, 6) for t in r.solve_times]
                 d["cpu_times"] = [round(t, 6) for t in r.cpu_times]
+                d["parts"] = [[round(t, 7) for t in p] for p in r.parts]
             d["speedup"] = {f: self.speedup(r.config, r.scenario, f) for f in TIMING_FIELDS} if (
                 r.n_solves and BASELINE in self.configs and self.row(BASELINE, r.scenario).n_solves
             ) else {}

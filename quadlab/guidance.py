@@ -415,6 +415,10 @@ def trapezoid(t, length: float, speed: float, accel: float, v0: float = 0.0):
         Arc length [m], speed [m/s] and acceleration along the path [m/s^2].
     """
     t = np.maximum(np.asarray(t, dtype=float), 0.0)
+    if length < 1e-9:
+        # A path below a nanometre is its end (its peak speed would underflow).
+        zero = np.zeros_like(t)
+        return np.where(t > 0, length, 0.0), zero, zero
     v0 = min(v0, speed, math.sqrt(2 * accel * length))
     # The peak: cruise, or where the rising and the braking branches meet.
     vp = min(speed, math.sqrt((2 * accel * length + v0**2) / 2))

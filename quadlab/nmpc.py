@@ -467,6 +467,10 @@ class MPCSolution:
         Where W's and g's blocks sit (for the shift).
     max_slack : float
         Largest slack (0 for hard constraints): how far the soft constraints were violated.
+    function_time : float
+        The part of ``solve_time`` spent evaluating the NLP's functions and derivatives
+        (the solver's calls of f, g, their Jacobians and the Hessian; the RTI's
+        linearisation) [s]; NaN for a fallback plan or a solver that does not report it.
     law : {"nmpc", "nmpc-soft", "shifted", "lqr", "hold"}
         Which law made this plan: a solve, a solve of the soft-obstacle retry after a failed
         hard one, the previous plan advanced one sample (see :meth:`NMPC.fallback`), the LQR
@@ -489,6 +493,7 @@ class MPCSolution:
     layout: DecisionLayout = field(repr=False)
     glayout: ConstraintLayout = field(repr=False)
     max_slack: float = 0.0
+    function_time: float = float("nan")
     law: ControlLaw = "nmpc"
     age: int = 0
 
@@ -825,22 +830,26 @@ class NMPC:
     ) -> MPCSolution:
         """Solve the sample with each twin of the ladder until one succeeds, from the warm
         start translated into the twin's layout, multipliers included."""
-        total, iterations, sol = 0.0, 0, failed
+        total, iterations, functions, sol = 0.0, 0, 0.0, failed
         if failed is not None:
             total, iterations = failed.solve_time, failed.iterations
+            functions = failed.function_time
         for kind in ladder:
             twin = self._twin(kind)
             guess = None if warm_start is None else self._translated(warm_start, twin)
             attempt = twin._solve_once(s0, s_ref, guess, d, a_ref, weights)
             total, iterations = total + attempt.solve_time, iterations + attempt.iterations
+            functions += attempt.function_time
             log.info("%s; soft twin (%s): %s",
                      "s0 out of bounds" if sol is None else f"failed ({sol.status})",
                      kind, attempt.status)
             sol = attempt
             if attempt.success:
                 law = "nmpc-soft" if kind == "obstacles" else "nmpc"
-                return replace(attempt, law=law, solve_time=total, iterations=iterations)
-        return replace(failed or sol, solve_time=total, iterations=iterations)
+                return replace(attempt, law=law, solve_time=total, iterations=iterations,
+                               function_time=functions)
+        return replace(failed or sol, solve_time=total, iterations=iterations,
+                       function_time=functions)
 
     def _solve_once(self, s0, s_ref, warm_start, d, a_ref, weights=None) -> MPCSolution:
         """One call of the NLP solver."""
@@ -858,10 +867,12 @@ class NMPC:
             status = str(stats.get("return_status", "unknown"))
             success = bool(stats.get("success", False))
             iterations = int(stats.get("iter_count", -1))
+            function_time = _function_time(stats)
             W, lam_x, lam_g = (np.asarray(out[k]).ravel() for k in ("x", "lam_x", "lam_g"))
         except RuntimeError as exc:
             # An evaluation error (NaN, inf) inside CasADi; report it like any other failure.
             status, success, iterations = f"exception: {exc}".splitlines()[0], False, -1
+            function_time = float("nan")
             W = np.asarray(args["x0"], dtype=float)
             lam_x, lam_g = np.zeros(nlp.n_w), np.zeros(nlp.n_g)
         solve_time = time.perf_counter() - t0
@@ -875,7 +886,7 @@ class NMPC:
             log.info("NMPC solve failed: %s", status)
         return MPCSolution(
             U, X, cost, status, success, iterations, solve_time, W, lam_x, lam_g,
-            nlp.layout, nlp.glayout, max_slack,
+            nlp.layout, nlp.glayout, max_slack, function_time,
         )
 
     def _solver_args(
@@ -1071,6 +1082,13 @@ def _solver_options(solver: str, nlp: NLP, user: Mapping | None, jit: bool) -> d
         options.update(jit_options())
     options.update(dict(user or {}))
     return options
+
+
+def _function_time(stats: dict) -> float:
+    """The wall time of the NLP's function evaluations in one solver call [s], from the
+    solver's statistics (``t_wall_nlp_f``, ``t_wall_nlp_jac_g``, ...); NaN if it has none."""
+    times = [v for k, v in stats.items() if k.startswith("t_wall_nlp_")]
+    return float(sum(times)) if times else float("nan")
 
 
 def _check_warm_start(warm_start: WarmStart, nlp: NLP) -> None:

@@ -13,7 +13,7 @@ seed-free-s0   seed-like with the measured s_0 left out of the state bounds
 default        the course's NMPC: ``NMPC(params, config, obstacles)`` as it is
 fatrop         the same NLP on the stage-wise layout, solved by fatrop
 rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP by hpipm
-ipopt-jit      default, with the NLP's functions compiled by gcc
+ipopt-jit      default, with the NLP's functions compiled by gcc and cached on disk
 =============  ================================================================================
 
     from quadlab import presets
@@ -50,7 +50,7 @@ PresetName = Literal["seed-like", "seed-free-s0", "default", "fatrop", "rti", "i
 COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti")
 """The presets compared side by side unless told otherwise (:func:`quadlab.bench.run_bench`):
 the seed, the course's setup and the two fast solvers. seed-free-s0 is a step between the first
-two; ipopt-jit's build takes minutes."""
+two; ipopt-jit's first build of each structure takes about 30 s of gcc."""
 
 # The seed code's IPOPT options. They override the NMPC's defaults (tol 1e-6, adaptive mu,
 # max_iter 200) with IPOPT's own defaults, which the seed ran with. max_cpu_time makes a result
@@ -124,7 +124,9 @@ def _rti(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> RTICont
 
 
 def _ipopt_jit(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
-    return NMPC(params, config, obstacles, jit=True)
+    # Compiled once per structure and cached (quadlab.codegen), rather than CasADi's jit,
+    # which compiles again at every build.
+    return NMPC(params, config, obstacles, compiled=True)
 
 
 _PRESETS: dict[str, Preset] = {
@@ -144,7 +146,8 @@ _PRESETS: dict[str, Preset] = {
         Preset(
             "default",
             "the course's setup: IPOPT with the NMPC's default options, shifted warm start "
-            "with multipliers, s_0 free, soft state bounds, hover-deviation cost",
+            "with multipliers, s_0 free, hard state bounds with a soft twin for the samples "
+            "that break them, hover-deviation cost",
             _default,
         ),
         Preset(
@@ -160,7 +163,8 @@ _PRESETS: dict[str, Preset] = {
         ),
         Preset(
             "ipopt-jit",
-            "default, with the NLP's functions compiled by gcc (the build takes minutes)",
+            "default, with the NLP's functions compiled by gcc once per structure and cached "
+            "on disk (first build about 30 s, then under 1 s)",
             _ipopt_jit,
             needs="gcc",
         ),

@@ -102,13 +102,15 @@ class QPRecord(NamedTuple):
 
 
 class _Step(NamedTuple):
-    """One Gauss-Newton step: whether it may be taken, the new point, and its QP's record."""
+    """One Gauss-Newton step: whether it may be taken, the new point, its QP's record and
+    the wall time of its linearisation [s]."""
 
     ok: bool
     W: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
     record: QPRecord
+    linearisation_time: float = 0.0
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -170,7 +172,7 @@ class RTIController:
     ----------
     params : QuadParams, optional
     config : MPCConfig, optional
-        Hard constraints only (``soft=False, soft_states=False``, the default here) for the
+        Hard constraints only (``soft=False, soft_states=False``, the defaults) for the
         stage-wise layout hpipm needs.
     obstacles : iterable of Cylinder or Box
     qpsol : {"hpipm", "osqp", "qrqp"}
@@ -211,7 +213,7 @@ class RTIController:
         compiled = _validate.boolean("compiled", compiled)
         params = QuadParams() if params is None else params
         # The QP keeps the state bounds hard: hpipm's stage-wise layout has no slacks.
-        config = MPCConfig(soft_states=False) if config is None else config
+        config = MPCConfig() if config is None else config
         obstacles = tuple(obstacles)
         layout: LayoutName = "stagewise" if qpsol == "hpipm" else "seed"
         # The NMPC holds the parameters, the first guess and the fallback; its own sqpmethod
@@ -303,11 +305,12 @@ class RTIController:
         W, lam_x, lam_g = self._start(s0, warm_start)
         planned = 1 if warm_start is not None else self.first_iterations
         t0 = time.perf_counter()
-        taken, step = 0, None
+        taken, step, linearising = 0, None, 0.0
         while taken < planned and (step is None or step.ok):
             step = self._step(W, p, lam_x, lam_g)
             self.qp_log.append(step.record)
             taken += 1
+            linearising += step.linearisation_time
             if step.ok:
                 W, lam_x, lam_g = step.W, step.lam_x, step.lam_g
         solve_time = time.perf_counter() - t0
@@ -318,6 +321,7 @@ class RTIController:
         return MPCSolution(
             U, X, float(self._cost(W, p)), "RTI_Step" if step.ok else step.record.status,
             step.ok, taken, solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
+            function_time=linearising,
         )
 
     def _start(self, s0: np.ndarray, warm_start: WarmStart | None):
@@ -339,8 +343,10 @@ class RTIController:
         multipliers (the QP's multipliers are the NLP's after a full step)."""
         nlp = self.nlp
         try:
+            t0 = time.perf_counter()
             H, grad, g, jac = self._lin(W, p)
             g = g.full().ravel()
+            t_lin = time.perf_counter() - t0
             out = self._qp(
                 h=H, g=grad, a=jac, lbx=nlp.lbw - W, ubx=nlp.ubw - W, lba=nlp.lbg - g,
                 uba=nlp.ubg - g, x0=np.zeros(nlp.n_w), lam_x0=lam_x, lam_a0=lam_g,
@@ -349,13 +355,16 @@ class RTIController:
         except RuntimeError as exc:
             # An evaluation error (NaN, inf) inside CasADi: a failed step like any other.
             status = f"exception: {exc}".splitlines()[0]
-            return _Step(False, W, lam_x, lam_g, QPRecord(-1, status, False, self._solves))
+            return _Step(False, W, lam_x, lam_g, QPRecord(-1, status, False, self._solves),
+                         time.perf_counter() - t0)
         record = self._record(stats)
         W_new = W + out["x"].full().ravel()
         ok = (bool(stats.get("success", False)) or record.capped) and bool(
             np.all(np.isfinite(W_new))
         )
-        return _Step(ok, W_new, out["lam_x"].full().ravel(), out["lam_a"].full().ravel(), record)
+        return _Step(
+            ok, W_new, out["lam_x"].full().ravel(), out["lam_a"].full().ravel(), record, t_lin
+        )
 
     def _record(self, stats: dict) -> QPRecord:
         """The log entry of one QP; a QP at its iteration cap is flagged and warned about."""

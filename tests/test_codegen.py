@@ -1,6 +1,6 @@
-"""Tests of quadlab.codegen and the compiled RTI: the compiled functions are the interpreted
-ones, the disk cache is reused for one structure and rebuilt for another, and without a
-compiler everything runs interpreted.
+"""Tests of quadlab.codegen, the compiled RTI and the compiled NMPC: the compiled functions are
+the interpreted ones, the disk cache is reused for one structure and rebuilt for another, and
+without a compiler everything runs interpreted.
 
 Small horizons keep each compile to a second or two.
 """
@@ -15,7 +15,7 @@ import pytest
 
 from quadlab import codegen
 from quadlab.dynamics import hover_state, hover_thrust
-from quadlab.nmpc import build_nlp
+from quadlab.nmpc import NMPC, build_nlp
 from quadlab.obstacles import Cylinder
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.rti import RTIController, rti_functions
@@ -123,3 +123,43 @@ def test_the_cache_directory_follows_the_environment(monkeypatch, tmp_path):
 def test_rti_rejects_a_non_boolean_compiled():
     with pytest.raises(ValueError, match="compiled"):
         RTIController(PARAMS, SMALL, compiled="yes")
+
+
+# -- the compiled NLP of the converged NMPC ----------------------------------------------------
+
+
+@needs_gcc
+def test_the_compiled_nmpc_solves_the_interpreted_nlp_and_is_cached(cache):
+    compiled = NMPC(PARAMS, SMALL, ONE, compiled=True)
+    interpreted = NMPC(PARAMS, SMALL, ONE)
+    assert compiled.compiled and not interpreted.compiled
+    assert compiled.library.path.parent == cache
+    a, b = compiled.solve(START, TARGET), interpreted.solve(START, TARGET)
+    assert a.success and b.success, (a.status, b.status)
+    # The same functions to rounding: IPOPT takes the same path to the same optimum.
+    assert a.iterations == b.iterations
+    np.testing.assert_allclose(a.W, b.W, atol=1e-9)
+    # Same structure: loaded, not compiled; another structure: its own library.
+    count = codegen.compile_count()
+    again = NMPC(PARAMS, SMALL, ONE, compiled=True)
+    assert again.compiled and codegen.compile_count() == count
+    assert again.library.path == compiled.library.path and again.build_time < 1.0
+    other = NMPC(PARAMS, SMALL, TWO, compiled=True)
+    assert other.compiled and other.library.path != compiled.library.path
+    assert codegen.compile_count() == count + 1
+
+
+def test_the_nmpc_without_a_compiler_runs_interpreted(cache, monkeypatch, caplog):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(codegen.shutil, "which", lambda name: None)
+    monkeypatch.setattr(codegen, "_SAID", set())
+    with caplog.at_level(logging.WARNING, logger="quadlab.codegen"):
+        nmpc = NMPC(PARAMS, SMALL, ONE, compiled=True)
+    assert not nmpc.compiled and list(cache.glob("*.so")) == []
+    assert any("no C compiler" in r.getMessage() for r in caplog.records)
+    assert nmpc.solve(START, TARGET).success
+
+
+def test_nmpc_rejects_a_non_boolean_compiled():
+    with pytest.raises(ValueError, match="compiled"):
+        NMPC(PARAMS, SMALL, compiled=1)

@@ -28,7 +28,7 @@ from quadlab.dynamics import (
 )
 from quadlab.estimation import steady_target
 from quadlab.integrators import make_rk4
-from quadlab.layout import shift_rows
+from quadlab.layout import shift_rows, translate
 from quadlab.lqr import hover_lqr
 from quadlab.nmpc import NMPC, MPCSolution, WarmStart, build_count, build_nlp, stage_cost
 from quadlab.obstacles import Cylinder
@@ -39,6 +39,7 @@ PARAMS = QuadParams()
 CONFIG = MPCConfig()
 # Hard state bounds: the stage-wise layout (fatrop, hpipm) has no room for slacks.
 HARD = MPCConfig(soft_states=False)
+SOFT_STATES = MPCConfig(soft_states=True)
 A_HOVER = hover_thrust(PARAMS)
 START = hover_state(0.0, 0.0, 1.0)
 # Far enough that the plan touches the speed bound.
@@ -302,7 +303,7 @@ def test_shifted_warm_start_needs_fewer_iterations(controller):
 
 
 # ---------------------------------------------------------------------------------------------
-# Soft state bounds (the default) and the exact penalty
+# Soft state bounds (the soft twin's NLP) and the exact penalty
 # ---------------------------------------------------------------------------------------------
 
 
@@ -312,10 +313,10 @@ def state_bound_multipliers(sol: MPCSolution) -> np.ndarray:
     return np.maximum(np.abs(sol.lam_g[glay.state_lower]), np.abs(sol.lam_g[glay.state_upper]))
 
 
-def test_the_default_softens_the_state_bounds_and_keeps_obstacles_hard():
-    assert CONFIG.soft_states and not CONFIG.soft
-    N, obstacles = CONFIG.N, [Cylinder(3.0, 3.0, 0.3), Cylinder(5.0, 1.0, 0.4)]
-    nlp = build_nlp(PARAMS, CONFIG, obstacles)
+def test_soft_state_bounds_soften_the_state_rows_and_keep_obstacles_hard():
+    config = SOFT_STATES
+    N, obstacles = config.N, [Cylinder(3.0, 3.0, 0.3), Cylinder(5.0, 1.0, 0.4)]
+    nlp = build_nlp(PARAMS, config, obstacles)
     lay, glay = nlp.layout, nlp.glayout
     assert lay.slack_state.shape == (N, N_STATES)
     assert lay.slack_obs.shape == (N, 0)
@@ -323,8 +324,8 @@ def test_the_default_softens_the_state_bounds_and_keeps_obstacles_hard():
     assert np.all(np.isinf(nlp.ubw[lay.slack_state]))
     # The states are free in W: their bounds are rows, each softened by its own slack.
     assert np.all(np.isinf(nlp.lbw[lay.s])) and np.all(np.isinf(nlp.ubw[lay.s]))
-    np.testing.assert_array_equal(nlp.lbg[glay.state_lower], np.tile(CONFIG.state_lower, (N, 1)))
-    np.testing.assert_array_equal(nlp.ubg[glay.state_upper], np.tile(CONFIG.state_upper, (N, 1)))
+    np.testing.assert_array_equal(nlp.lbg[glay.state_lower], np.tile(config.state_lower, (N, 1)))
+    np.testing.assert_array_equal(nlp.ubg[glay.state_upper], np.tile(config.state_upper, (N, 1)))
     rows, cols = (np.array(v) for v in ca.jacobian(nlp.problem["g"], nlp.problem["x"])
                   .sparsity().get_triplet())
     for k in range(N):
@@ -340,9 +341,9 @@ def test_the_default_softens_the_state_bounds_and_keeps_obstacles_hard():
     rng = np.random.default_rng(8)
     W = rng.standard_normal(nlp.n_w)
     W[lay.slacks] = rng.uniform(0.0, 1.0, lay.slacks.size)
-    P = NMPC(PARAMS, CONFIG).parameters(START, NEAR)
+    P = NMPC(PARAMS, config).parameters(START, NEAR)
     f = ca.Function("f", [nlp.problem["x"], nlp.problem["p"]], [nlp.problem["f"]])
-    penalty = CONFIG.soft_penalty * W[lay.slack_state].sum()
+    penalty = config.soft_penalty * W[lay.slack_state].sum()
     assert float(f(W, P)) == pytest.approx(float(nlp.cost(W, P)) + penalty, rel=1e-12)
 
 
@@ -352,8 +353,8 @@ def test_soft_state_bounds_give_the_hard_plan_exactly(name):
     # minimiser is the hard one, slacks zero, even with a bound active.
     scenario = scenarios.get(name)
     options = {"ipopt.tol": 1e-10}
-    soft = NMPC(PARAMS, CONFIG, scenario.obstacles, solver_options=options)
-    hard = NMPC(PARAMS, HARD, scenario.obstacles, solver_options=options)
+    soft = NMPC(PARAMS, SOFT_STATES, scenario.obstacles, solver_options=options)
+    hard = NMPC(PARAMS, HARD, scenario.obstacles, solver_options=options, retry_soft=False)
     a = soft.solve(scenario.start, scenario.target)
     b = hard.solve(scenario.start, scenario.target)
     assert a.success and b.success, (a.status, b.status)
@@ -371,10 +372,13 @@ def test_a_start_past_the_speed_bound_is_solved_with_soft_bounds(vx):
     s0 = hover_state(0.0, 0.0, 1.5)
     s0[VX] = vx  # above the 2 m/s bound: s_1 cannot get back under it
     target = hover_state(3.0, 0.0, 1.5)
-    hard = NMPC(PARAMS, HARD).solve(s0, target)
+    hard = NMPC(PARAMS, HARD, retry_soft=False).solve(s0, target)
     assert not hard.success, hard.status
+    # The default NMPC (hard NLP) hands this s0 to its soft-state twin at once.
+    assert not CONFIG.soft_states
     soft = NMPC(PARAMS, CONFIG).solve(s0, target)
-    assert soft.success, soft.status
+    assert soft.success and soft.law == "nmpc", soft.status
+    assert soft.layout.slack_state.shape == (CONFIG.N, N_STATES)
     slack = soft.W[soft.layout.slack_state]
     assert soft.max_slack > 1e-3
     # Only the speed bound the start breaks is exceeded, and by no more than its slack.
@@ -388,6 +392,57 @@ def test_a_start_past_the_speed_bound_is_solved_with_soft_bounds(vx):
     kept, broken = slack < 1e-6, slack > 1e-6
     assert lam[kept].max() < rho
     np.testing.assert_allclose(lam[broken], rho, rtol=1e-6)
+
+
+def lagrangian_gradient(nmpc: NMPC, W, P, lam_x, lam_g) -> np.ndarray:
+    """grad_W (J + lam_g' g) + lam_x of the NMPC's NLP: zero at a KKT point (CasADi's sign
+    convention for the multipliers)."""
+    x, p, f, g = (nmpc.nlp.problem[k] for k in ("x", "p", "f", "g"))
+    mu = ca.SX.sym("mu", g.numel())
+    grad = ca.Function("grad_L", [x, p, mu], [ca.gradient(f + ca.dot(mu, g), x)])
+    return np.asarray(grad(W, P, lam_g)).ravel() + lam_x
+
+
+def test_a_converged_hard_point_translated_is_a_kkt_point_of_the_soft_twin():
+    # two-pillars' first plan flies at the speed bound: state-bound multipliers are active.
+    sc = scenarios.get("two-pillars")
+    hard = NMPC(PARAMS, HARD, sc.obstacles, solver_options={"ipopt.tol": 1e-10},
+                retry_soft=False)
+    soft = NMPC(PARAMS, SOFT_STATES, sc.obstacles)
+    sol = hard.solve(sc.start, sc.target)
+    assert sol.success and np.abs(sol.lam_x[hard.nlp.layout.s[1:]]).max() > 1.0
+    P_hard, P_soft = (c.parameters(sc.start, sc.target) for c in (hard, soft))
+    scale = 1e-6 * max(1.0, np.abs(sol.lam_g).max())
+    assert np.abs(lagrangian_gradient(hard, sol.W, P_hard, sol.lam_x, sol.lam_g)).max() < scale
+    hard_side = (hard.nlp.layout, hard.nlp.glayout)
+    soft_side = (soft.nlp.layout, soft.nlp.glayout)
+    rho = SOFT_STATES.soft_penalty
+    W, lam_x, lam_g = translate(sol.W, sol.lam_x, sol.lam_g, hard_side, soft_side, rho)
+    # Stationary in the soft NLP too, its slacks included (their multipliers are -(rho-|m|)).
+    assert np.abs(lagrangian_gradient(soft, W, P_soft, lam_x, lam_g)).max() < scale
+    lay = soft.nlp.layout
+    np.testing.assert_array_equal(W[lay.slacks], 0.0)
+    assert np.all(lam_x[lay.slack_state] < 0)
+    # And back: the hard point, exactly.
+    back = translate(W, lam_x, lam_g, soft_side, hard_side, rho)
+    for got, want in zip(back, (sol.W, sol.lam_x, sol.lam_g), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_a_start_just_past_a_bound_goes_to_the_hard_nlp_and_far_past_to_the_twin():
+    nmpc = NMPC(PARAMS, CONFIG)
+    target = hover_state(3.0, 0.0, 1.5)
+    near, far = hover_state(0.0, 0.0, 1.5), hover_state(0.0, 0.0, 1.5)
+    near[VX], far[VX] = CONFIG.state_upper[VX] + 0.005, 2.5
+    a = nmpc.solve(near, target)
+    assert a.success and a.layout is nmpc.nlp.layout  # the plan brings s_1 back inside
+    b = nmpc.solve(far, target)
+    assert b.success and b.law == "nmpc" and b.layout is not nmpc.nlp.layout
+    # The twin's plan warm-starts the hard NLP with its multipliers translated back.
+    warm = nmpc.next_warm_start(b)
+    assert warm.lam_x is not None and warm.W.size == nmpc.nlp.n_w
+    assert warm.lam_g.size == nmpc.nlp.n_g
+    np.testing.assert_allclose(nmpc.nlp.layout.unpack(warm.W)[0], shift_rows(b.U))
 
 
 def test_a_disturbance_force_tilts_the_steady_plan_against_it(controller):

@@ -16,7 +16,7 @@ from quadlab.params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
 from quadlab.rti import RTIController
 
 OBSTACLES = scenarios.get("two-pillars").obstacles
-BUILT = [name for name in presets.names() if name != "ipopt-jit"]  # jit: minutes of gcc
+BUILT = [name for name in presets.names() if name != "ipopt-jit"]  # 30 s of gcc per structure
 START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.5, 0.5, 1.2)
 
 
@@ -85,7 +85,7 @@ def test_default_is_the_nmpc_as_it_comes(built):
 def test_seed_like_changes_what_its_description_says(built):
     seed, default = built["seed-like"], built["default"]
     assert changed_fields(seed.config, default.config) == {
-        "q_diag", "r_diag", "qf_diag", "control_cost", "bound_s0", "soft_states"
+        "q_diag", "r_diag", "qf_diag", "control_cost", "bound_s0"
     }
     # The seed's state bounds are hard, and it has no soft-obstacle retry.
     assert seed.config.soft_states is False and seed.retry_soft is False
@@ -130,7 +130,7 @@ def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
     params, config = QuadParams(m=0.9), MPCConfig(N=10)
     assert presets.build("ipopt-jit", OBSTACLES, params, config) == "controller"
     assert made["args"] == (params, config, OBSTACLES)
-    assert made["kwargs"] == {"jit": True}
+    assert made["kwargs"] == {"compiled": True}
     assert presets.get("ipopt-jit").needs == "gcc"
     assert all(not presets.get(n).needs for n in BUILT)
 

@@ -36,6 +36,8 @@ BUFFER = MPCConfig().buffer_xy
 # 0.04 m from the pillar's surface: outside the pillar, inside its 0.08 m buffer, at rest.
 IN_BUFFER = hover_state(3.0 - 0.34, 3.0, 1.0)
 BEYOND = hover_state(6.0, 3.5, 1.0)
+INSIDE_THE_PILLAR = hover_state(2.95, 3.0, 1.0)
+"""0.25 m inside the pillar's wall: no plan leaves its buffer within one interval."""
 # A penalty above the obstacle multipliers of these flights (see the exact-penalty test).
 STIFF = 1e4
 SLACK_ZERO = 1e-6  # IPOPT leaves inactive slacks a hair below zero, within its tolerances
@@ -44,8 +46,8 @@ A_HOVER = hover_thrust(QuadParams())
 
 @pytest.fixture(scope="module")
 def hard():
-    """Hard obstacles and no soft retry: a failed solve stays failed."""
-    return NMPC(obstacles=(PILLAR,), retry_soft=False)
+    """Soft state bounds, hard obstacles and no soft retry: a failed solve stays failed."""
+    return NMPC(config=MPCConfig(soft_states=True), obstacles=(PILLAR,), retry_soft=False)
 
 
 @pytest.fixture(scope="module")
@@ -130,8 +132,9 @@ def test_hard_nlp_is_infeasible_from_inside_a_buffer(all_hard):
 
 
 def test_soft_state_bounds_let_the_hard_obstacle_nlp_leave_a_buffer(hard):
-    # The default soft state bounds make the same hard-obstacle NLP feasible: the plan
-    # breaks a state bound to be out of the buffer at s_1, and pays for it in the slack.
+    # Soft state bounds (the default NMPC's first twin) make the same hard-obstacle NLP
+    # feasible: the plan breaks a state bound to be out of the buffer at s_1, and pays for it
+    # in the slack.
     sol = hard.solve(IN_BUFFER, BEYOND)
     assert sol.success and sol.max_slack > 1.0
     lo, hi = np.array(MPCConfig().state_lower), np.array(MPCConfig().state_upper)
@@ -139,14 +142,23 @@ def test_soft_state_bounds_let_the_hard_obstacle_nlp_leave_a_buffer(hard):
     assert np.all(min_clearance(sol.X[1:, POS], (PILLAR,)) > 0)
 
 
-def test_a_failed_hard_solve_is_retried_soft_on_the_same_sample(all_hard):
-    retrying = NMPC(config=all_hard.config, obstacles=(PILLAR,))  # retry_soft: on by default
-    failed = all_hard.solve(IN_BUFFER, BEYOND)
-    sol = retrying.solve(IN_BUFFER, BEYOND)
-    assert sol.success and sol.law == "nmpc-soft" and sol.max_slack > 1e-3
-    # The retry is the soft NLP solved from the same cold guess, and it reports both attempts.
-    twin = NMPC(config=all_hard.config.with_(soft=True), obstacles=(PILLAR,))
-    again = twin.solve(IN_BUFFER, BEYOND)
+@pytest.mark.parametrize(("first", "law", "twin_config"), [
+    # The default ladder: the soft-state twin solves it (it breaks a state bound to leave).
+    pytest.param(MPCConfig(soft_states=False), "nmpc", MPCConfig(soft_states=True), id="states"),
+    # Without state bounds to soften, the soft-obstacle twin is next.
+    pytest.param(MPCConfig(soft_states=True), "nmpc-soft", MPCConfig(soft_states=True, soft=True),
+                 id="obstacles"),
+])
+def test_a_failed_hard_solve_is_retried_soft_on_the_same_sample(first, law, twin_config):
+    start = IN_BUFFER if law == "nmpc" else INSIDE_THE_PILLAR
+    failed = NMPC(config=first, obstacles=(PILLAR,), retry_soft=False).solve(start, BEYOND)
+    assert not failed.success
+    retrying = NMPC(config=first, obstacles=(PILLAR,))  # retry_soft: on by default
+    sol = retrying.solve(start, BEYOND)
+    assert sol.success and sol.law == law and sol.max_slack > 1e-3
+    # The retry is the twin's NLP solved from the same cold guess, and it reports both attempts.
+    twin = NMPC(config=twin_config, obstacles=(PILLAR,))
+    again = twin.solve(start, BEYOND)
     assert np.array_equal(sol.U, again.U) and np.array_equal(sol.X, again.X)
     assert sol.iterations == failed.iterations + again.iterations
     assert sol.solve_time > again.solve_time
@@ -225,14 +237,13 @@ def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, targe
     ],
 )
 def test_soft_state_bounds_are_exact_above_the_state_multiplier(all_hard, start, target):
-    # The default form (MPCConfig.soft_states): state bounds soft, obstacles hard.
+    # The soft-state form (the default NMPC's first twin): state bounds soft, obstacles hard.
     reference = all_hard.solve(start, target)
     lam = np.abs(reference.lam_x[all_hard.nlp.layout.s[1:]]).max()
     assert lam > 1.0
     # The default penalty exceeds the largest state multiplier of these flights.
     assert MPCConfig().soft_penalty > 2 * lam
-    nmpc = NMPC(obstacles=(PILLAR,), retry_soft=False)
-    assert nmpc.config.soft_states and not nmpc.config.soft
+    nmpc = NMPC(config=MPCConfig(soft_states=True), obstacles=(PILLAR,), retry_soft=False)
     for factor, exact in ((2.0, True), (0.5, False)):
         nmpc.retune(soft_penalty=factor * lam)
         sol = nmpc.solve(start, target)
@@ -276,8 +287,8 @@ def test_a_push_towards_a_pillar_breaks_the_all_hard_form_and_not_the_soft_ones(
     first = int(np.argmin(hard_run.success))
     same = first * MPCConfig().plant_steps + 1
     assert np.array_equal(retry_run.states[:same], hard_run.states[:same])
-    assert set(retry_run.law[:first]) == {"nmpc"} and retry_run.law[first] == "nmpc-soft"
-    # The default form (soft state bounds, hard obstacles, a soft retry) solves every sample,
+    assert set(retry_run.law[:first]) == {"nmpc"} and retry_run.success[first]
+    # The default form (hard NLP, its soft twins in turn) solves every sample,
     # and keeps more clearance than either: it may break a state bound, never the buffer.
     default_run = closed_loop(NMPC(obstacles=sc.obstacles), sc, plant=plant)
     assert default_run.success.all() and not default_run.fallback.any()

@@ -94,8 +94,8 @@ def test_rti_converges_to_the_nlp_solution_when_iterated():
 
 
 def test_the_default_rti_keeps_the_state_bounds_hard():
-    # The NMPC's default softens the state bounds; hpipm's stage-wise QP cannot, so the RTI's
-    # default config is the hard one, and a soft config is refused by name.
+    # hpipm's stage-wise QP has no slacks: the RTI's config is the hard one (MPCConfig()'s
+    # default), and a soft config is refused by name.
     rti = RTIController()
     assert rti.config == HARD
     lay, nlp = rti.nlp.layout, rti.nlp
@@ -104,7 +104,7 @@ def test_the_default_rti_keeps_the_state_bounds_hard():
     np.testing.assert_array_equal(nlp.ubw[lay.s[1:]], np.tile(HARD.state_upper, (rti.N, 1)))
     assert nlp.glayout.state_lower.size == 0
     with pytest.raises(ValueError, match=r"soft_states=False"):
-        RTIController(PARAMS, MPCConfig())
+        RTIController(PARAMS, MPCConfig(soft_states=True))
 
 
 # ---------------------------------------------------------------------------------------------

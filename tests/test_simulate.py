@@ -673,9 +673,9 @@ def windy_nominal_flights():
 
 def test_soft_state_bounds_keep_every_solve_feasible_under_wind(windy_nominal_flights):
     soft, _ = windy_nominal_flights
-    assert MPCConfig().soft_states
+    assert not MPCConfig().soft_states  # hard NLP; the soft-state twin takes over past a bound
     assert soft.success.all() and set(soft.law) == {"nmpc"}
-    # The wind pushes the plant past the 2 m/s bound; the slack absorbs it.
+    # The wind pushes the plant past the 2 m/s bound; the twin's slack absorbs it.
     assert np.abs(soft.states[:, VEL]).max() > 2.0 and soft.max_slack.max() > 0.01
     summary = soft.summary()
     assert not summary.lost and not summary.collided and soft.ending == "completed"
