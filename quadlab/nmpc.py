@@ -802,6 +802,19 @@ class NMPC:
             return self.config.with_(soft_states=True)
         return self.config.with_(soft_states=True, soft=True)
 
+    @property
+    def retries(self) -> tuple[str, ...]:
+        """The soft twins a failed sample tries, in order (see :meth:`solve`)."""
+        return tuple(self._retries())
+
+    def build_twins(self) -> float:
+        """Build every soft twin the retries may need now rather than at its first use (an
+        interactive tool's build then covers all of it). Returns the time taken [s]."""
+        t0 = time.perf_counter()
+        for kind in self._retries():
+            self._twin(kind)
+        return time.perf_counter() - t0
+
     def _twin(self, kind: str) -> NMPC:
         """The soft twin of this kind, built at its first use."""
         if kind not in self._soft_twins:

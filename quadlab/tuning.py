@@ -278,6 +278,8 @@ class ControllerCache:
             self._store[key] = presets.build(
                 TUNED_PRESET, structure.get_scenario().obstacles, self.params, config
             )
+            # The soft twins too: a retune must never stop a flight to build one.
+            self._store[key].build_twins()
             self.last_build_time = time.perf_counter() - t0
             self.builds += 1
             while len(self._store) > self.max_size:

@@ -145,12 +145,14 @@ def test_a_new_horizon_builds_once_and_is_reused(cache, default_flight):
     short = Structure(N=10)
     result = fly_tuned(cache, Weights(), short, t_end=T_SHORT)
     assert cache.last_built and cache.builds == builds + 1
-    assert build_count() == global_builds + 1
+    # The controller and its soft twins, built together.
+    made = 1 + len(cache.controller(short, Weights()).retries)
+    assert made == 3 and build_count() == global_builds + made
     assert result.predictions.shape[1] == 10 + 1
     fly_tuned(cache, Weights(r=10.0), short, t_end=T_SHORT)
     fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
     fly_tuned(cache, Weights(), Structure(N=10), t_end=T_SHORT)
-    assert cache.builds == builds + 1 and build_count() == global_builds + 1
+    assert cache.builds == builds + 1 and build_count() == global_builds + made
     assert Structure(N=10) in cache
 
 

@@ -86,7 +86,9 @@ def test_a_new_horizon_rebuilds_once_and_comes_back_free(panel):
     old = panel.controls["N"].value
     panel.controls["N"].value = 12
     assert panel.flights == flights + 1 and panel.cache.builds == builds + 1
-    assert build_count() == global_builds + 1
+    # One controller and its soft twins (one per softer form it may retry with).
+    twins = len(panel.cache.controller(*reversed(panel._settings({}))).retries)
+    assert build_count() == global_builds + 1 + twins
     assert REBUILDING in panel.statuses[-2:] and "rebuilt the NLP" in panel.status.value
     assert panel.last_result.predictions.shape[1] == 13
     assert len(panel.rebuild_times) >= 2
