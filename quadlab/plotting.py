@@ -63,6 +63,7 @@ __all__ = [
     "plot_solve_times",
     "plot_solver_stats",
     "plot_states",
+    "plot_time_breakdown",
     "plot_top_view",
 ]
 
@@ -633,6 +634,42 @@ def plot_solve_times(result: BenchResult, budget: float = 0.1) -> Figure:
     ax_cdf.set_ylabel("fraction of solves at or below")
     ax_cdf.set_title(f"distribution ({result.nproc} cores)")
     ax_cdf.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_time_breakdown(result: BenchResult) -> Figure:
+    """Where a median solve's wall time goes, per configuration (all scenarios pooled).
+
+    Parameters
+    ----------
+    result : BenchResult
+        A run of :func:`quadlab.bench.run_bench`; configurations that did not fly are left out.
+
+    Returns
+    -------
+    Figure
+        Horizontal stacked bars [ms], one per configuration: the median of the NLP's function
+        evaluations (the RTI: all of its fused step but the QP solver's iterations), of the
+        solver's own work and of the Python around the call (``BenchRow.functions_median``,
+        ``solver_median``, ``python_median``), on a log scale.
+    """
+    names = [c for c in result.configs if result.row(c).n_solves]
+    parts = (("functions", "functions_median", "tab:blue"),
+             ("solver", "solver_median", "tab:orange"),
+             ("python", "python_median", "tab:green"))
+    fig = Figure(figsize=(8, 0.6 * max(len(names), 1) + 1.2), dpi=80, layout="constrained")
+    ax = fig.subplots()
+    left = np.zeros(len(names))
+    for label, field_name, colour in parts:
+        ms = np.array([1e3 * getattr(result.row(c), field_name) for c in names])
+        ms = np.where(np.isfinite(ms), ms, 0.0)
+        ax.barh(names, ms, left=left, color=colour, label=label)
+        left += ms
+    ax.invert_yaxis()
+    ax.set_xlabel("median time per solve [ms]")
+    ax.set_title("where a solve's time goes (each part's median)")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(loc="lower right")
     return fig
 
 

@@ -14,6 +14,7 @@ default        the course's NMPC: ``NMPC(params, config, obstacles)`` as it is
 fatrop         the same NLP on the stage-wise layout, solved by fatrop
 rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP by hpipm
 ipopt-jit      default, with the NLP's functions compiled by gcc and cached on disk
+rti-compiled   rti, with its linearisation compiled by gcc and cached on disk
 =============  ================================================================================
 
     from quadlab import presets
@@ -44,13 +45,15 @@ __all__ = [
     "names",
 ]
 
-PresetName = Literal["seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit"]
+PresetName = Literal[
+    "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled"
+]
 """The presets' names, in the order the tables list them: from the seed to the course's."""
 
 COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti")
 """The presets compared side by side unless told otherwise (:func:`quadlab.bench.run_bench`):
 the seed, the course's setup and the two fast solvers. seed-free-s0 is a step between the first
-two; ipopt-jit's first build of each structure takes about 30 s of gcc."""
+two; the compiled presets' first build of each structure takes 10-30 s of gcc."""
 
 # The seed code's IPOPT options. They override the NMPC's defaults (tol 1e-6, adaptive mu,
 # max_iter 200) with IPOPT's own defaults, which the seed ran with. max_cpu_time makes a result
@@ -119,8 +122,12 @@ def _fatrop(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC
     return NMPC(params, config.with_(soft_states=False), obstacles, solver="fatrop")
 
 
-def _rti(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> RTIController:
-    return RTIController(params, config.with_(soft_states=False), obstacles, qpsol="hpipm")
+def _rti(
+    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
+) -> RTIController:
+    return RTIController(
+        params, config.with_(soft_states=False), obstacles, qpsol="hpipm", compiled=compiled
+    )
 
 
 def _ipopt_jit(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
@@ -166,6 +173,13 @@ _PRESETS: dict[str, Preset] = {
             "default, with the NLP's functions compiled by gcc once per structure and cached "
             "on disk (first build about 30 s, then under 1 s)",
             _ipopt_jit,
+            needs="gcc",
+        ),
+        Preset(
+            "rti-compiled",
+            "rti, with its linearisation compiled by gcc once per structure and cached on "
+            "disk (first build about 10 s, then under 1 s)",
+            partial(_rti, compiled=True),
             needs="gcc",
         ),
     )

@@ -17,8 +17,8 @@ Each step is one call from Python (:func:`fused_step`): a CasADi Function in whi
 linearisation (H, the gradient, g and its Jacobian at w; compiled to C and cached on disk with
 ``compiled=True``, see :mod:`quadlab.codegen`) feeds one persistent QP solver
 (:func:`casadi.conic`) that solves for dw from dw = 0. The matrices never pass through Python:
-on the five course scenarios this halved the step against calling the two apart (compiled,
-median 0.61 ms against 0.87 ms per sample). Every QP's iteration count and status go to
+on the five course scenarios this cut the compiled step's median from 0.87 ms (the two
+called apart) to 0.61 ms. Every QP's iteration count and status go to
 :attr:`RTIController.qp_log`, read from the fused Function's statistics.
 
 hpipm runs in its ``speed_abs`` mode. On the flights of two-pillars and three-pillars its

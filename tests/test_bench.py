@@ -34,7 +34,7 @@ def defect(params, dt, X, U) -> float:
     )
 
 
-@pytest.fixture(scope="module", params=[c for c in presets.names() if c != "ipopt-jit"])
+@pytest.fixture(scope="module", params=[c for c in presets.names() if not presets.get(c).needs])
 def short_flight(request):
     name = request.param
     sc = scenarios.get(SCENARIO)
@@ -278,3 +278,24 @@ def test_rti_rows_count_the_qp_iterations_and_pool_them():
     assert "rti: 10 QPs, iterations median" in result.report()
     assert not any(line.startswith("default: ") and "QPs" in line
                    for line in result.report().splitlines())
+
+
+def test_the_breakdown_splits_each_solve_into_its_parts():
+    result = bench.run_bench(("two-pillars",), ("default", "rti", "fatrop"), t_end=1.0,
+                             memory_flights=0)
+    for name in ("default", "rti", "fatrop"):
+        row = result.row(name, "two-pillars")
+        functions, solve, wall = np.asarray(row.parts).T
+        assert len(row.parts) == row.n_solves
+        np.testing.assert_allclose(solve, row.solve_times)
+        # Each part is a piece of the one before: functions within the solver call, the
+        # solver call within the wall time of solve().
+        assert np.all(functions > 0) and np.all(functions < solve) and np.all(solve < wall)
+        assert row.functions_median == pytest.approx(np.median(functions))
+        assert row.solver_median == pytest.approx(np.median(solve - functions))
+        assert row.python_median == pytest.approx(np.median(wall - solve))
+        assert result.row(name).functions_median > 0
+    lines = result.breakdown().splitlines()
+    assert lines[0].split() == ["config", "med", "ms", "functions", "solver", "python", "iters"]
+    assert [line.split()[0] for line in lines[2:]] == ["default", "rti", "fatrop"]
+    assert "functions" in result.report()

@@ -317,6 +317,28 @@ def test_solve_times_default_budget_is_the_sampling_time(bench_run):
     assert float(level.get_ydata()[0]) == pytest.approx(1e3 * MPCConfig().dt)
 
 
+def test_time_breakdown_stacks_each_part_per_flown_configuration():
+    # Medians [s] of functions, solver and Python; fatrop's functions are not timed (NaN).
+    parts = {"default": (0.002, 0.004, 0.0005), "fatrop": (float("nan"), 0.003, 0.0004)}
+    rows = [BenchRow(name, "all", n_solves=3, functions_median=f, solver_median=q,
+                     python_median=p) for name, (f, q, p) in parts.items()]
+    rows.append(BenchRow("ipopt-jit", "all", note="skipped: no gcc on the PATH"))
+    run = BenchResult(rows=tuple(rows), configs=("default", "ipopt-jit", "fatrop"),
+                      scenarios=("two-pillars",), memory=None, peak_rss_mb=1.0, nproc=2,
+                      wall_time=1.0)
+    (ax,) = plotting.plot_time_breakdown(run).axes
+    bars = {}
+    for container in ax.containers:
+        bars[container.get_label()] = [(b.get_x(), b.get_width()) for b in container]
+    assert set(bars) == {"functions", "solver", "python"}
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["default", "fatrop"]
+    for i, (f, q, p) in enumerate(parts.values()):
+        f = 0.0 if np.isnan(f) else f
+        assert bars["functions"][i] == pytest.approx((0.0, 1e3 * f))
+        assert bars["solver"][i] == pytest.approx((1e3 * f, 1e3 * q))  # stacked, in ms
+        assert bars["python"][i] == pytest.approx((1e3 * (f + q), 1e3 * p))
+
+
 @pytest.mark.parametrize("budget", [0.0, -1.0, float("inf")])
 def test_solve_times_rejects_a_bad_budget(bench_run, budget):
     with pytest.raises(ValueError, match="budget"):

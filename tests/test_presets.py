@@ -16,7 +16,8 @@ from quadlab.params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
 from quadlab.rti import RTIController
 
 OBSTACLES = scenarios.get("two-pillars").obstacles
-BUILT = [name for name in presets.names() if name != "ipopt-jit"]  # 30 s of gcc per structure
+# The compiled presets take 10-30 s of gcc per structure (tests/test_codegen.py compiles).
+BUILT = [name for name in presets.names() if not presets.get(name).needs]
 START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.5, 0.5, 1.2)
 
 
@@ -31,7 +32,7 @@ def changed_fields(a: MPCConfig, b: MPCConfig) -> set[str]:
 
 def test_the_six_names_in_table_order():
     assert presets.names() == (
-        "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit"
+        "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled"
     )
     assert presets.names() == choices(presets.PresetName)
     assert set(presets.COMPARED) <= set(presets.names())
@@ -133,6 +134,23 @@ def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
     assert made["kwargs"] == {"compiled": True}
     assert presets.get("ipopt-jit").needs == "gcc"
     assert all(not presets.get(n).needs for n in BUILT)
+
+
+def test_rti_compiled_is_the_rti_with_its_linearisation_compiled(monkeypatch):
+    made = {}
+
+    def recording_rti(*args, **kwargs):
+        made.update(args=args, kwargs=kwargs)
+        return "controller"
+
+    monkeypatch.setattr(presets, "RTIController", recording_rti)
+    params, config = QuadParams(m=0.9), MPCConfig(N=10)
+    assert presets.build("rti-compiled", OBSTACLES, params, config) == "controller"
+    assert made["args"] == (params, config, OBSTACLES)
+    assert made["kwargs"] == {"qpsol": "hpipm", "compiled": True}
+    presets.build("rti", OBSTACLES, params, config)
+    assert made["kwargs"] == {"qpsol": "hpipm", "compiled": False}
+    assert presets.get("rti-compiled").needs == "gcc"
 
 
 def test_the_base_config_and_params_reach_the_controller():
