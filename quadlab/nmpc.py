@@ -621,21 +621,8 @@ class NMPC:
         self.compiled = False
         if _validate.boolean("compiled", compiled):
             self._load_compiled()
-        self._cold_solver = self._solver_for_cold_starts(solver_options)
         self.build_time = time.perf_counter() - t0
         _BUILDS += 1
-
-    def _solver_for_cold_starts(self, user: Mapping | None):
-        """The solver for a guess without multipliers (the first solve, a guess after the
-        LQR): IPOPT's warm-start initialisation off. With zero multipliers it only slows
-        IPOPT down: on the course scenarios the cold first solve took 13-28 iterations
-        instead of 13-44. The same solver when it is not IPOPT or the user set the option."""
-        key = "ipopt.warm_start_init_point"
-        if self.solver_name != "ipopt" or key in (user or {}):
-            return self.solver
-        options = {**self.solver_options, key: "no"}
-        nlp = str(self.library.path) if self.compiled else self.nlp.problem
-        return ca.nlpsol("nmpc_cold", self.solver_name, nlp, options)
 
     def _load_compiled(self) -> None:
         """Swap the solver for one whose NLP functions (objective, constraints, their
@@ -886,11 +873,10 @@ class NMPC:
         if warm_start is not None:
             _check_warm_start(warm_start, nlp)
         args = self._solver_args(s0, s_ref, warm_start, d, a_ref, weights)
-        solver = self.solver if "lam_x0" in args else self._cold_solver
         t0 = time.perf_counter()
         try:
-            out = solver(**args)
-            stats = solver.stats()
+            out = self.solver(**args)
+            stats = self.solver.stats()
             status = str(stats.get("return_status", "unknown"))
             success = bool(stats.get("success", False))
             iterations = int(stats.get("iter_count", -1))
