@@ -803,3 +803,19 @@ def test_terminal_weight_is_the_riccati_solution_of_the_current_weights():
     assert not cross.any()
     with pytest.raises(ValueError, match="terminal_cost must be one of 'diagonal', 'lqr'"):
         MPCConfig(terminal_cost="riccati")
+
+
+def test_the_retry_ladder_softens_what_the_nlp_keeps_hard():
+    pillar = (Cylinder(3.0, 3.0, 0.3),)
+    assert NMPC(PARAMS, CONFIG, pillar).retries == ("states", "obstacles")
+    assert NMPC(PARAMS, CONFIG).retries == ("states",)  # no obstacles to soften
+    assert NMPC(PARAMS, SOFT_STATES, pillar).retries == ("obstacles",)
+    assert NMPC(PARAMS, CONFIG.with_(soft=True), pillar).retries == ()
+    assert NMPC(PARAMS, CONFIG, pillar, retry_soft=False).retries == ()
+    assert NMPC(PARAMS, CONFIG, pillar, solver="fatrop").retries == ()  # no slacks stage-wise
+    nmpc = NMPC(PARAMS, CONFIG, pillar)
+    builds = build_count()
+    nmpc.build_twins()
+    assert build_count() == builds + 2
+    nmpc.build_twins()  # built once
+    assert build_count() == builds + 2
