@@ -543,11 +543,11 @@ class NMPC:
         Compile the NLP's functions with the system gcc (see :func:`jit_options`). Off by
         default: the build then takes minutes instead of a second.
     retry_soft : bool
-        When a solve fails, solve the same sample again with soft state bounds, then with
-        soft obstacles too (``MPCConfig.soft_states``, ``MPCConfig.soft``), before any
-        fallback; a measured state outside the state bounds starts at the soft-state twin.
-        Each twin is built at its first use (interpreted, also for a compiled controller).
-        Default True.
+        Solve a measured state outside the state bounds with soft state bounds
+        (``MPCConfig.soft_states``), and a failed sample again with soft obstacles and state
+        bounds (``MPCConfig.soft``), before any fallback (see :meth:`solve`). Each twin is
+        built at its first use (:meth:`build_twins` builds them now; interpreted, also for a
+        compiled controller). Default True.
     max_shifted : int
         After a failure, fly the shifted previous plan for at most this many samples, >= 0;
         then (or at once, if the plan would fly into the floor) the LQR at hover. Default 3.
@@ -740,12 +740,14 @@ class NMPC:
         """Solve the NLP from the measured state s0 (12,) towards s_ref: one target (12,) or
         one reference per node (N+1, 12), the tracking form.
 
-        When the NLP fails and ``retry_soft`` is on, the same sample is solved again by a
-        softer twin NLP: first with soft state bounds (a success there is the exact-penalty
-        plan, ``law="nmpc"``), then with soft obstacles too (``law="nmpc-soft"``). A measured
-        state outside the state bounds goes straight to the soft-state twin, since no plan of
-        the hard NLP can bring it back inside in one interval. The wall time and iterations of
-        a retried sample add every attempt.
+        With ``retry_soft`` on, two softer twin NLPs stand behind it. A measured state more
+        than 0.01 outside its state bounds (a gust pushed the plant past the speed bound) is
+        solved by the twin with soft state bounds, without a hard attempt (``law="nmpc"``; a
+        plan that breaks a bound by more than s0 does plus 0.1 is refused). When the hard NLP
+        fails from inside the bounds, or the soft-state twin does, the same sample is solved by
+        the twin that softens the obstacles too (``law="nmpc-soft"``). The wall time and
+        iterations of a retried sample add every attempt. With ``bound_s0`` and s0 out of
+        bounds there is no retry: every twin bounds s0 as hard.
 
         Parameters
         ----------
@@ -767,34 +769,42 @@ class NMPC:
         ``status`` says why. Bad input raises ``ValueError``.
         """
         s0 = _validate.state("s0", s0)
-        ladder = self._retries()
-        if ladder[:1] == ["states"] and self._outside_state_bounds(s0):
+        ladder, excess = self._retries(), self._bound_excess(s0)
+        if self.config.bound_s0 and excess > 0:
+            ladder = []  # every twin bounds s0 as hard: none can help
+        if ladder[:1] == ["states"] and excess > _STATE_BOUND_TOLERANCE:
             log.info("s0 outside the state bounds: solving with soft state bounds")
-            return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, None, weights)
+            return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, None, weights, excess)
         sol = self._solve_once(s0, s_ref, warm_start, d, a_ref, weights)
         if sol.success:
             return sol
-        return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, sol, weights)
+        # Not the measured state's doing: the softest twin (the one that softens obstacles).
+        return self._retry(ladder[-1:], s0, s_ref, warm_start, d, a_ref, sol, weights, excess)
 
     def _retries(self) -> list[str]:
-        """The softer twins a failed sample tries, in order: ``"states"`` (soft state
-        bounds), ``"obstacles"`` (soft obstacles and state bounds)."""
+        """The softer twins, in order: ``"states"`` (soft state bounds, for a measured state
+        out of bounds), ``"obstacles"`` (soft obstacles and state bounds, for a failure)."""
         if not self.retry_soft or self.nlp.layout.name != "seed" or self.config.soft:
             return []
         ladder = [] if self.config.soft_states else ["states"]
         return ladder + (["obstacles"] if self.obstacles else [])
 
-    def _outside_state_bounds(self, s0: np.ndarray) -> bool:
-        """Whether s0 lies further outside a state bound than the hard NLP can take back.
+    def _bound_excess(self, s0: np.ndarray) -> float:
+        """How far s0 lies outside its state bounds, in the state's unit (0 inside).
 
-        The plant overshoots the plan's bounds by up to a few mm/s as it accelerates along
-        them (its 0.01 s RK4 against the prediction's 0.1 s one); on the five course scenarios
-        every such s0 (up to 6 mm/s over) gave a hard NLP that IPOPT solved, while the soft
-        twin from there took 6-14 iterations. Past the tolerance the soft twin goes first.
+        A measured state more than ``_STATE_BOUND_TOLERANCE`` outside goes to the soft-state
+        twin without a hard attempt. The plant overshoots the plan's bounds by up to a few
+        mm/s as it accelerates along them (its 0.01 s RK4 against the prediction's 0.1 s
+        one), and the hard NLP solves those. Further out it may still solve (0.2 m/s over the
+        speed bound took 18 iterations), but when it cannot, IPOPT spends up to its 200
+        iterations (0.3-0.5 s) finding out: under 1 N of wind on two-pillars a tolerance of
+        0.05-0.2 let one such attempt through per flight (worst solve 0.12-0.56 s), 0.01 none
+        (worst 87 ms).
         """
-        cfg, tol = self.config, _STATE_BOUND_TOLERANCE
-        return bool(np.any(s0 < np.subtract(cfg.state_lower, tol))
-                    or np.any(s0 > np.add(cfg.state_upper, tol)))
+        cfg = self.config
+        below = np.subtract(cfg.state_lower, s0)
+        above = np.subtract(s0, cfg.state_upper)
+        return float(max(np.max(below), np.max(above), 0.0))
 
     def _twin_config(self, kind: str) -> MPCConfig:
         """The config of a soft twin, with the current weights."""
@@ -804,7 +814,7 @@ class NMPC:
 
     @property
     def retries(self) -> tuple[str, ...]:
-        """The soft twins a failed sample tries, in order (see :meth:`solve`)."""
+        """The soft twins behind the NLP, in order (see :meth:`solve`)."""
         return tuple(self._retries())
 
     def build_twins(self) -> float:
@@ -839,10 +849,18 @@ class NMPC:
         ))
 
     def _retry(
-        self, ladder, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution | None, weights=None
+        self, ladder, s0, s_ref, warm_start, d, a_ref, failed: MPCSolution | None, weights=None,
+        excess: float = 0.0,
     ) -> MPCSolution:
         """Solve the sample with each twin of the ladder until one succeeds, from the warm
-        start translated into the twin's layout, multipliers included."""
+        start translated into the twin's layout, multipliers included.
+
+        The soft-state twin is there to bring a measured state back inside its bounds: a plan
+        of it that breaks a bound by more than ``excess`` (s0's own excess) plus
+        ``_STATE_SLACK_ALLOWANCE`` is refused and the next twin asked. Keeping the obstacles
+        hard at any price in the state bounds would otherwise buy a flip: shoved into a
+        pillar's buffer, the vehicle planned a tilt of 1.75 rad against its 0.79 rad bound to
+        leave the buffer within one interval, where the soft-obstacle twin eases out of it."""
         total, iterations, functions, sol = 0.0, 0, 0.0, failed
         if failed is not None:
             total, iterations = failed.solve_time, failed.iterations
@@ -857,6 +875,9 @@ class NMPC:
                      "s0 out of bounds" if sol is None else f"failed ({sol.status})",
                      kind, attempt.status)
             sol = attempt
+            if kind == "states" and attempt.max_slack > excess + _STATE_SLACK_ALLOWANCE:
+                log.info("soft-state plan breaks a bound by %.3g: refused", attempt.max_slack)
+                continue
             if attempt.success:
                 law = "nmpc-soft" if kind == "obstacles" else "nmpc"
                 return replace(attempt, law=law, solve_time=total, iterations=iterations,
@@ -1047,8 +1068,11 @@ _NLP_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nl
 NLP_COMPILE_FLAGS = ("-O1", "-shared", "-fPIC")
 
 # How far outside a state bound [the state's unit: m, rad, m/s, rad/s] a measured s0 may lie
-# and still be handed to the hard NLP first (see NMPC._outside_state_bounds).
+# and still be handed to the hard NLP first (see NMPC._bound_excess).
 _STATE_BOUND_TOLERANCE = 0.01
+# How much further than s0 itself a plan of the soft-state twin may break a state bound (see
+# NMPC._retry); a vehicle that must speed up before it can slow down needs some.
+_STATE_SLACK_ALLOWANCE = 0.1
 
 
 def stage_rows(name: str, value, rows: int, width: int) -> np.ndarray:

@@ -210,9 +210,12 @@ class MPCConfig:
         Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty in the
         NLP solved at every sample. False by default: the soft NLP has 240 more variables and
         480 more rows, and took IPOPT 1.8 times as long per sample (median, course scenarios).
-        A measured state that makes the hard NLP infeasible (a plant pushed past the velocity
-        bound by a gust, say) is solved by the NMPC's soft twin instead (:meth:`NMPC.solve`),
-        so no state ever leaves the loop without a plan. Structure-exploiting solvers on the
+        A measured state outside the bounds (a plant pushed past the velocity bound by a gust,
+        say) is solved by the NMPC's soft-state twin instead, and a failed sample by its
+        soft-obstacle twin (:meth:`NMPC.solve`), so no state leaves the loop without a plan.
+        Over the 224 flights of the robustness sweep this flew the same as soft bounds in
+        every NLP (every error equal to 1e-8 m); the soft NLP can still land in another local
+        minimum from the same guess. Structure-exploiting solvers on the
         stage-wise layout (fatrop, the RTI's hpipm) need it False.
     soft_penalty : float
         Weight rho of the L1 penalty on the slacks, > 0. The penalty is exact (the soft plan

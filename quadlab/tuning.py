@@ -236,11 +236,13 @@ class ControllerCache:
     Attributes
     ----------
     builds : int
-        How many solvers this cache has built.
+        How many controllers this cache has built (each with its NLP solver and the solvers
+        of its soft twins: three NLPs for a scenario with obstacles).
     last_built : bool
         Whether the last :meth:`controller` call had to build.
     last_build_time : float
-        Wall time of the last build [s] (NLP transcription and solver creation), or nan.
+        Wall time of the last build [s] (NLP transcriptions and solver creation, the soft
+        twins' included), or nan.
     """
 
     params: QuadParams = field(default_factory=QuadParams)

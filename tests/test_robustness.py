@@ -24,7 +24,7 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from quadlab.dynamics import POS, THETA, VX, VZ, Z, hover_state, hover_thrust
+from quadlab.dynamics import PHI, POS, THETA, VX, VZ, Z, hover_state, hover_thrust
 from quadlab.nmpc import NMPC
 from quadlab.obstacles import Box, Cylinder, clearance, min_clearance
 from quadlab.params import MPCConfig, QuadParams
@@ -142,26 +142,50 @@ def test_soft_state_bounds_let_the_hard_obstacle_nlp_leave_a_buffer(hard):
     assert np.all(min_clearance(sol.X[1:, POS], (PILLAR,)) > 0)
 
 
-@pytest.mark.parametrize(("first", "law", "twin_config"), [
-    # The default ladder: the soft-state twin solves it (it breaks a state bound to leave).
-    pytest.param(MPCConfig(soft_states=False), "nmpc", MPCConfig(soft_states=True), id="states"),
-    # Without state bounds to soften, the soft-obstacle twin is next.
-    pytest.param(MPCConfig(soft_states=True), "nmpc-soft", MPCConfig(soft_states=True, soft=True),
-                 id="obstacles"),
+@pytest.mark.parametrize(("first", "start"), [
+    # The default: hard state bounds; a failure from inside them is not the state's doing.
+    pytest.param(MPCConfig(), IN_BUFFER, id="hard-states-in-buffer"),
+    pytest.param(MPCConfig(soft_states=True), INSIDE_THE_PILLAR, id="soft-states-in-pillar"),
 ])
-def test_a_failed_hard_solve_is_retried_soft_on_the_same_sample(first, law, twin_config):
-    start = IN_BUFFER if law == "nmpc" else INSIDE_THE_PILLAR
+def test_a_failed_hard_solve_is_retried_with_soft_obstacles_on_the_same_sample(first, start):
     failed = NMPC(config=first, obstacles=(PILLAR,), retry_soft=False).solve(start, BEYOND)
     assert not failed.success
     retrying = NMPC(config=first, obstacles=(PILLAR,))  # retry_soft: on by default
     sol = retrying.solve(start, BEYOND)
-    assert sol.success and sol.law == law and sol.max_slack > 1e-3
-    # The retry is the twin's NLP solved from the same cold guess, and it reports both attempts.
-    twin = NMPC(config=twin_config, obstacles=(PILLAR,))
+    assert sol.success and sol.law == "nmpc-soft" and sol.max_slack > 1e-3
+    # The retry is the all-soft twin's NLP solved from the same cold guess, and it reports
+    # both attempts.
+    twin = NMPC(config=first.with_(soft_states=True, soft=True), obstacles=(PILLAR,))
     again = twin.solve(start, BEYOND)
     assert np.array_equal(sol.U, again.U) and np.array_equal(sol.X, again.X)
     assert sol.iterations == failed.iterations + again.iterations
     assert sol.solve_time > again.solve_time
+
+
+def test_a_start_past_a_bound_is_solved_by_the_soft_state_twin_alone():
+    start = hover_state(1.0, 0.0, 1.0)
+    start[VX] = 2.5  # 0.5 m/s over: the hard NLP cannot take it back in one interval
+    sol = NMPC(obstacles=(PILLAR,)).solve(start, BEYOND)
+    twin = NMPC(config=MPCConfig(soft_states=True), obstacles=(PILLAR,), retry_soft=False)
+    again = twin.solve(start, BEYOND)
+    # Its plan brings the speed back under the bound within a tenth of a m/s by s_1.
+    assert sol.success and sol.law == "nmpc" and 0.01 < sol.max_slack < 0.5
+    assert np.array_equal(sol.U, again.U) and sol.iterations == again.iterations
+
+
+def test_a_soft_state_plan_that_breaks_the_bounds_further_is_refused():
+    # Inside the buffer, rolled 0.015 rad past the tilt bound: keeping the pillar hard costs
+    # a plan that breaks the state bounds by far more than s0 does, so the soft-obstacle twin
+    # flies instead and eases out of the buffer.
+    start = IN_BUFFER.copy()
+    start[PHI] = MPCConfig().state_upper[PHI] + 0.015
+    states_only = NMPC(config=MPCConfig(soft_states=True), obstacles=(PILLAR,), retry_soft=False)
+    greedy = states_only.solve(start, BEYOND)
+    assert greedy.success and greedy.max_slack > 0.015 + 0.1
+    sol = NMPC(obstacles=(PILLAR,)).solve(start, BEYOND)
+    assert sol.success and sol.law == "nmpc-soft"
+    assert sol.max_slack < greedy.max_slack
+    assert sol.iterations > greedy.iterations  # both attempts are counted
 
 
 def test_soft_nlp_is_feasible_from_inside_a_buffer_and_uses_its_slack(soft):
