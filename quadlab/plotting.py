@@ -651,7 +651,7 @@ def plot_time_breakdown(result: BenchResult) -> Figure:
         Horizontal stacked bars [ms], one per configuration: the median of the NLP's function
         evaluations (the RTI: all of its fused step but the QP solver's iterations), of the
         solver's own work and of the Python around the call (``BenchRow.functions_median``,
-        ``solver_median``, ``python_median``), on a log scale.
+        ``solver_median``, ``python_median``).
     """
     names = [c for c in result.configs if result.row(c).n_solves]
     parts = (("functions", "functions_median", "tab:blue"),
