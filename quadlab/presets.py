@@ -15,6 +15,7 @@ fatrop         the same NLP on the stage-wise layout, solved by fatrop
 rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP by hpipm
 ipopt-jit      default, with the NLP's functions compiled by gcc and cached on disk
 rti-compiled   rti, with its linearisation compiled by gcc and cached on disk
+fatrop-jit     fatrop, with the NLP's functions compiled by gcc and cached on disk
 =============  ================================================================================
 
     from quadlab import presets
@@ -46,7 +47,8 @@ __all__ = [
 ]
 
 PresetName = Literal[
-    "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled"
+    "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled",
+    "fatrop-jit",
 ]
 """The presets' names, in the order the tables list them: from the seed to the course's."""
 
@@ -117,9 +119,13 @@ def _default(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMP
     return NMPC(params, config, obstacles)
 
 
-def _fatrop(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
+def _fatrop(
+    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
+) -> NMPC:
     # The stage-wise layout fatrop needs has no slacks: hard state bounds.
-    return NMPC(params, config.with_(soft_states=False), obstacles, solver="fatrop")
+    return NMPC(
+        params, config.with_(soft_states=False), obstacles, solver="fatrop", compiled=compiled
+    )
 
 
 def _rti(
@@ -180,6 +186,13 @@ _PRESETS: dict[str, Preset] = {
             "rti, with its linearisation compiled by gcc once per structure and cached on "
             "disk (first build about 10 s, then under 1 s)",
             partial(_rti, compiled=True),
+            needs="gcc",
+        ),
+        Preset(
+            "fatrop-jit",
+            "fatrop, with the NLP's functions compiled by gcc once per structure and cached "
+            "on disk (first build about 30 s, then under 1 s)",
+            partial(_fatrop, compiled=True),
             needs="gcc",
         ),
     )

@@ -149,6 +149,19 @@ def test_the_compiled_nmpc_solves_the_interpreted_nlp_and_is_cached(cache):
     assert codegen.compile_count() == count + 1
 
 
+@needs_gcc
+def test_the_compiled_fatrop_solves_the_interpreted_nlp(cache):
+    # fatrop finds its stages in the same compiled functions (the structure detection reads
+    # their sparsity, which the library keeps).
+    compiled = NMPC(PARAMS, SMALL, ONE, solver="fatrop", compiled=True)
+    interpreted = NMPC(PARAMS, SMALL, ONE, solver="fatrop")
+    assert compiled.compiled and compiled.nlp.layout.name == "stagewise"
+    a, b = compiled.solve(START, TARGET), interpreted.solve(START, TARGET)
+    assert a.success and b.success, (a.status, b.status)
+    assert a.iterations == b.iterations
+    np.testing.assert_allclose(a.W, b.W, atol=1e-8)
+
+
 def test_the_nmpc_without_a_compiler_runs_interpreted(cache, monkeypatch, caplog):
     monkeypatch.delenv("CC", raising=False)
     monkeypatch.setattr(codegen.shutil, "which", lambda name: None)

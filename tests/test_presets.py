@@ -32,7 +32,8 @@ def changed_fields(a: MPCConfig, b: MPCConfig) -> set[str]:
 
 def test_the_six_names_in_table_order():
     assert presets.names() == (
-        "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled"
+        "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled",
+        "fatrop-jit",
     )
     assert presets.names() == choices(presets.PresetName)
     assert set(presets.COMPARED) <= set(presets.names())
@@ -134,6 +135,13 @@ def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
     assert made["kwargs"] == {"compiled": True}
     assert presets.get("ipopt-jit").needs == "gcc"
     assert all(not presets.get(n).needs for n in BUILT)
+    # fatrop-jit: fatrop's recipe, compiled.
+    assert presets.build("fatrop-jit", OBSTACLES, params, config) == "controller"
+    assert made["args"] == (params, config.with_(soft_states=False), OBSTACLES)
+    assert made["kwargs"] == {"solver": "fatrop", "compiled": True}
+    presets.build("fatrop", OBSTACLES, params, config)
+    assert made["kwargs"] == {"solver": "fatrop", "compiled": False}
+    assert presets.get("fatrop-jit").needs == "gcc"
 
 
 def test_rti_compiled_is_the_rti_with_its_linearisation_compiled(monkeypatch):
