@@ -254,14 +254,14 @@ def _part_stats(parts: Sequence[tuple[float, float, float]]) -> dict:
     does not time its functions) and Python."""
     if not len(parts):
         return {}
-    functions, solve, wall = np.asarray(parts, dtype=float).T
+    table = np.asarray(parts, dtype=float)
+    functions, solve, wall = table.T
     timed = np.isfinite(functions)
-    solver = np.where(timed, solve - np.where(timed, functions, 0.0), solve)
     return {
         "functions_median": float(np.median(functions[timed])) if timed.any() else float("nan"),
-        "solver_median": float(np.median(solver)),
+        "solver_median": float(np.median(solve - np.nan_to_num(functions))),
         "python_median": float(np.median(wall - solve)),
-        "parts": tuple(map(tuple, np.asarray(parts, dtype=float).tolist())),
+        "parts": tuple(map(tuple, table.tolist())),
     }
 
 

@@ -769,10 +769,10 @@ class NMPC:
         ``status`` says why. Bad input raises ``ValueError``.
         """
         s0 = _validate.state("s0", s0)
-        ladder, excess = self._retries(), self._bound_excess(s0)
+        ladder, excess = self.retries, self._bound_excess(s0)
         if self.config.bound_s0 and excess > 0:
-            ladder = []  # every twin bounds s0 as hard: none can help
-        if ladder[:1] == ["states"] and excess > _STATE_BOUND_TOLERANCE:
+            ladder = ()  # every twin bounds s0 as hard: none can help
+        if ladder[:1] == ("states",) and excess > _STATE_BOUND_TOLERANCE:
             log.info("s0 outside the state bounds: solving with soft state bounds")
             return self._retry(ladder, s0, s_ref, warm_start, d, a_ref, None, weights, excess)
         sol = self._solve_once(s0, s_ref, warm_start, d, a_ref, weights)
@@ -781,13 +781,15 @@ class NMPC:
         # Not the measured state's doing: the softest twin (the one that softens obstacles).
         return self._retry(ladder[-1:], s0, s_ref, warm_start, d, a_ref, sol, weights, excess)
 
-    def _retries(self) -> list[str]:
-        """The softer twins, in order: ``"states"`` (soft state bounds, for a measured state
-        out of bounds), ``"obstacles"`` (soft obstacles and state bounds, for a failure)."""
+    @property
+    def retries(self) -> tuple[str, ...]:
+        """The soft twins behind the NLP, in order (see :meth:`solve`): ``"states"`` (soft
+        state bounds, for a measured state out of bounds), ``"obstacles"`` (soft obstacles
+        and state bounds, for a failure)."""
         if not self.retry_soft or self.nlp.layout.name != "seed" or self.config.soft:
-            return []
-        ladder = [] if self.config.soft_states else ["states"]
-        return ladder + (["obstacles"] if self.obstacles else [])
+            return ()
+        ladder = () if self.config.soft_states else ("states",)
+        return ladder + (("obstacles",) if self.obstacles else ())
 
     def _bound_excess(self, s0: np.ndarray) -> float:
         """How far s0 lies outside its state bounds, in the state's unit (0 inside).
@@ -812,16 +814,11 @@ class NMPC:
             return self.config.with_(soft_states=True)
         return self.config.with_(soft_states=True, soft=True)
 
-    @property
-    def retries(self) -> tuple[str, ...]:
-        """The soft twins behind the NLP, in order (see :meth:`solve`)."""
-        return tuple(self._retries())
-
     def build_twins(self) -> float:
         """Build every soft twin the retries may need now rather than at its first use (an
         interactive tool's build then covers all of it). Returns the time taken [s]."""
         t0 = time.perf_counter()
-        for kind in self._retries():
+        for kind in self.retries:
             self._twin(kind)
         return time.perf_counter() - t0
 

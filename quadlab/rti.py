@@ -113,14 +113,15 @@ class QPRecord(NamedTuple):
 
 class _Step(NamedTuple):
     """One Gauss-Newton step: whether it may be taken, the new point, its QP's record and
-    the wall time of its linearisation [s]."""
+    the wall time of the step outside the QP solver's own iterations [s] (the linearisation
+    and the QP's setup)."""
 
     ok: bool
     W: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
     record: QPRecord
-    linearisation_time: float = 0.0
+    outside_qp_time: float = 0.0
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -353,7 +354,7 @@ class RTIController:
             step = self._step(W, p, lam_x, lam_g)
             self.qp_log.append(step.record)
             taken += 1
-            linearising += step.linearisation_time
+            linearising += step.outside_qp_time
             if step.ok:
                 W, lam_x, lam_g = step.W, step.lam_x, step.lam_g
         solve_time = time.perf_counter() - t0

@@ -11,6 +11,7 @@ from dataclasses import replace
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from figure_artists import with_gid
 from matplotlib.animation import FuncAnimation
 from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -40,16 +41,6 @@ def pillars():
 @pytest.fixture(scope="module")
 def walls():
     return fly("crossing-walls", 0.5)
-
-
-@pytest.fixture(autouse=True)
-def close_figures():
-    yield
-    plt.close("all")
-
-
-def with_gid(ax, gid: str) -> list:
-    return [a for a in ax.get_children() if a.get_gid() == gid]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from dataclasses import replace
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from figure_artists import with_gid
 from matplotlib.collections import PolyCollection
 from PIL import Image
 
@@ -28,16 +29,6 @@ def flight():
     scenario = scenarios.get("floating-pillar")
     controller = NMPC(QuadParams(), MPCConfig(), scenario.obstacles)
     return closed_loop(controller, scenario, t_end=1.0, estimator=None, guidance=None)
-
-
-@pytest.fixture(autouse=True)
-def close_figures():
-    yield
-    plt.close("all")
-
-
-def with_gid(ax, gid: str) -> list:
-    return [a for a in ax.get_children() if a.get_gid() == gid]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -121,14 +121,21 @@ def test_fatrop_and_rti_solve_the_default_problem(built):
     assert rti.config == hard
 
 
-def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
+def recorded_builds(monkeypatch, controller: str) -> dict:
+    """Replace the preset module's ``controller`` class by a recorder: the dict it returns
+    holds the args and kwargs of the last build, and each build returns "controller"."""
     made = {}
 
-    def recording_nmpc(*args, **kwargs):
+    def recording(*args, **kwargs):
         made.update(args=args, kwargs=kwargs)
         return "controller"
 
-    monkeypatch.setattr(presets, "NMPC", recording_nmpc)
+    monkeypatch.setattr(presets, controller, recording)
+    return made
+
+
+def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
+    made = recorded_builds(monkeypatch, "NMPC")
     params, config = QuadParams(m=0.9), MPCConfig(N=10)
     assert presets.build("ipopt-jit", OBSTACLES, params, config) == "controller"
     assert made["args"] == (params, config, OBSTACLES)
@@ -145,13 +152,7 @@ def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
 
 
 def test_rti_compiled_is_the_rti_with_its_linearisation_compiled(monkeypatch):
-    made = {}
-
-    def recording_rti(*args, **kwargs):
-        made.update(args=args, kwargs=kwargs)
-        return "controller"
-
-    monkeypatch.setattr(presets, "RTIController", recording_rti)
+    made = recorded_builds(monkeypatch, "RTIController")
     params, config = QuadParams(m=0.9), MPCConfig(N=10)
     assert presets.build("rti-compiled", OBSTACLES, params, config) == "controller"
     assert made["args"] == (params, config, OBSTACLES)

@@ -222,13 +222,14 @@ def test_hard_flight_from_inside_a_buffer_cannot_plan_at_all(all_hard, from_insi
     assert np.allclose(result.states[-1], IN_BUFFER, atol=1e-6)
 
 
-@pytest.mark.parametrize(
-    ("start", "target"),
-    [
-        pytest.param(hover_state(1.5, 2.9, 1.0), BEYOND, id="past-the-side"),
-        pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
-    ],
-)
+EXACT_PENALTY_CASES = [
+    pytest.param(hover_state(1.5, 2.9, 1.0), BEYOND, id="past-the-side"),
+    pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
+]
+"""Flights whose first plans press on the pillar and on a state bound."""
+
+
+@pytest.mark.parametrize(("start", "target"), EXACT_PENALTY_CASES)
 def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, target):
     # Exact-penalty theorem: with rho > |lambda| the soft problem has the hard problem's
     # solution, slacks at zero; with rho < |lambda| it pays to violate the constraint.
@@ -253,13 +254,7 @@ def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, targe
             assert not np.allclose(sol.U, reference.U, atol=1e-2)
 
 
-@pytest.mark.parametrize(
-    ("start", "target"),
-    [
-        pytest.param(hover_state(1.5, 2.9, 1.0), BEYOND, id="past-the-side"),
-        pytest.param(hover_state(0.0, 0.0, 1.0), hover_state(6.0, 6.0, 1.0), id="across"),
-    ],
-)
+@pytest.mark.parametrize(("start", "target"), EXACT_PENALTY_CASES)
 def test_soft_state_bounds_are_exact_above_the_state_multiplier(all_hard, start, target):
     # The soft-state form (the default NMPC's first twin): state bounds soft, obstacles hard.
     reference = all_hard.solve(start, target)

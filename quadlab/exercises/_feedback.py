@@ -58,6 +58,11 @@ def as_count(answer, what: str) -> int:
     return int(value)
 
 
+def raised(exc: Exception) -> Feedback:
+    """The hint for a learner's function that raised: its exception, named."""
+    return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+
+
 def close(a: float, b: float, rtol: float, atol: float = 1e-9) -> bool:
     """|a - b| <= atol + rtol |b|."""
     return abs(a - b) <= atol + rtol * abs(b)

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._validate import positive
 from ..guidance import TimeLaw, trapezoid
-from ._feedback import FILL_IN, Feedback, as_number, close, learner_function, verdict
+from ._feedback import FILL_IN, Feedback, as_number, close, learner_function, raised, verdict
 
 __all__ = ["DURATION_PATH", "check_path_duration", "check_time_law"]
 
@@ -86,7 +86,7 @@ def check_time_law(fn: Callable, trials: int = 6, seed: int = 0) -> Feedback:
                 return FILL_IN
             got_s, got_v = (np.asarray(v, dtype=float) for v in got)
         except Exception as exc:  # the learner's code: any error becomes a hint
-            return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+            return raised(exc)
         if got_s.shape != t.shape or got_v.shape != t.shape:
             return verdict(False, "return two arrays, s and v, each shaped like t.")
         if np.allclose(got_s, want_s, atol=1e-6) and np.allclose(got_v, want_v, atol=1e-6):

@@ -42,6 +42,7 @@ from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
     learner_function,
+    raised,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -284,7 +285,7 @@ def call_learner(
         out = fn(*args)
     except Exception as exc:  # the learner's code: any error becomes a hint
         if not symbolic:
-            return _raised(exc)
+            return raised(exc)
         return _call_on_symbols(fn, args, symbolic, exc)
     if out is None:
         return _FILL_IN
@@ -304,10 +305,6 @@ def _stacked(out):
     return out
 
 
-def _raised(exc: Exception) -> Feedback:
-    return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
-
-
 def _call_on_symbols(fn, args, symbolic, numeric_error: Exception) -> np.ndarray | Feedback:
     syms = {i: ca.SX.sym(f"arg{i}", int(np.size(args[i]))) for i in symbolic}
     sym_args = [syms.get(i, a) for i, a in enumerate(args)]
@@ -319,7 +316,7 @@ def _call_on_symbols(fn, args, symbolic, numeric_error: Exception) -> np.ndarray
         f = ca.Function("learner", list(syms.values()), [expr])
         values = f(*(ca.DM(np.ravel(args[i])) for i in syms))
     except Exception:  # it fails on symbols too: the numeric error says more
-        return _raised(numeric_error)
+        return raised(numeric_error)
     return np.asarray(values.full() if isinstance(values, ca.DM) else values, dtype=float).ravel()
 
 

@@ -15,7 +15,16 @@ import numpy as np
 from ..estimation import EKF, N_AUGMENTED, N_DISTURBANCE
 from ..params import QuadParams
 from ..sizes import N_STATES
-from ._feedback import FILL_IN, Feedback, as_count, as_number, close, learner_function, verdict
+from ._feedback import (
+    FILL_IN,
+    Feedback,
+    as_count,
+    as_number,
+    close,
+    learner_function,
+    raised,
+    verdict,
+)
 
 __all__ = [
     "MASS_ERROR",
@@ -108,7 +117,7 @@ def check_ekf_correct(fn: Callable, trials: int = 5, seed: int = 0) -> Feedback:
                 return FILL_IN
             got_z, got_P = (np.asarray(v, dtype=float) for v in got)
         except Exception as exc:  # the learner's code: any error becomes a hint
-            return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+            return raised(exc)
         if got_z.shape != (N_AUGMENTED,) or got_P.shape != (N_AUGMENTED, N_AUGMENTED):
             return verdict(False, "return z (15,) and P (15, 15): the disturbance is part of z.")
         hint = _ekf_hint(z, P, y, want_z, want_P, got_z, got_P)

@@ -32,6 +32,7 @@ from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
     learner_function,
+    raised,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -349,7 +350,7 @@ def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feed
         try:
             out = fn(U.copy(), X.copy())
         except Exception as exc:  # the learner's code: any error becomes a hint
-            return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+            return raised(exc)
         if out is None:
             return _FILL_IN
         if not isinstance(out, (tuple, list)) or len(out) != 2:
@@ -431,7 +432,7 @@ def _run_sample(fn: Callable, controller, s, target, previous, warm):
     try:
         out = fn(controller, s.copy(), target.copy(), previous, warm)
     except Exception as exc:  # the learner's code: any error becomes a hint
-        return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
+        return raised(exc)
     if out is None:
         return _FILL_IN
     if not isinstance(out, (tuple, list)) or len(out) != 3:
