@@ -229,6 +229,21 @@ EXACT_PENALTY_CASES = [
 """Flights whose first plans press on the pillar and on a state bound."""
 
 
+def assert_exact_only_above(nmpc, lam, factors, reference, start, target) -> None:
+    """Solve with rho = factor * lam for each (factor, exact): an exact penalty gives the hard
+    plan with the slacks at zero, one below the multiplier pays to violate."""
+    for factor, exact in factors:
+        nmpc.retune(soft_penalty=factor * lam)
+        sol = nmpc.solve(start, target)
+        assert sol.success
+        if exact:
+            assert sol.max_slack < SLACK_ZERO
+            assert np.allclose(sol.U, reference.U, atol=1e-4)
+        else:
+            assert sol.max_slack > 1e-3
+            assert not np.allclose(sol.U, reference.U, atol=1e-2)
+
+
 @pytest.mark.parametrize(("start", "target"), EXACT_PENALTY_CASES)
 def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, target):
     # Exact-penalty theorem: with rho > |lambda| the soft problem has the hard problem's
@@ -242,16 +257,8 @@ def test_l1_penalty_is_exact_above_the_largest_multiplier(all_hard, start, targe
     assert lam_obstacle > 1.0 and lam_state > 1.0  # the pillar and a state bound are active
     lam = max(lam_obstacle, lam_state)
     nmpc = NMPC(config=MPCConfig(soft=True), obstacles=(PILLAR,))
-    for factor, exact in ((2.0, True), (1.1, True), (0.5, False)):
-        nmpc.retune(soft_penalty=factor * lam)
-        sol = nmpc.solve(start, target)
-        assert sol.success
-        if exact:
-            assert sol.max_slack < SLACK_ZERO
-            assert np.allclose(sol.U, reference.U, atol=1e-4)
-        else:
-            assert sol.max_slack > 1e-3
-            assert not np.allclose(sol.U, reference.U, atol=1e-2)
+    assert_exact_only_above(nmpc, lam, ((2.0, True), (1.1, True), (0.5, False)), reference,
+                            start, target)
 
 
 @pytest.mark.parametrize(("start", "target"), EXACT_PENALTY_CASES)
@@ -263,16 +270,7 @@ def test_soft_state_bounds_are_exact_above_the_state_multiplier(all_hard, start,
     # The default penalty exceeds the largest state multiplier of these flights.
     assert MPCConfig().soft_penalty > 2 * lam
     nmpc = NMPC(config=MPCConfig(soft_states=True), obstacles=(PILLAR,), retry_soft=False)
-    for factor, exact in ((2.0, True), (0.5, False)):
-        nmpc.retune(soft_penalty=factor * lam)
-        sol = nmpc.solve(start, target)
-        assert sol.success
-        if exact:
-            assert sol.max_slack < SLACK_ZERO
-            assert np.allclose(sol.U, reference.U, atol=1e-4)
-        else:
-            assert sol.max_slack > 1e-3
-            assert not np.allclose(sol.U, reference.U, atol=1e-2)
+    assert_exact_only_above(nmpc, lam, ((2.0, True), (0.5, False)), reference, start, target)
 
 
 PASSING = Cylinder(3.0, 0.45, 0.3, 0.0, 2.0)
