@@ -197,7 +197,9 @@ class BenchRow:
     and the Python around the solver call; medians over the solves, each part on its own
     (NaN for functions where the solver does not time them). ``qp_*`` count the iterations
     of every QP of a controller that logs them (the RTI's ``qp_log``; NaN otherwise) and the
-    QPs that stopped at their cap. ``note`` says why a row holds no flight.
+    QPs that stopped at their cap. ``converged_rate`` is the share of solves of a converged
+    SQP (a controller with a step ``tolerance``) that met it within their step cap (NaN for
+    the others). ``note`` says why a row holds no flight.
     """
 
     config: str
@@ -224,6 +226,7 @@ class BenchRow:
     qp_iterations_median: float = float("nan")
     qp_iterations_max: float = float("nan")
     qp_capped: int = 0
+    converged_rate: float = float("nan")
     note: str = ""
     solve_times: tuple = field(default=(), repr=False)
     cpu_times: tuple = field(default=(), repr=False)
@@ -275,6 +278,14 @@ def _qp_stats(iterations: Sequence[int], capped: int) -> dict:
         "qp_capped": int(capped),
         "qp_iterations": tuple(int(i) for i in iterations),
     }
+
+
+def _converged_rate(controller) -> float:
+    """The share of a converged SQP's solves that met its tolerance (NaN for others)."""
+    log = getattr(controller, "solve_log", ())
+    if getattr(controller, "tolerance", None) is None or not log:
+        return float("nan")
+    return float(np.mean([record.converged for record in log]))
 
 
 def _missing(preset: Preset) -> bool:
@@ -341,6 +352,7 @@ def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, S
         cpu_times=tuple(cpu.tolist()),
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
+        converged_rate=_converged_rate(controller),
         **_stats(times, times[1:]),
         **_part_stats(timed.parts),
         **_qp_stats(
@@ -376,6 +388,7 @@ def _pooled(config: str, rows: Sequence[BenchRow]) -> BenchRow:
         cpu_times=tuple(cpu.tolist()),
         cpu_median=float(np.median(cpu)),
         cpu_max=float(np.max(cpu)),
+        converged_rate=sum(r.converged_rate * r.n_solves for r in flown) / n,
         **_stats(times, warm),
         **_part_stats([p for r in flown for p in r.parts]),
         **_qp_stats([i for r in flown for i in r.qp_iterations], sum(r.qp_capped for r in flown)),
@@ -515,6 +528,11 @@ class BenchResult:
                     f"{name}: {len(r.qp_iterations)} QPs, iterations median "
                     f"{r.qp_iterations_median:.0f}, max {r.qp_iterations_max:.0f}, "
                     f"{r.qp_capped} at the iteration cap"
+                )
+            if np.isfinite(r.converged_rate):
+                parts.append(
+                    f"{name}: {100 * r.converged_rate:.1f} % of solves converged within "
+                    "their step cap"
                 )
         if self.memory is not None:
             m = self.memory

@@ -16,6 +16,8 @@ rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP
 ipopt-jit      default, with the NLP's functions compiled by gcc and cached on disk
 rti-compiled   rti, with its linearisation compiled by gcc and cached on disk
 fatrop-jit     fatrop, with the NLP's functions compiled by gcc and cached on disk
+sqp            a converged SQP: the RTI's step repeated until it is below 1e-4
+sqp-compiled   sqp, with its linearisation compiled by gcc and cached on disk
 =============  ================================================================================
 
     from quadlab import presets
@@ -33,7 +35,7 @@ from ._validate import choice, choices
 from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
-from .rti import RTIController
+from .rti import SQP_TOLERANCE, RTIController
 
 __all__ = [
     "COMPARED",
@@ -48,14 +50,15 @@ __all__ = [
 
 PresetName = Literal[
     "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled",
-    "fatrop-jit",
+    "fatrop-jit", "sqp", "sqp-compiled",
 ]
 """The presets' names, in the order the tables list them: from the seed to the course's."""
 
-COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti")
+COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti", "sqp")
 """The presets compared side by side unless told otherwise (:func:`quadlab.bench.run_bench`):
-the seed, the course's setup and the two fast solvers. seed-free-s0 is a step between the first
-two; the compiled presets' first build of each structure takes 10-30 s of gcc."""
+the seed, the course's setup, the two fast solvers and the converged SQP. seed-free-s0 is a
+step between the first two; the compiled presets' first build of each structure takes 10-30 s
+of gcc."""
 
 # The seed code's IPOPT options. They override the NMPC's defaults (tol 1e-6, adaptive mu,
 # max_iter 200) with IPOPT's own defaults, which the seed ran with. max_cpu_time makes a result
@@ -70,6 +73,13 @@ SEED_IPOPT_OPTIONS: dict = {
     "ipopt.constr_viol_tol": 1e-4,
     "ipopt.max_cpu_time": 60.0,
 }
+
+# The converged SQP's step caps. Warm-started, the five course scenarios needed 2 steps at the
+# median and 20 at most (take-off). The cold first solve from the hover guess needed 16-33 at
+# SQP_TOLERANCE; 20 keep it near 25 ms, and a solve that stops at the cap flies its plan, as the
+# RTI flies every one, and the next sample goes on from there.
+SQP_ITERATIONS = 20
+SQP_FIRST_ITERATIONS = 20
 
 Obstacles = Iterable[Obstacle]
 Recipe = Callable[[Obstacles, QuadParams, MPCConfig], object]
@@ -136,6 +146,17 @@ def _rti(
     )
 
 
+def _sqp(
+    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
+) -> RTIController:
+    # The RTI's step, repeated until it is below SQP_TOLERANCE.
+    return RTIController(
+        params, config.with_(soft_states=False), obstacles, qpsol="hpipm", compiled=compiled,
+        iterations=SQP_ITERATIONS, first_iterations=SQP_FIRST_ITERATIONS,
+        tolerance=SQP_TOLERANCE,
+    )
+
+
 def _ipopt_jit(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
     # Compiled once per structure and cached (quadlab.codegen), rather than CasADi's jit,
     # which compiles again at every build.
@@ -193,6 +214,19 @@ _PRESETS: dict[str, Preset] = {
             "fatrop, with the NLP's functions compiled by gcc once per structure and cached "
             "on disk (first build about 30 s, then under 1 s)",
             partial(_fatrop, compiled=True),
+            needs="gcc",
+        ),
+        Preset(
+            "sqp",
+            "a converged SQP: the RTI's Gauss-Newton step with hpipm, repeated each sample "
+            "until max |dw| <= 1e-4",
+            _sqp,
+        ),
+        Preset(
+            "sqp-compiled",
+            "sqp, with its linearisation compiled by gcc and cached on disk (the library "
+            "rti-compiled uses)",
+            partial(_sqp, compiled=True),
             needs="gcc",
         ),
     )

@@ -21,6 +21,11 @@ on the five course scenarios this cut the compiled step's median from 0.87 ms (t
 called apart) to 0.61 ms. Every QP's iteration count and status go to
 :attr:`RTIController.qp_log`, read from the fused Function's statistics.
 
+Repeated until the step is small (``tolerance``), the same step is a converged SQP: a zero
+step means that w is a KKT point of the NLP, whatever the Hessian, so the Gauss-Newton
+Hessian changes only how fast it gets there. Warm-started from the shifted plan it needs two
+steps at the median on the course scenarios, each about 0.6 ms; the ``sqp`` preset.
+
 hpipm runs in its ``speed_abs`` mode. On the flights of two-pillars and three-pillars its
 default ``robust`` mode hit the 50-iteration cap on some QPs, speed_abs needed 7 at most.
 CasADi's hpipm interface takes no dual guess: the shifted multipliers left the iteration
@@ -54,15 +59,22 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "QP_SOLVERS",
+    "SQP_TOLERANCE",
     "QPRecord",
     "QPSolver",
     "RTIController",
+    "SolveRecord",
     "fused_step",
     "gauss_newton_hessian",
     "rti_functions",
 ]
 
 QPSolver = Literal["hpipm", "osqp", "qrqp"]
+
+SQP_TOLERANCE = 1e-4
+"""The step that ends a converged SQP, max |dw| (m, rad, m/s, rad/s, N): at 1e-4 the plan moves
+by less than 0.1 mm or 0.1 mN per step. On the five course scenarios it needed 2 steps at the
+median; 1e-6 needed 3, and its p95 solve took 1.6 times as long."""
 
 # The iteration cap of each QP solver; a QP that reaches it is flagged in the log.
 QP_ITERATION_CAP: dict[QPSolver, int] = {"hpipm": 50, "osqp": 4000, "qrqp": 1000}
@@ -112,16 +124,39 @@ class QPRecord(NamedTuple):
 
 
 class _Step(NamedTuple):
-    """One Gauss-Newton step: whether it may be taken, the new point, its QP's record and
-    the wall time of the step outside the QP solver's own iterations [s] (the linearisation
-    and the QP's setup)."""
+    """One Gauss-Newton step: whether it may be taken, the new point and multipliers (CasADi
+    DM, converted to numpy once per solve), the step's infinity norm, its QP's record and the
+    wall time of the step outside the QP solver's own iterations [s] (the linearisation and
+    the QP's setup)."""
 
     ok: bool
-    W: np.ndarray
-    lam_x: np.ndarray
-    lam_g: np.ndarray
+    W: ca.DM | np.ndarray
+    lam_x: ca.DM | np.ndarray
+    lam_g: ca.DM | np.ndarray
     record: QPRecord
     outside_qp_time: float = 0.0
+    size: float = float("inf")
+
+
+class SolveRecord(NamedTuple):
+    """The SQP steps of one solve of an :class:`RTIController`.
+
+    Attributes
+    ----------
+    steps : int
+        The Gauss-Newton steps taken.
+    last_step : float
+        The infinity norm of the last step taken, max |dw| (inf if none was taken).
+    converged : bool
+        Whether that step was within the controller's ``tolerance`` (False without one).
+    solve : int
+        The index of the solve (the sample), from 0.
+    """
+
+    steps: int
+    last_step: float
+    converged: bool
+    solve: int
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -190,17 +225,25 @@ def fused_step(nlp: NLP, linearisation: ca.Function, qp: ca.Function) -> ca.Func
     Returns
     -------
     casadi.Function
-        ``(w (n_w,), p) -> (w + dw, lam_x, lam_g)``: the full step and the QP's multipliers
-        (the NLP's after the step). Its ``stats()`` are the QP solver's (iterations, status).
+        ``(w (n_w,), p) -> (w + dw, lam_x, lam_g, max |dw|, sum dw)``: the full step, the
+        QP's multipliers (the NLP's after the step; CasADi's hpipm interface leaves those of
+        the dynamics rows at zero), the step's infinity norm and its sum
+        (finite exactly when the step is). Its ``stats()`` are the QP solver's (iterations,
+        status).
     """
     w = ca.MX.sym("w", nlp.n_w)
     p = ca.MX.sym("p", linearisation.size1_in(1))
     H, grad, g, jac = linearisation(w, p)
     lbw, ubw, lbg, ubg = (ca.DM(b) for b in (nlp.lbw, nlp.ubw, nlp.lbg, nlp.ubg))
     out = qp(h=H, g=grad, a=jac, lbx=lbw - w, ubx=ubw - w, lba=lbg - g, uba=ubg - g)
+    # The step's size and sum come out as numbers, so that the stopping test and the
+    # finiteness check read two floats instead of converting the step to numpy. The sum is
+    # there because norm_inf's fmax drops a NaN, which a sum carries.
+    dw = out["x"]
     return ca.Function(
-        "rti_step", [w, p], [w + out["x"], out["lam_x"], out["lam_a"]],
-        ["w", "p"], ["w_next", "lam_x", "lam_g"],
+        "rti_step", [w, p],
+        [w + dw, out["lam_x"], out["lam_a"], ca.norm_inf(dw), ca.sum1(dw)],
+        ["w", "p"], ["w_next", "lam_x", "lam_g", "step_inf", "step_sum"],
     )
 
 
@@ -221,9 +264,18 @@ class RTIController:
     qpsol : {"hpipm", "osqp", "qrqp"}
         The QP solver. hpipm (default) solves the stage-structured QP by a Riccati recursion.
     first_iterations : int
-        SQP steps of the first, cold solve (no previous plan to linearise at), >= 1. Three
-        keep that solve short; against ten, they raised the closed-loop cost of the five
-        scenarios by 0.5 % in total (1.6 % at most, on floating-pillar) when this was written.
+        SQP steps of the first, cold solve (no previous plan to linearise at), >= 1; the
+        most steps when ``tolerance`` is set. Three keep that solve short; against ten, they
+        raised the closed-loop cost of the five scenarios by 0.5 % in total (1.6 % at most,
+        on floating-pillar) when this was written.
+    iterations : int
+        SQP steps of a warm-started solve, >= 1: one is the real-time iteration; with
+        ``tolerance`` set, the most steps of a converged SQP.
+    tolerance : float, optional
+        Stop a solve at the first step with max |dw| <= tolerance (> 0): the SQP then has
+        converged to a KKT point of the NLP, since a zero step means the QP's multipliers
+        satisfy the NLP's optimality conditions at w. None (default) always takes the planned
+        steps. Whether each solve converged goes to :attr:`solve_log`.
     compiled : bool
         Evaluate the linearisation from C compiled with the system compiler and cached on
         disk (:func:`quadlab.codegen.compile_functions`); without a compiler it runs
@@ -236,6 +288,8 @@ class RTIController:
     ----------
     qp_log : list of QPRecord
         Every QP solved, in order: iterations, status, whether it hit the cap, and the solve.
+    solve_log : list of SolveRecord
+        Every solve: its steps, the size of its last step and whether it converged.
     compiled : bool
         Whether the linearisation runs compiled (False after a fallback to interpreted).
     """
@@ -249,10 +303,14 @@ class RTIController:
         first_iterations: int = 3,
         compiled: bool = False,
         qp_options: dict | None = None,
+        iterations: int = 1,
+        tolerance: float | None = None,
     ) -> None:
         t0 = time.perf_counter()
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
         first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
+        self.iterations = _validate.integer("iterations", iterations, minimum=1)
+        self.tolerance = None if tolerance is None else _validate.positive("tolerance", tolerance)
         compiled = _validate.boolean("compiled", compiled)
         params = QuadParams() if params is None else params
         # The QP keeps the state bounds hard: hpipm's stage-wise layout has no slacks.
@@ -284,6 +342,7 @@ class RTIController:
         )
         self._fused = fused_step(self.nlp, self._lin, self._qp)
         self.qp_log: list[QPRecord] = []
+        self.solve_log: list[SolveRecord] = []
         self._solves = 0
         self.build_time = time.perf_counter() - t0
 
@@ -334,7 +393,8 @@ class RTIController:
     def solve(
         self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None, weights=None
     ) -> MPCSolution:
-        """One SQP step from the warm start (``first_iterations`` steps from a cold guess).
+        """SQP steps from the warm start: ``iterations`` of them (``first_iterations`` from a
+        cold guess), fewer if a step is within ``tolerance``.
 
         ``d``, ``a_ref`` and ``weights`` are the disturbance estimate, the steady thrusts and
         the hold weights, as in :meth:`NMPC.solve`.
@@ -342,31 +402,44 @@ class RTIController:
         The solution's ``success`` says that every QP was solved (or stopped at its cap,
         logged as a warning) and the step is finite, its ``iterations`` counts the SQP steps
         taken (fewer than planned if one failed) and ``solve_time`` is the wall time of the
-        steps [s]. The QPs' own iterations go to :attr:`qp_log`.
+        steps [s]. With a ``tolerance`` its status is ``"SQP_Converged"`` or, when the steps
+        ran out first, ``"SQP_Step_Cap"``: a plan that is still flown, as an RTI's is. The QPs'
+        own iterations go to :attr:`qp_log`, each solve's steps to :attr:`solve_log`.
         """
         s0 = _validate.state("s0", s0)
-        p = self.nmpc.parameters(s0, s_ref, d, a_ref, weights)
+        p = ca.DM(self.nmpc.parameters(s0, s_ref, d, a_ref, weights))
         W, lam_x, lam_g = self._start(s0, warm_start)
-        planned = 1 if warm_start is not None else self.first_iterations
+        planned = self.iterations if warm_start is not None else self.first_iterations
         t0 = time.perf_counter()
-        taken, step, linearising = 0, None, 0.0
-        while taken < planned and (step is None or step.ok):
+        taken, step, linearising, converged = 0, None, 0.0, False
+        while taken < planned and (step is None or step.ok) and not converged:
             step = self._step(W, p, lam_x, lam_g)
             self.qp_log.append(step.record)
             taken += 1
             linearising += step.outside_qp_time
             if step.ok:
                 W, lam_x, lam_g = step.W, step.lam_x, step.lam_g
+                converged = self.tolerance is not None and step.size <= self.tolerance
+        W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
         solve_time = time.perf_counter() - t0
+        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves))
         self._solves += 1
         if not step.ok:
             log.info("RTI step failed: %s", step.record.status)
         U, X = self.nlp.layout.unpack(W)
         return MPCSolution(
-            U, X, float(self._cost(W, p)), "RTI_Step" if step.ok else step.record.status,
-            step.ok, taken, solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
+            U, X, float(self._cost(W, p)), self._status(step, converged), step.ok, taken,
+            solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
             function_time=linearising,
         )
+
+    def _status(self, step: _Step, converged: bool) -> str:
+        """The solve's status: the failed QP's, else how the steps ended."""
+        if not step.ok:
+            return step.record.status
+        if self.tolerance is None:
+            return "RTI_Step"
+        return "SQP_Converged" if converged else "SQP_Step_Cap"
 
     def _start(self, s0: np.ndarray, warm_start: WarmStart | None):
         """The point of the first linearisation and its multipliers: the warm start's, or a
@@ -382,12 +455,12 @@ class RTIController:
         return (W, _validate.vector("warm_start.lam_x", np.ravel(lam_x), nlp.n_w),
                 _validate.vector("warm_start.lam_g", np.ravel(lam_g), nlp.n_g))
 
-    def _step(self, W: np.ndarray, p: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> _Step:
+    def _step(self, W, p, lam_x, lam_g) -> _Step:
         """One full Gauss-Newton step from W: one call of the fused step (linearisation and
         QP in dw from dw = 0; the QP's multipliers are the NLP's after a full step)."""
         t0 = time.perf_counter()
         try:
-            W_new, lam_x_new, lam_g_new = (v.full().ravel() for v in self._fused(W, p))
+            W_new, lam_x_new, lam_g_new, size, total = self._fused(W, p)
             stats = self._fused.stats()
         except RuntimeError as exc:
             # An evaluation error (NaN, inf) inside CasADi: a failed step like any other.
@@ -396,12 +469,11 @@ class RTIController:
                          time.perf_counter() - t0)
         elapsed = time.perf_counter() - t0
         record = self._record(stats)
-        ok = (bool(stats.get("success", False)) or record.capped) and bool(
-            np.all(np.isfinite(W_new))
-        )
+        size = float(size)
+        ok = (bool(stats.get("success", False)) or record.capped) and np.isfinite(float(total))
         # All but the QP solver's own iterations: the linearisation and the QP's setup.
         outside_qp = elapsed - float(stats.get("t_wall_solver", float("nan")))
-        return _Step(ok, W_new, lam_x_new, lam_g_new, record, outside_qp)
+        return _Step(ok, W_new, lam_x_new, lam_g_new, record, outside_qp, size)
 
     def _record(self, stats: dict) -> QPRecord:
         """The log entry of one QP; a QP at its iteration cap is flagged and warned about."""

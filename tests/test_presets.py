@@ -13,7 +13,7 @@ from quadlab.dynamics import hover_state
 from quadlab.nmpc import NMPC
 from quadlab.obstacles import Cylinder
 from quadlab.params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
-from quadlab.rti import RTIController
+from quadlab.rti import SQP_TOLERANCE, RTIController
 
 OBSTACLES = scenarios.get("two-pillars").obstacles
 # The compiled presets take 10-30 s of gcc per structure (tests/test_codegen.py compiles).
@@ -30,10 +30,10 @@ def changed_fields(a: MPCConfig, b: MPCConfig) -> set[str]:
     return {f.name for f in fields(MPCConfig) if getattr(a, f.name) != getattr(b, f.name)}
 
 
-def test_the_six_names_in_table_order():
+def test_the_names_in_table_order():
     assert presets.names() == (
         "seed-like", "seed-free-s0", "default", "fatrop", "rti", "ipopt-jit", "rti-compiled",
-        "fatrop-jit",
+        "fatrop-jit", "sqp", "sqp-compiled",
     )
     assert presets.names() == choices(presets.PresetName)
     assert set(presets.COMPARED) <= set(presets.names())
@@ -160,6 +160,22 @@ def test_rti_compiled_is_the_rti_with_its_linearisation_compiled(monkeypatch):
     presets.build("rti", OBSTACLES, params, config)
     assert made["kwargs"] == {"qpsol": "hpipm", "compiled": False}
     assert presets.get("rti-compiled").needs == "gcc"
+
+
+def test_sqp_is_the_rti_step_repeated_to_its_tolerance(monkeypatch):
+    made = recorded_builds(monkeypatch, "RTIController")
+    params, config = QuadParams(m=0.9), MPCConfig(N=10)
+    steps = {
+        "qpsol": "hpipm", "iterations": presets.SQP_ITERATIONS,
+        "first_iterations": presets.SQP_FIRST_ITERATIONS, "tolerance": SQP_TOLERANCE,
+    }
+    presets.build("sqp", OBSTACLES, params, config)
+    assert made["args"] == (params, config, OBSTACLES)
+    assert made["kwargs"] == {**steps, "compiled": False}
+    presets.build("sqp-compiled", OBSTACLES, params, config)
+    assert made["kwargs"] == {**steps, "compiled": True}
+    assert presets.get("sqp-compiled").needs == "gcc" and not presets.get("sqp").needs
+    assert presets.SQP_ITERATIONS > 1 and SQP_TOLERANCE > 0
 
 
 def test_the_base_config_and_params_reach_the_controller():

@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from quadlab import rti as rti_module
 from quadlab import scenarios
 from quadlab._validate import choices
 from quadlab.dynamics import hover_state, hover_thrust
@@ -243,8 +244,111 @@ def test_every_qp_solver_has_options():
         ({"first_iterations": 0}, r"first_iterations must be >= 1, got 0"),
         ({"first_iterations": 2.5}, r"first_iterations must be an integer, got 2\.5"),
         ({"first_iterations": True}, r"first_iterations must be an integer, got True"),
+        ({"iterations": 0}, r"iterations must be >= 1, got 0"),
+        ({"tolerance": -1e-4}, r"tolerance must be > 0, got -0\.0001"),
+        ({"tolerance": float("nan")}, r"tolerance must be .*got nan"),
     ],
 )
 def test_rti_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RTIController(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# The converged SQP: the same step, repeated until it is below a tolerance
+# ---------------------------------------------------------------------------------------------
+
+
+class SizedStep:
+    """Wraps ``RTIController._step`` and records the size max |dw| of every step."""
+
+    def __init__(self, step) -> None:
+        self.step, self.sizes = step, []
+
+    def __call__(self, *args):
+        step = self.step(*args)
+        self.sizes.append(step.size)
+        return step
+
+
+def test_a_converged_sqp_finds_the_nlps_kkt_point():
+    obstacles = [Cylinder(0.5, 0.25, 0.2)]
+    # IPOPT on the same (stage-wise) NLP, so that the multipliers line up row by row.
+    exact = NMPC(PARAMS, HARD, obstacles, solver_options={"ipopt.tol": 1e-10}, layout="stagewise")
+    reference = exact.solve(START, TARGET)
+    sqp = RTIController(PARAMS, HARD, obstacles, first_iterations=80, tolerance=1e-8)
+    sol = sqp.solve(START, TARGET)
+    assert reference.success and sol.success, (reference.status, sol.status)
+    assert sol.status == "SQP_Converged" and sqp.solve_log[-1].converged
+    assert sqp.solve_log[-1].last_step <= 1e-8
+    assert sol.cost == pytest.approx(reference.cost, rel=1e-7)
+    np.testing.assert_allclose(sol.U, reference.U, atol=1e-5)
+    # At a zero step the QP's multipliers satisfy the NLP's optimality conditions: they are
+    # IPOPT's (up to its interior-point tolerance) for the bounds, s0 and the obstacles.
+    # CasADi's hpipm interface hands back no multipliers of the dynamics rows (hpipm's pi).
+    gl = sqp.nlp.glayout
+    scale = np.abs(reference.lam_g).max()
+    rows = np.concatenate([gl.init.ravel(), gl.obstacles.ravel()])
+    np.testing.assert_allclose(sol.lam_g[rows], reference.lam_g[rows], atol=1e-6 * scale)
+    np.testing.assert_allclose(sol.lam_x, reference.lam_x, atol=1e-6 * scale)
+    np.testing.assert_array_equal(sol.lam_g[gl.dynamics.ravel()], 0.0)
+
+
+def test_the_sqp_stops_at_the_first_step_within_its_tolerance(monkeypatch):
+    sqp = RTIController(PARAMS, HARD, first_iterations=50, iterations=50, tolerance=1e-3)
+    spy = SizedStep(sqp._step)
+    monkeypatch.setattr(sqp, "_step", spy)
+    sol = sqp.solve(START, TARGET)
+    assert sol.status == "SQP_Converged" and sol.iterations == len(spy.sizes) > 1
+    assert all(size > 1e-3 for size in spy.sizes[:-1]) and spy.sizes[-1] <= 1e-3
+    assert sqp.solve_log == [rti_module.SolveRecord(sol.iterations, spy.sizes[-1], True, 0)]
+    # A warm start from the converged plan: its first step is already small, hence few steps.
+    warm = sqp.solve(sol.X[1], TARGET, sqp.next_warm_start(sol))
+    assert warm.status == "SQP_Converged" and warm.iterations < sol.iterations
+
+
+def test_an_sqp_out_of_steps_flies_its_plan_and_says_so():
+    sqp = RTIController(PARAMS, HARD, first_iterations=3, tolerance=1e-12)
+    sol = sqp.solve(START, TARGET)
+    assert sol.success and sol.status == "SQP_Step_Cap" and sol.iterations == 3
+    record = sqp.solve_log[-1]
+    assert not record.converged and record.steps == 3 and record.last_step > 1e-12
+    # Without a tolerance the steps are the plan, and the status says it is the RTI's.
+    rti = RTIController(PARAMS, HARD, first_iterations=3)
+    plain = rti.solve(START, TARGET)
+    assert plain.status == "RTI_Step" and not rti.solve_log[-1].converged
+    np.testing.assert_allclose(plain.W, sol.W, atol=1e-12)
+
+
+class NaNStep:
+    """The fused step with a NaN in its step (and the real QP statistics)."""
+
+    def __init__(self, fused) -> None:
+        self.fused = fused
+
+    def __call__(self, W, p):
+        W_new, lam_x, lam_g, size, _ = self.fused(W, p)
+        W_new = np.asarray(W_new).ravel()
+        W_new[5] = np.nan
+        return W_new, lam_x, lam_g, size, ca.DM(np.nan)
+
+    def stats(self):
+        return self.fused.stats()
+
+
+def test_a_step_that_is_not_finite_fails():
+    sqp = RTIController(PARAMS, HARD, first_iterations=4, tolerance=1e-6)
+    sqp._fused = NaNStep(sqp._fused)
+    sol = sqp.solve(START, TARGET)
+    assert not sol.success and sol.iterations == 1
+    assert np.all(np.isfinite(sol.W))  # the point the failed step started from
+
+
+def test_the_fused_step_reports_its_size_and_a_nan_in_it():
+    rti = RTIController(PARAMS, HARD)
+    w = rti.nmpc.initial_guess(START)
+    p = rti.nmpc.parameters(START, TARGET)
+    W_new, _, _, size, total = rti._fused(w, p)
+    dw = np.asarray(W_new).ravel() - w
+    assert float(size) == pytest.approx(np.max(np.abs(dw)), rel=1e-12)
+    assert float(total) == pytest.approx(np.sum(dw), rel=1e-9, abs=1e-9)
