@@ -107,6 +107,8 @@ def _robustness_parser(sub) -> None:
                    help="the gusty-and-noisy flights, the steady ones, or both (default)")
     r.add_argument("--estimator", choices=("ekf", "mhe", "none"), default="ekf",
                    help="the disturbance estimator (none: the nominal NMPC; default ekf)")
+    r.add_argument("--config", choices=presets.names(), default="default", metavar="NAME",
+                   help="the controller's preset (default: default)")
     r.add_argument("--json", type=Path, default=Path("figures/robustness.json"), metavar="PATH",
                    help="where to write the rows (default: figures/robustness.json)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -209,7 +211,9 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     logging.getLogger("quadlab").setLevel(logging.CRITICAL)
     steady = {"all": None, "gusty": False, "steady": True}[args.set]
     estimator = None if args.estimator == "none" else args.estimator
-    rows = robustness.run_sweep(args.scenarios, steady, not args.no_progress, estimator)
+    rows = robustness.run_sweep(
+        args.scenarios, steady, not args.no_progress, estimator, config=args.config
+    )
     print(robustness.format_table(rows))
     if args.json is not None:
         print(f"rows written to {robustness.write_json(rows, args.json)}")

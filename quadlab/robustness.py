@@ -157,11 +157,14 @@ def run_sweep(
     steady: bool | None = None,
     progress: bool = True,
     estimator: str | None = "ekf",
+    config: str = "default",
 ) -> list[SweepRow]:
-    """Fly every scenario against every disturbance with the default closed loop."""
+    """Fly every scenario against every disturbance with the closed loop of a preset
+    (:mod:`quadlab.presets`; ``"default"``, the course's NMPC, unless told otherwise)."""
     names = scenarios.names() if scenario_names is None else tuple(scenario_names)
     for name in names:
         scenarios.get(name)
+    presets.get(config)
     if estimator is not None:
         _validate.choice("estimator", estimator, EstimatorKind)
     cases = [(n, d) for n in names for d in disturbances(steady)]
@@ -170,7 +173,7 @@ def run_sweep(
     for name, dist in tqdm(cases, disable=not progress, desc="robustness", unit="flight"):
         sc = scenarios.get(name)
         if name not in controllers:
-            controllers[name] = presets.build("default", sc.obstacles)
+            controllers[name] = presets.build(config, sc.obstacles)
         result = closed_loop(controllers[name], sc, plant=dist.plant(), estimator=estimator)
         rows.append(evaluate(result, name, dist))
     return rows

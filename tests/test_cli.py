@@ -83,6 +83,20 @@ def test_bench_offers_every_preset(capsys):
     assert all(name in err for name in presets.names())
 
 
+def test_robustness_flies_the_preset_it_is_told(monkeypatch, capsys):
+    from quadlab import robustness
+
+    calls = []
+    monkeypatch.setattr(robustness, "run_sweep", lambda *a, **k: calls.append((a, k)) or [])
+    assert main(["robustness", "--config", "sqp", "--scenarios", "cup", "--no-progress"]) == 0
+    assert calls[0][1] == {"config": "sqp"} and calls[0][0][0] == ["cup"]
+    main(["robustness", "--scenarios", "cup", "--no-progress"])
+    assert calls[1][1] == {"config": "default"}
+    with pytest.raises(SystemExit):
+        main(["robustness", "--config", "nope"])
+    assert "sqp" in capsys.readouterr().err
+
+
 def test_run_flies_the_default_preset_without_the_benchmark(tmp_path):
     # A fresh interpreter: in this one the tests have imported the benchmark already.
     code = (

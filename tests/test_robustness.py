@@ -485,3 +485,48 @@ def test_wind_is_piecewise_constant_and_reproducible(mean, std, period, seed):
     assert set(change) <= set(np.flatnonzero(np.diff(slot)) + 1)
     if std == 0:
         assert np.allclose(f, mean)
+
+
+# ---------------------------------------------------------------------------------------------
+# The sweep (quadlab.robustness): its plants, and the preset it flies
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_sweep_blows_from_every_side_and_errs_both_ways():
+    from quadlab import robustness
+
+    for steady in (True, False):
+        plants = robustness.disturbances(steady)
+        assert all(d.steady == steady for d in plants)
+        winds = [d.plant().wind for d in plants if d.label.startswith("wind")]
+        angles = sorted(round(math.degrees(math.atan2(w.mean[1], w.mean[0]))) % 360
+                        for w in winds)
+        assert angles == list(range(0, 360, 45))
+        assert all(np.linalg.norm(w.mean) == pytest.approx(robustness.WIND) for w in winds)
+        masses = [d.plant().params.m / QuadParams().m for d in plants if d.label.startswith("mass")]
+        assert min(masses) < 1 < max(masses)
+    assert len(robustness.disturbances()) == 2 * len(robustness.disturbances(True))
+
+
+def test_the_sweep_flies_the_preset_it_is_given(monkeypatch):
+    from quadlab import presets, robustness
+
+    built = []
+    real_build = presets.build
+
+    def build(name, *args, **kwargs):
+        built.append(name)
+        return real_build(name, *args, **kwargs)
+
+    monkeypatch.setattr(presets, "build", build)
+    one = robustness.disturbances(True)[:1]
+    monkeypatch.setattr(robustness, "disturbances", lambda steady=None: one)
+    rows = robustness.run_sweep(["two-pillars"], progress=False, estimator=None, config="sqp")
+    assert built == ["sqp"]
+    (row,) = rows
+    assert row.scenario == "two-pillars" and row.disturbance == one[0].label
+    assert row.passed == (not row.lost and not row.collided and row.final_error < 0.05
+                          and row.mean_error < robustness.STEADY_ERROR_TOL
+                          and row.fallback_fraction <= robustness.FALLBACK_TOL)
+    with pytest.raises(ValueError, match=r"preset must be one of .*'sqp'.*got 'nope'"):
+        robustness.run_sweep(["two-pillars"], config="nope")
