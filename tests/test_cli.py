@@ -83,14 +83,15 @@ def test_bench_offers_every_preset(capsys):
     assert all(name in err for name in presets.names())
 
 
-def test_robustness_flies_the_preset_it_is_told(monkeypatch, capsys):
+def test_robustness_flies_the_preset_it_is_told(monkeypatch, capsys, tmp_path):
     from quadlab import robustness
 
     calls = []
     monkeypatch.setattr(robustness, "run_sweep", lambda *a, **k: calls.append((a, k)) or [])
-    assert main(["robustness", "--config", "sqp", "--scenarios", "cup", "--no-progress"]) == 0
+    out = ["--json", str(tmp_path / "rows.json"), "--no-progress"]
+    assert main(["robustness", "--config", "sqp", "--scenarios", "cup", *out]) == 0
     assert calls[0][1] == {"config": "sqp"} and calls[0][0][0] == ["cup"]
-    main(["robustness", "--scenarios", "cup", "--no-progress"])
+    main(["robustness", "--scenarios", "cup", *out])
     assert calls[1][1] == {"config": "default"}
     with pytest.raises(SystemExit):
         main(["robustness", "--config", "nope"])
