@@ -16,7 +16,8 @@ rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP
 ipopt-jit      default, with the NLP's functions compiled by gcc and cached on disk
 rti-compiled   rti, with its linearisation compiled by gcc and cached on disk
 fatrop-jit     fatrop, with the NLP's functions compiled by gcc and cached on disk
-sqp            a converged SQP: the RTI's step repeated until it is below 1e-4
+sqp            a converged SQP: the RTI's step repeated until it is below 1e-4; default's NMPC
+               solves a sample whose QP fails
 sqp-compiled   sqp, with its linearisation compiled by gcc and cached on disk
 =============  ================================================================================
 
@@ -149,11 +150,12 @@ def _rti(
 def _sqp(
     obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
 ) -> RTIController:
-    # The RTI's step, repeated until it is below SQP_TOLERANCE.
+    # The RTI's step, repeated until it is below SQP_TOLERANCE; a sample whose QP fails goes
+    # to the default NMPC and its soft twins, as the default's own failures do.
     return RTIController(
         params, config.with_(soft_states=False), obstacles, qpsol="hpipm", compiled=compiled,
         iterations=SQP_ITERATIONS, first_iterations=SQP_FIRST_ITERATIONS,
-        tolerance=SQP_TOLERANCE,
+        tolerance=SQP_TOLERANCE, rescue=True,
     )
 
 
@@ -219,7 +221,7 @@ _PRESETS: dict[str, Preset] = {
         Preset(
             "sqp",
             "a converged SQP: the RTI's Gauss-Newton step with hpipm, repeated each sample "
-            "until max |dw| <= 1e-4",
+            "until max |dw| <= 1e-4; a failed QP is handed to default's NMPC",
             _sqp,
         ),
         Preset(

@@ -41,6 +41,7 @@ and CasADi's conversion of the sparse QP into hpipm's stages, keep the step abov
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Iterable
@@ -151,12 +152,15 @@ class SolveRecord(NamedTuple):
         Whether that step was within the controller's ``tolerance`` (False without one).
     solve : int
         The index of the solve (the sample), from 0.
+    rescued : bool
+        Whether a step failed and the controller's ``rescue`` NMPC solved the sample.
     """
 
     steps: int
     last_step: float
     converged: bool
     solve: int
+    rescued: bool = False
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -276,6 +280,11 @@ class RTIController:
         converged to a KKT point of the NLP, since a zero step means the QP's multipliers
         satisfy the NLP's optimality conditions at w. None (default) always takes the planned
         steps. Whether each solve converged goes to :attr:`solve_log`.
+    rescue : bool
+        Hand a sample whose step failed (an infeasible QP, an evaluation error) to the course's
+        NMPC: IPOPT on the same obstacles and config, with its soft twins (notebook 09), from
+        the warm start's plan. Its plan flies, and the next sample's step starts from it.
+        Default False: the closed loop falls back instead.
     compiled : bool
         Evaluate the linearisation from C compiled with the system compiler and cached on
         disk (:func:`quadlab.codegen.compile_functions`); without a compiler it runs
@@ -305,6 +314,7 @@ class RTIController:
         qp_options: dict | None = None,
         iterations: int = 1,
         tolerance: float | None = None,
+        rescue: bool = False,
     ) -> None:
         t0 = time.perf_counter()
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
@@ -341,6 +351,9 @@ class RTIController:
             qp_options,
         )
         self._fused = fused_step(self.nlp, self._lin, self._qp)
+        self.rescue = (
+            NMPC(params, config, obstacles) if _validate.boolean("rescue", rescue) else None
+        )
         self.qp_log: list[QPRecord] = []
         self.solve_log: list[SolveRecord] = []
         self._solves = 0
@@ -422,15 +435,35 @@ class RTIController:
                 converged = self.tolerance is not None and step.size <= self.tolerance
         W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
         solve_time = time.perf_counter() - t0
-        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves))
+        rescued = not step.ok and self.rescue is not None
+        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves, rescued))
         self._solves += 1
-        if not step.ok:
-            log.info("RTI step failed: %s", step.record.status)
         U, X = self.nlp.layout.unpack(W)
-        return MPCSolution(
+        sol = MPCSolution(
             U, X, float(self._cost(W, p)), self._status(step, converged), step.ok, taken,
             solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
             function_time=linearising,
+        )
+        if rescued:
+            return self._rescued(sol, s0, s_ref, warm_start, d, a_ref, weights)
+        if not step.ok:
+            log.info("RTI step failed: %s", step.record.status)
+        return sol
+
+    def _rescued(self, failed: MPCSolution, s0, s_ref, warm_start, d, a_ref, weights):
+        """The rescue NMPC's plan for a sample whose step failed, from the warm start's plan;
+        the failed steps' time and iterations count with its own."""
+        log.info("RTI step failed (%s); the rescue NMPC solves the sample", failed.status)
+        guess = None
+        if warm_start is not None:
+            # Primal only: CasADi's hpipm interface leaves the dynamics rows' multipliers at 0.
+            U, X = self.nlp.layout.unpack(np.ravel(warm_start.W))
+            guess = WarmStart(self.rescue.nlp.layout.pack(U, X))
+        sol = self.rescue.solve(s0, s_ref, guess, d, a_ref, weights)
+        return dataclasses.replace(
+            sol, solve_time=failed.solve_time + sol.solve_time,
+            iterations=failed.iterations + sol.iterations,
+            function_time=failed.function_time + sol.function_time,
         )
 
     def _status(self, step: _Step, converged: bool) -> str:

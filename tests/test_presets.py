@@ -168,6 +168,7 @@ def test_sqp_is_the_rti_step_repeated_to_its_tolerance(monkeypatch):
     steps = {
         "qpsol": "hpipm", "iterations": presets.SQP_ITERATIONS,
         "first_iterations": presets.SQP_FIRST_ITERATIONS, "tolerance": SQP_TOLERANCE,
+        "rescue": True,
     }
     presets.build("sqp", OBSTACLES, params, config)
     assert made["args"] == (params, config, OBSTACLES)

@@ -247,6 +247,7 @@ def test_every_qp_solver_has_options():
         ({"iterations": 0}, r"iterations must be >= 1, got 0"),
         ({"tolerance": -1e-4}, r"tolerance must be > 0, got -0\.0001"),
         ({"tolerance": float("nan")}, r"tolerance must be .*got nan"),
+        ({"rescue": 1}, r"rescue must be a bool, got 1"),
     ],
 )
 def test_rti_rejects_bad_arguments(kwargs, match):
@@ -352,3 +353,32 @@ def test_the_fused_step_reports_its_size_and_a_nan_in_it():
     dw = np.asarray(W_new).ravel() - w
     assert float(size) == pytest.approx(np.max(np.abs(dw)), rel=1e-12)
     assert float(total) == pytest.approx(np.sum(dw), rel=1e-9, abs=1e-9)
+
+
+def test_a_failed_step_is_rescued_by_the_nmpc_and_the_next_step_starts_from_its_plan():
+    from quadlab.dynamics import VX
+
+    start = hover_state(0.0, 0.0, 1.0)
+    start[VX] = 2.5  # 0.5 m/s over its bound: no s_1 of the hard QP is back inside
+    plain = RTIController(PARAMS, HARD, first_iterations=5, tolerance=1e-4)
+    assert not plain.solve(start, TARGET).success
+    assert plain.rescue is None and not plain.solve_log[-1].rescued
+    sqp = RTIController(PARAMS, HARD, first_iterations=5, iterations=20, tolerance=1e-4,
+                        rescue=True)
+    sol = sqp.solve(start, TARGET)
+    record = sqp.solve_log[-1]
+    # The course's NMPC solved it (its soft-state twin: s0 lies past a bound).
+    reference = NMPC(PARAMS, HARD).solve(start, TARGET)
+    assert sol.success and record.rescued and not record.converged
+    np.testing.assert_allclose(sol.U, reference.U, atol=1e-8)
+    assert sol.layout.name == "seed" and sol.layout.slack_state.size > 0  # the twin's
+    assert sol.iterations == record.steps + reference.iterations
+    assert sol.solve_time > reference.solve_time * 0.5
+    # The next sample's SQP starts from that plan, shifted into its own layout.
+    warm = sqp.next_warm_start(sol)
+    assert warm.W.size == sqp.nlp.n_w
+    U, X = sqp.nlp.layout.unpack(warm.W)
+    np.testing.assert_allclose(U, shift_rows(sol.U), atol=1e-12)
+    np.testing.assert_allclose(X, shift_rows(sol.X), atol=1e-12)
+    nxt = sqp.solve(sol.X[1], TARGET, warm)
+    assert nxt.success and not sqp.solve_log[-1].rescued
