@@ -76,9 +76,10 @@ SEED_IPOPT_OPTIONS: dict = {
 }
 
 # The converged SQP's step caps. Warm-started, the five course scenarios needed 2 steps at the
-# median and 20 at most (take-off). The cold first solve from the hover guess needed 16-33 at
-# SQP_TOLERANCE; 20 keep it near 25 ms, and a solve that stops at the cap flies its plan, as the
-# RTI flies every one, and the next sample goes on from there.
+# median and 20 at most, passing a pillar: with an obstacle constraint active, the curvature the
+# Gauss-Newton Hessian leaves out slows the iteration to a crawl. The cold first solve from the
+# hover guess needed 16-33 at SQP_TOLERANCE; 20 keep it near 25 ms, and a solve that stops at
+# the cap flies its plan, as the RTI flies every one, and the next sample goes on from there.
 SQP_ITERATIONS = 20
 SQP_FIRST_ITERATIONS = 20
 
