@@ -298,7 +298,10 @@ class RTIController:
     qp_log : list of QPRecord
         Every QP solved, in order: iterations, status, whether it hit the cap, and the solve.
     solve_log : list of SolveRecord
-        Every solve: its steps, the size of its last step and whether it converged.
+        Every solve: its steps, the size of its last step, whether it converged and whether
+        the rescue NMPC solved the sample.
+    rescue : NMPC or None
+        The NMPC that solves a sample whose step failed (``rescue=True``).
     compiled : bool
         Whether the linearisation runs compiled (False after a fallback to interpreted).
     """
