@@ -81,6 +81,10 @@ _IPOPT_DEFAULTS: dict = {
     "ipopt.max_iter": 200,
     "ipopt.warm_start_init_point": "yes",
     "ipopt.mu_strategy": "adaptive",
+    # MUMPS's permutation to a large diagonal (ICNTL(6)), redone at every solve: without it
+    # the five course scenarios took the same iterations to the same plans (final states equal
+    # to 1e-14 m) and 9 % less time per solve at the median (6.24 to 5.68 ms, one run).
+    "ipopt.mumps_permuting_scaling": 0,
 }
 
 

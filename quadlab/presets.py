@@ -62,8 +62,9 @@ step between the first two; the compiled presets' first build of each structure 
 of gcc."""
 
 # The seed code's IPOPT options. They override the NMPC's defaults (tol 1e-6, adaptive mu,
-# max_iter 200) with IPOPT's own defaults, which the seed ran with. max_cpu_time makes a result
-# depend on the machine's speed; it is the seed's choice and stays.
+# max_iter 200, MUMPS's permuting scaling off) with IPOPT's own defaults, which the seed ran
+# with. max_cpu_time makes a result depend on the machine's speed; it is the seed's choice and
+# stays.
 SEED_IPOPT_OPTIONS: dict = {
     "ipopt.max_iter": 800,
     "ipopt.tol": 1e-8,
@@ -73,6 +74,7 @@ SEED_IPOPT_OPTIONS: dict = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.constr_viol_tol": 1e-4,
     "ipopt.max_cpu_time": 60.0,
+    "ipopt.mumps_permuting_scaling": 7,
 }
 
 # The converged SQP's step caps. Warm-started, the five course scenarios needed 2 steps at the

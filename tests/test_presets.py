@@ -98,6 +98,9 @@ def test_seed_like_changes_what_its_description_says(built):
     for key, value in presets.SEED_IPOPT_OPTIONS.items():
         assert seed.solver_options[key] == value
     assert seed.solver_options["ipopt.tol"] != default.solver_options["ipopt.tol"]
+    # The seed ran with IPOPT's own MUMPS settings.
+    assert seed.solver_options["ipopt.mumps_permuting_scaling"] == 7
+    assert default.solver_options["ipopt.mumps_permuting_scaling"] == 0
     # A zero first guess: the cold solve starts from W = 0, not from hover.
     assert not np.any(seed.initial_guess(START))
     np.testing.assert_allclose(seed.control_reference(), 0.0)
