@@ -80,10 +80,12 @@ SEED_IPOPT_OPTIONS: dict = {
 # The converged SQP's step caps. Warm-started, the five course scenarios needed 2 steps at the
 # median and 20 at most, passing a pillar: with an obstacle constraint active, the curvature the
 # Gauss-Newton Hessian leaves out slows the iteration to a crawl. The cold first solve from the
-# hover guess needed 16-33 at SQP_TOLERANCE; 20 keep it near 25 ms, and a solve that stops at
-# the cap flies its plan, as the RTI flies every one, and the next sample goes on from there.
+# hover guess needs 16-33 steps to reach SQP_TOLERANCE. It stops at 15 (16-18 ms on the five
+# scenarios, against 18-26 ms for 20), flies its plan, as the RTI flies every one, and the next
+# sample goes on from there (5-18 steps). Against 20 first steps the five flights' closed-loop
+# cost moved by 1e-6 relative, and 98.9 % of the solves converged instead of 99.3 %.
 SQP_ITERATIONS = 20
-SQP_FIRST_ITERATIONS = 20
+SQP_FIRST_ITERATIONS = 15
 
 Obstacles = Iterable[Obstacle]
 Recipe = Callable[[Obstacles, QuadParams, MPCConfig], object]
