@@ -145,23 +145,22 @@ def _fatrop(
 
 
 def _rti(
-    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
+    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False,
+    **steps,
 ) -> RTIController:
-    return RTIController(
-        params, config.with_(soft_states=False), obstacles, qpsol="hpipm", compiled=compiled
-    )
-
-
-def _sqp(
-    obstacles: Obstacles, params: QuadParams, config: MPCConfig, *, compiled: bool = False
-) -> RTIController:
-    # The RTI's step, repeated until it is below SQP_TOLERANCE; a sample whose QP fails goes
-    # to the default NMPC and its soft twins, as the default's own failures do.
+    # steps: how many Gauss-Newton steps per sample and when to stop (the SQP's SQP_STEPS).
     return RTIController(
         params, config.with_(soft_states=False), obstacles, qpsol="hpipm", compiled=compiled,
-        iterations=SQP_ITERATIONS, first_iterations=SQP_FIRST_ITERATIONS,
-        tolerance=SQP_TOLERANCE, rescue=True,
+        **steps,
     )
+
+
+# The converged SQP: the RTI's step, repeated until it is below SQP_TOLERANCE; a sample whose
+# QP fails goes to the default NMPC and its soft twins, as the default's own failures do.
+SQP_STEPS: dict = {
+    "iterations": SQP_ITERATIONS, "first_iterations": SQP_FIRST_ITERATIONS,
+    "tolerance": SQP_TOLERANCE, "rescue": True,
+}
 
 
 def _ipopt_jit(obstacles: Obstacles, params: QuadParams, config: MPCConfig) -> NMPC:
@@ -227,13 +226,13 @@ _PRESETS: dict[str, Preset] = {
             "sqp",
             "a converged SQP: the RTI's Gauss-Newton step with hpipm, repeated each sample "
             "until max |dw| <= 1e-4; a failed QP is handed to default's NMPC",
-            _sqp,
+            partial(_rti, **SQP_STEPS),
         ),
         Preset(
             "sqp-compiled",
             "sqp, with its linearisation compiled by gcc and cached on disk (the library "
             "rti-compiled uses)",
-            partial(_sqp, compiled=True),
+            partial(_rti, compiled=True, **SQP_STEPS),
             needs="gcc",
         ),
     )

@@ -154,31 +154,29 @@ def test_ipopt_jit_compiles_the_default_nmpc(monkeypatch):
     assert presets.get("fatrop-jit").needs == "gcc"
 
 
-def test_rti_compiled_is_the_rti_with_its_linearisation_compiled(monkeypatch):
+@pytest.mark.parametrize(
+    ("plain", "steps"),
+    [
+        ("rti", {}),
+        ("sqp", {
+            "iterations": presets.SQP_ITERATIONS,
+            "first_iterations": presets.SQP_FIRST_ITERATIONS, "tolerance": SQP_TOLERANCE,
+            "rescue": True,
+        }),
+    ],
+)
+def test_the_rti_presets_and_their_compiled_twins(monkeypatch, plain, steps):
+    # rti-compiled and sqp-compiled: the same recipe with the linearisation compiled; sqp is
+    # the RTI's step repeated to its tolerance.
     made = recorded_builds(monkeypatch, "RTIController")
     params, config = QuadParams(m=0.9), MPCConfig(N=10)
-    assert presets.build("rti-compiled", OBSTACLES, params, config) == "controller"
+    assert presets.build(f"{plain}-compiled", OBSTACLES, params, config) == "controller"
     assert made["args"] == (params, config, OBSTACLES)
-    assert made["kwargs"] == {"qpsol": "hpipm", "compiled": True}
-    presets.build("rti", OBSTACLES, params, config)
-    assert made["kwargs"] == {"qpsol": "hpipm", "compiled": False}
-    assert presets.get("rti-compiled").needs == "gcc"
-
-
-def test_sqp_is_the_rti_step_repeated_to_its_tolerance(monkeypatch):
-    made = recorded_builds(monkeypatch, "RTIController")
-    params, config = QuadParams(m=0.9), MPCConfig(N=10)
-    steps = {
-        "qpsol": "hpipm", "iterations": presets.SQP_ITERATIONS,
-        "first_iterations": presets.SQP_FIRST_ITERATIONS, "tolerance": SQP_TOLERANCE,
-        "rescue": True,
-    }
-    presets.build("sqp", OBSTACLES, params, config)
+    assert made["kwargs"] == {"qpsol": "hpipm", **steps, "compiled": True}
+    presets.build(plain, OBSTACLES, params, config)
     assert made["args"] == (params, config, OBSTACLES)
-    assert made["kwargs"] == {**steps, "compiled": False}
-    presets.build("sqp-compiled", OBSTACLES, params, config)
-    assert made["kwargs"] == {**steps, "compiled": True}
-    assert presets.get("sqp-compiled").needs == "gcc" and not presets.get("sqp").needs
+    assert made["kwargs"] == {"qpsol": "hpipm", **steps, "compiled": False}
+    assert presets.get(f"{plain}-compiled").needs == "gcc" and not presets.get(plain).needs
     assert presets.SQP_ITERATIONS > 1 and SQP_TOLERANCE > 0
 
 

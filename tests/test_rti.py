@@ -36,15 +36,16 @@ def rti() -> RTIController:
 
 
 class CountingStep:
-    """Wraps ``RTIController._step``: counts the Gauss-Newton steps and makes step number
-    ``fail_at`` fail (its QP reporting an infeasible problem)."""
+    """Wraps ``RTIController._step``: counts the Gauss-Newton steps, records the size max |dw|
+    of each and makes step number ``fail_at`` fail (its QP reporting an infeasible problem)."""
 
     def __init__(self, step, fail_at: int | None = None) -> None:
-        self.step, self.fail_at, self.calls = step, fail_at, 0
+        self.step, self.fail_at, self.calls, self.sizes = step, fail_at, 0, []
 
     def __call__(self, *args):
         step = self.step(*args)
         self.calls += 1
+        self.sizes.append(step.size)
         if self.calls == self.fail_at:
             record = step.record._replace(status="Infeasible_Problem_Detected")
             step = step._replace(ok=False, record=record)
@@ -260,18 +261,6 @@ def test_rti_rejects_bad_arguments(kwargs, match):
 # ---------------------------------------------------------------------------------------------
 
 
-class SizedStep:
-    """Wraps ``RTIController._step`` and records the size max |dw| of every step."""
-
-    def __init__(self, step) -> None:
-        self.step, self.sizes = step, []
-
-    def __call__(self, *args):
-        step = self.step(*args)
-        self.sizes.append(step.size)
-        return step
-
-
 def test_a_converged_sqp_finds_the_nlps_kkt_point():
     obstacles = [Cylinder(0.5, 0.25, 0.2)]
     # IPOPT on the same (stage-wise) NLP, so that the multipliers line up row by row.
@@ -297,7 +286,7 @@ def test_a_converged_sqp_finds_the_nlps_kkt_point():
 
 def test_the_sqp_stops_at_the_first_step_within_its_tolerance(monkeypatch):
     sqp = RTIController(PARAMS, HARD, first_iterations=50, iterations=50, tolerance=1e-3)
-    spy = SizedStep(sqp._step)
+    spy = CountingStep(sqp._step)
     monkeypatch.setattr(sqp, "_step", spy)
     sol = sqp.solve(START, TARGET)
     assert sol.status == "SQP_Converged" and sol.iterations == len(spy.sizes) > 1
