@@ -29,10 +29,10 @@ import numpy as np
 from . import _validate
 from .dynamics import ANG, PSI, RATE, VEL, make_dynamics
 from .integrators import make_rk4
-from .layout import EstimationLayout
-from .nmpc import default_solver_options
+from .ocp import shift_rows
 from .params import EulerRates, QuadParams
 from .sizes import N_INPUTS, N_STATES
+from .solvers import default_solver_options
 
 __all__ = [
     "EKF",
@@ -57,6 +57,70 @@ EstimatorKind = Literal["ekf", "mhe"]
 # [m/s], rates [rad/s]. They are the noise that notebook 08 flies with; a noiseless plant is
 # still filtered with them, which only makes the filter trust the model a little more.
 _MEASUREMENT_STD = np.repeat([0.01, 0.01, 0.05, 0.05], 3)
+
+
+@dataclass(frozen=True, eq=False)
+class EstimationLayout:
+    """Index arrays of the moving-horizon estimator's NLP (see :class:`quadlab.estimation.MHE`).
+
+    Its decision vector holds the augmented states ``z_j = [s_j; d_j]`` of the window nodes
+    j = 0..M; its parameter vector holds the measurements y_0..y_M, the applied thrusts
+    a_0..a_{M-1} and the arrival prior z_bar.
+
+    Attributes
+    ----------
+    M : int
+        Window length [samples].
+    z : (M+1, n_z) int ndarray
+        Positions of z_j in the decision vector.
+    y : (M+1, n_s) int ndarray
+        Positions of the measurements in the parameter vector.
+    a : (M, n_a) int ndarray
+        Positions of the applied thrusts in the parameter vector.
+    prior : (n_z,) int ndarray
+        Position of the arrival prior in the parameter vector.
+    size, param_size : int
+        Lengths of the decision and the parameter vectors.
+    """
+
+    M: int
+    z: np.ndarray
+    y: np.ndarray
+    a: np.ndarray
+    prior: np.ndarray
+    size: int
+    param_size: int
+
+    @classmethod
+    def build(
+        cls, M: int, n_s: int = N_STATES, n_d: int = 3, n_a: int = N_INPUTS
+    ) -> EstimationLayout:
+        """Lay out a window of M samples for n_s states, n_d disturbances and n_a inputs."""
+        n_z = n_s + n_d
+        z = np.arange((M + 1) * n_z).reshape(M + 1, n_z)
+        y = np.arange((M + 1) * n_s).reshape(M + 1, n_s)
+        a = y.size + np.arange(M * n_a).reshape(M, n_a)
+        prior = y.size + a.size + np.arange(n_z)
+        return cls(M, z, y, a, prior, z.size, y.size + a.size + n_z)
+
+    def pack(self, Z) -> np.ndarray:
+        """The decision vector from the window's augmented states Z (M+1, n_z)."""
+        w = np.zeros(self.size)
+        w[self.z] = Z
+        return w
+
+    def pack_params(self, Y, A, prior) -> np.ndarray:
+        """The parameter vector from Y (M+1, n_s), A (M, n_a) and the prior (n_z,)."""
+        p = np.zeros(self.param_size)
+        p[self.y], p[self.a], p[self.prior] = Y, A, prior
+        return p
+
+    def shift(self, w) -> np.ndarray:
+        """The window moved on by one sample, the last node repeated (a warm start)."""
+        w = np.asarray(w, dtype=float).ravel()
+        out = w.copy()
+        out[self.z] = shift_rows(w[self.z])
+        return out
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,9 @@ from . import _validate
 from .dynamics import PHI, POS, PSI, THETA, VEL, P, Q, Z, hover_state
 from .estimation import steady_target
 from .obstacles import Box, Cylinder, Obstacle, grown, min_clearance
+from .ocp import StageReference
 from .params import MPCConfig, QuadParams
+from .references import CorrectedTarget
 from .scenarios import Scenario, segment_hits
 from .sizes import N_INPUTS, N_STATES
 
@@ -68,9 +70,9 @@ __all__ = [
     "Trajectory",
     "figure_eight",
     "figure_eight_scenario",
+    "guide",
     "keep_out",
     "keep_out_margin",
-    "make_guide",
     "needs_guidance",
     "plan_path",
     "tracking_error",
@@ -537,8 +539,14 @@ class PathGuide:
     the target. When the vehicle is more than ``settings.replan_distance`` from the path, the
     guide plans again from where the vehicle is, starting the new time law at its speed.
 
+    It is a reference object for :func:`quadlab.simulate.closed_loop`, made for one flight: it
+    plans from the scenario's start when it is made.
+
     Parameters
     ----------
+    scenario : Scenario
+    controller
+        The controller to guide (its N, dt, params and config).
     settings : GuidanceConfig, optional
 
     Attributes
@@ -547,14 +555,10 @@ class PathGuide:
         Every plan made in this flight, with its time [s].
     """
 
-    def __init__(self, settings: GuidanceConfig | None = None) -> None:
+    def __init__(self, scenario: Scenario, controller, settings: GuidanceConfig | None = None):
         self.settings = GuidanceConfig() if settings is None else _validate.instance(
             "settings", settings, GuidanceConfig
         )
-        self.plans: list[tuple[float, PlannedPath]] = []
-
-    def begin(self, scenario: Scenario, controller) -> None:
-        """Plan from the scenario's start for a flight of ``controller`` (its N, dt, config)."""
         self._N, self._dt = controller.N, controller.dt
         self._params, self._config = controller.params, controller.config
         self._scenario = scenario
@@ -588,7 +592,7 @@ class PathGuide:
         self._arcs, self._progress = plan.arc_length, 0.0
         self._tau, self._t_last = 0.0, t
 
-    def references(self, t: float, s, d=None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: float, s, d=None) -> StageReference:
         """The stage references (N+1, 12) and thrusts (N, 4) at time t [s] for the state s
         (12,) under the estimated force d (3,) [N] (None: no estimate). Without a path, the
         steady target (12,) and its thrusts (4,): the plain point-to-point flight."""
@@ -596,7 +600,7 @@ class PathGuide:
         if not self.path.reachable:
             S, A = _stage_rows(self._scenario.target[None, POS], np.zeros((1, 3)),
                                np.zeros((1, 3)), self._scenario.target[PSI], d, self._params)
-            return S[0], A[0]
+            return StageReference(S[0], A[0])
         sigma, dist = _project(self.path.points, self._arcs, s[POS], self._progress - 0.5,
                                self._progress + 1.0)
         if dist > self.settings.replan_distance and len(self.plans) < 50:
@@ -614,7 +618,7 @@ class PathGuide:
         pos, direction = _along(self.path.points, self._arcs, arc)
         S, A = _stage_rows(pos, speed[:, None] * direction, accel[:, None] * direction,
                            self._scenario.target[PSI], d, self._params, self._dt)
-        return S, A[:-1]
+        return StageReference(S, A[:-1])
 
 
 # -- tracking a trajectory ------------------------------------------------------------------------
@@ -726,12 +730,18 @@ class TrackingGuide:
     Parameters
     ----------
     trajectory : Trajectory
+    scenario : Scenario
+        The flight (its target's heading is held).
+    controller
+        The controller (its N, dt and params).
     """
 
-    def __init__(self, trajectory: Trajectory) -> None:
+    def __init__(self, trajectory: Trajectory, scenario: Scenario, controller) -> None:
         self.trajectory = _validate.instance("trajectory", trajectory, Trajectory)
         self.plans: list[tuple[float, PlannedPath]] = []
         self.status = "tracking"
+        self._N, self._dt, self._params = controller.N, controller.dt, controller.params
+        self._psi = float(scenario.target[PSI])
 
     @property
     def path(self) -> PlannedPath:
@@ -739,16 +749,11 @@ class TrackingGuide:
         times = np.arange(0.0, self.trajectory.duration + 0.05, 0.05)
         return PlannedPath(self.trajectory(times)[0], True, self.trajectory.name)
 
-    def begin(self, scenario: Scenario, controller) -> None:
-        """Get ready for a flight of ``controller`` (its N, dt and params)."""
-        self._N, self._dt, self._params = controller.N, controller.dt, controller.params
-        self._psi = float(scenario.target[PSI])
-
-    def references(self, t: float, s, d=None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: float, s, d=None) -> StageReference:
         """The stage references (N+1, 12) and thrusts (N, 4) at time t [s]."""
         pos, vel, acc = self.trajectory(t + self._dt * np.arange(self._N + 1))
         S, A = _stage_rows(pos, vel, acc, self._psi, d, self._params, self._dt)
-        return S, A[:-1]
+        return StageReference(S, A[:-1])
 
 
 def tracking_error(result, trajectory: Trajectory, t_from: float = 0.0,
@@ -763,21 +768,12 @@ def tracking_error(result, trajectory: Trajectory, t_from: float = 0.0,
     return float(np.sqrt(np.mean(np.sum((result.states[on][:, POS] - ref) ** 2, axis=1))))
 
 
-def make_guide(guidance, scenario: Scenario, config: MPCConfig):
-    """The guide of a flight: None (plain point-to-point), a :class:`PathGuide` for ``"auto"``
-    (when :func:`needs_guidance`) or ``"always"``, or the guide object given."""
-    if guidance is None:
-        return None
-    if isinstance(guidance, str):
-        mode = _validate.choice("guidance", guidance, GuidanceMode)
-        if mode == "auto" and not needs_guidance(scenario, config):
-            return None
-        return PathGuide()
-    if isinstance(guidance, Trajectory):
-        return TrackingGuide(guidance)
-    if not all(hasattr(type(guidance), name) for name in ("begin", "references", "path", "status")):
-        raise ValueError(
-            "guidance must be 'auto', 'always', None, a Trajectory or a guide (PathGuide, "
-            f"TrackingGuide), got {guidance!r}"
-        )
-    return guidance
+def guide(scenario: Scenario, controller, mode: GuidanceMode = "auto"):
+    """The reference of a guided flight: a :class:`PathGuide` when the straight line to the
+    target crosses the keep-out region (``"auto"``, see :func:`needs_guidance`) or always
+    (``"always"``), else the target corrected by the estimate
+    (:class:`quadlab.references.CorrectedTarget`)."""
+    mode = _validate.choice("mode", mode, GuidanceMode)
+    if mode == "always" or needs_guidance(scenario, controller.config):
+        return PathGuide(scenario, controller)
+    return CorrectedTarget(scenario.target, controller.params)

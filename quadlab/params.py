@@ -1,4 +1,5 @@
-"""Frozen, validated parameter sets: the vehicle (`QuadParams`) and the controller (`MPCConfig`).
+"""Frozen, validated parameter sets: the vehicle (`QuadParams`), the cost weights (`Weights`) and
+the controller (`MPCConfig`).
 
 Every field is checked in ``__post_init__``; a bad value raises ``ValueError`` naming the field
 and the value. Nothing here knows about CasADi.
@@ -17,13 +18,14 @@ __all__ = [
     "SEED_CODE_WEIGHTS",
     "SEED_STATE_LOWER",
     "SEED_STATE_UPPER",
+    "TUNING_FIELDS",
     "BoxForm",
     "ControlCost",
     "EulerRates",
-    "HoldWeights",
     "MPCConfig",
     "QuadParams",
     "TerminalCost",
+    "Weights",
 ]
 
 # The variant names, typed once: every check and every list of choices reads them from here.
@@ -108,43 +110,41 @@ SEED_CODE_WEIGHTS = {
 }
 
 
-@dataclass(frozen=True)
-class HoldWeights:
-    """Stiffer weights for holding the target, used once the vehicle is close to it.
+def _weight_vector(field_name: str, value, length: int, positive_only: bool) -> tuple:
+    vec = vector(field_name, value, length, minimum=0)
+    # R must be positive definite, or the thrusts would be free in the cost.
+    if positive_only and min(vec) <= 0:
+        raise ValueError(f"{field_name} must be > 0, got {tuple(float(v) for v in vec)}")
+    return tuple(float(v) for v in vec)
 
-    Flying to the target wants gentle weights: stiff ones fly at the speed bound and cut the
-    corners between the NLP's nodes into the obstacle buffers. Holding the target against
-    gusts wants stiff ones: a gust that the estimator sees one sample late has to be met at
-    once. The closed loop switches to these weights (NLP parameters, so nothing is rebuilt)
-    while the estimated position is within ``radius`` of the target.
+
+@dataclass(frozen=True)
+class Weights:
+    """The diagonals of the cost weights Q, R and Qf: NLP parameters, never a rebuild.
 
     Parameters
     ----------
-    radius : float
-        Distance to the target below which these weights apply [m], > 0.
     q_diag : tuple of 12 float
-        Stage state weight, >= 0: position stiff, attitude and rates almost free.
+        Stage state weight, >= 0.
     r_diag : tuple of 4 float
         Control weight [1/N^2], > 0.
     qf_diag : tuple of 12 float
         Terminal state weight, >= 0.
     """
 
-    # Measured on two-pillars (notebook 09): stiffer position weights or a smaller R hold
-    # gusts tighter, but turn a 30 % lighter plant (a 43 % higher thrust gain than the model's)
-    # into a limit cycle; these hold it to 0.2 mm and 0.3 N gusts to 3-4 cm.
-    radius: float = 0.5
-    q_diag: tuple = (500.0,) * 3 + (5.0,) * 3 + (50.0,) * 3 + (1.0,) * 3
-    r_diag: tuple = (0.3,) * 4
-    qf_diag: tuple = (5000.0,) * 3 + (5.0,) * 3 + (50.0,) * 3 + (1.0,) * 3
+    q_diag: tuple = (20.0,) * 12
+    r_diag: tuple = (3.0,) * 4
+    qf_diag: tuple = (200.0,) * 3 + (20.0,) * 9
 
     def __post_init__(self) -> None:
-        positive("HoldWeights.radius", self.radius)
         for name, length in (("q_diag", N_STATES), ("r_diag", N_INPUTS), ("qf_diag", N_STATES)):
-            vec = vector(f"HoldWeights.{name}", getattr(self, name), length, minimum=0)
-            object.__setattr__(self, name, tuple(float(v) for v in vec))
-        if min(self.r_diag) <= 0:
-            raise ValueError(f"HoldWeights.r_diag must be > 0, got {self.r_diag}")
+            vec = _weight_vector(f"Weights.{name}", getattr(self, name), length, name == "r_diag")
+            object.__setattr__(self, name, vec)
+
+
+TUNING_FIELDS = frozenset({"q_diag", "r_diag", "qf_diag", "control_cost", "soft_penalty"})
+"""The fields of :class:`MPCConfig` that are NLP parameters; every other field fixes the NLP's
+structure and needs a new solver."""
 
 
 @dataclass(frozen=True)
@@ -152,8 +152,9 @@ class MPCConfig:
     """Structure and tuning of the NMPC.
 
     Fields that change the NLP's structure (``N``, ``dt``, bounds, obstacle smoothing,
-    ``box_form``, ``soft``, ``bound_s0``, ``euler_rates``) need a new solver. The weights, the
-    control-cost mode, the soft penalty and the target are NLP parameters and never do.
+    ``box_form``, ``soft_obstacles``, ``soft_states``, ``bound_s0``, ``euler_rates``) need a new
+    solver. The weights, the control-cost mode and the soft penalty (:data:`TUNING_FIELDS`) are
+    NLP parameters and never do.
 
     Parameters
     ----------
@@ -161,9 +162,6 @@ class MPCConfig:
         Horizon length [steps], >= 1. Seed: 20.
     dt : float
         NMPC sampling time and RK4 step of the prediction model [s], > 0. Seed: 0.1.
-    dt_plant : float
-        Plant integration step of the closed-loop simulation [s], > 0, with ``dt`` a whole
-        multiple of it. Seed: 0.01.
     q_diag : tuple of 12 float
         Diagonal of the stage state weight Q, >= 0. Default: the seed README's 20 I. (The seed
         code used (50, 50, 10, 40, 40, 40, 10, 10, 20, 1, 1, 1); see ``SEED_CODE_WEIGHTS``.)
@@ -202,21 +200,17 @@ class MPCConfig:
     bound_s0 : bool
         Apply the state bounds to the measured s_0 too, as the seed did. False by default: a
         plant that crosses a bound slightly would otherwise make the NLP infeasible.
-    soft : bool
-        Soften the obstacle constraints (and the state bounds) with slack variables and an
-        exact L1 penalty. False by default: obstacles stay hard, and a controller whose hard
-        solve fails retries the same sample with the soft form (:meth:`NMPC.solve`).
+    soft_obstacles : bool
+        Soften the obstacle constraints with slack variables and an exact L1 penalty. False by
+        default: obstacles stay hard; the supervisor (:mod:`quadlab.safety`) retries a failed
+        sample with a twin that softens them.
     soft_states : bool
-        Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty in the
-        NLP solved at every sample. False by default: the soft NLP has 240 more variables and
-        480 more rows, and took IPOPT 1.8 times as long per sample (median, course scenarios).
-        A measured state outside the bounds (a plant pushed past the velocity bound by a gust,
-        say) is solved by the NMPC's soft-state twin instead, and a failed sample by its
-        soft-obstacle twin (:meth:`NMPC.solve`), so no state leaves the loop without a plan.
-        Over the 224 flights of the robustness sweep this flew the same as soft bounds in
-        every NLP (every error equal to 1e-8 m); the soft NLP can still land in another local
-        minimum from the same guess. Structure-exploiting solvers on the
-        stage-wise layout (fatrop, the RTI's hpipm) need it False.
+        Soften the state bounds of s_1..s_N with slacks and the same exact L1 penalty. False by
+        default: the soft NLP has 240 more variables and 480 more rows (the bench and notebook
+        09 measure what they cost). The supervisor hands a measured state outside the bounds
+        (a plant pushed past the velocity bound by a gust, say) to a soft-state twin instead.
+        Structure-exploiting solvers on the stage-wise layout (fatrop, the RTI's hpipm) need
+        both False.
     soft_penalty : float
         Weight rho of the L1 penalty on the slacks, > 0. The penalty is exact (the soft plan
         equals the hard one whenever the hard one exists) only while rho exceeds the largest
@@ -234,7 +228,6 @@ class MPCConfig:
 
     N: int = 20
     dt: float = 0.1
-    dt_plant: float = 0.01
     q_diag: tuple = (20.0,) * 12
     r_diag: tuple = (3.0,) * 4
     qf_diag: tuple = (200.0,) * 3 + (20.0,) * 9
@@ -251,7 +244,7 @@ class MPCConfig:
     buffer_xy: float = 0.08
     buffer_z: float = 0.05
     bound_s0: bool = False
-    soft: bool = False
+    soft_obstacles: bool = False
     soft_states: bool = False
     soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
@@ -259,7 +252,7 @@ class MPCConfig:
 
     def __post_init__(self) -> None:
         integer("MPCConfig.N", self.N, minimum=1)
-        self._check_sampling()
+        positive("MPCConfig.dt", self.dt)
         self._check_weights()
         self._check_bounds()
         for name in ("cyl_steepness", "box_beta", "sdf_sharpness", "soft_penalty"):
@@ -272,27 +265,13 @@ class MPCConfig:
         choice("MPCConfig.box_form", self.box_form, BoxForm)
         choice("MPCConfig.euler_rates", self.euler_rates, EulerRates)
         choice("MPCConfig.terminal_cost", self.terminal_cost, TerminalCost)
-        for name in ("bound_s0", "soft", "soft_states"):
+        for name in ("bound_s0", "soft_obstacles", "soft_states"):
             object.__setattr__(self, name, boolean(f"MPCConfig.{name}", getattr(self, name)))
-
-    def _check_sampling(self) -> None:
-        dt = positive("MPCConfig.dt", self.dt)
-        dt_plant = positive("MPCConfig.dt_plant", self.dt_plant)
-        ratio = dt / dt_plant
-        # dt / dt_plant is a float quotient: 0.3 / 0.1 is 2.9999999999999996, still whole.
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-            raise ValueError(
-                f"MPCConfig.dt = {self.dt!r} must be a whole multiple of "
-                f"MPCConfig.dt_plant = {self.dt_plant!r}"
-            )
 
     def _check_weights(self) -> None:
         for name, length in (("q_diag", N_STATES), ("r_diag", N_INPUTS), ("qf_diag", N_STATES)):
-            vec = vector(f"MPCConfig.{name}", getattr(self, name), length, minimum=0)
-            object.__setattr__(self, name, tuple(float(v) for v in vec))
-        # R must be positive definite, or the thrusts would be free in the cost.
-        if min(self.r_diag) <= 0:
-            raise ValueError(f"MPCConfig.r_diag must be > 0, got {self.r_diag}")
+            vec = _weight_vector(f"MPCConfig.{name}", getattr(self, name), length, name == "r_diag")
+            object.__setattr__(self, name, vec)
 
     def _check_bounds(self) -> None:
         lower = tuple(float(v) for v in vector("MPCConfig.state_lower", self.state_lower, N_STATES))
@@ -313,14 +292,14 @@ class MPCConfig:
             )
 
     @property
-    def plant_steps(self) -> int:
-        """Plant steps per NMPC sample, dt / dt_plant."""
-        return round(self.dt / self.dt_plant)
+    def weights(self) -> Weights:
+        """The cost weights of this config."""
+        return Weights(self.q_diag, self.r_diag, self.qf_diag)
 
     def structure_key(self) -> tuple:
-        """The fields that fix the NLP's structure (weights excluded): a cache key for solvers."""
-        tuning = {"q_diag", "r_diag", "qf_diag", "control_cost", "soft_penalty", "dt_plant"}
-        return tuple(getattr(self, f.name) for f in fields(self) if f.name not in tuning)
+        """The fields that fix the NLP's structure (:data:`TUNING_FIELDS` excluded): a cache
+        key for solvers."""
+        return tuple(getattr(self, f.name) for f in fields(self) if f.name not in TUNING_FIELDS)
 
     def with_(self, **changes) -> MPCConfig:
         """A validated copy with some fields changed; an unknown field raises ``ValueError``."""

@@ -16,32 +16,22 @@ linearisation error of one step.
 Each step is one call from Python (:func:`fused_step`): a CasADi Function in which the
 linearisation (H, the gradient, g and its Jacobian at w; compiled to C and cached on disk with
 ``compiled=True``, see :mod:`quadlab.codegen`) feeds one persistent QP solver
-(:func:`casadi.conic`) that solves for dw from dw = 0. The matrices never pass through Python:
-on the five course scenarios this cut the compiled step's median from 0.87 ms (the two
-called apart) to 0.61 ms. Every QP's iteration count and status go to
-:attr:`RTIController.qp_log`, read from the fused Function's statistics.
+(:func:`casadi.conic`) that solves for dw from dw = 0, so the matrices never pass through Python.
+Every QP's iteration count and status go to :attr:`RTIController.qp_log`.
 
 Repeated until the step is small (``tolerance``), the same step is a converged SQP: a zero
 step means that w is a KKT point of the NLP, whatever the Hessian, so the Gauss-Newton
-Hessian changes only how fast it gets there. Warm-started from the shifted plan it needs two
-steps at the median on the course scenarios, each about 0.6 ms; the ``sqp`` preset.
+Hessian changes only how fast it gets there (the ``sqp`` preset).
 
-hpipm runs in its ``speed_abs`` mode. On the flights of two-pillars and three-pillars its
-default ``robust`` mode hit the 50-iteration cap on some QPs, speed_abs needed 7 at most.
-CasADi's hpipm interface takes no dual guess: the shifted multipliers left the iteration
-count unchanged (so they are not handed over), and hpipm's primal-dual warm start
-(``warm_start=2``) stopped at its minimum step with a wrong step; the primal guess dw = 0 is
-what the linearisation point already is.
-
-Where the rest of the time goes: hpipm's own iterations take about 0.2-0.3 ms of a step (3
-iterations at the median). The BLASFEO that CasADi's wheel ships with hpipm is built for its
-generic target (C kernels, no AVX2/FMA assembly), which acados builds for the machine; that,
-and CasADi's conversion of the sparse QP into hpipm's stages, keep the step above acados's.
+hpipm runs in its ``speed_abs`` mode: its default ``robust`` mode hit its iteration cap on some
+of the course's QPs. CasADi's hpipm interface takes no dual guess, and hpipm's primal-dual warm
+start stopped at its minimum step with a wrong step; the primal guess dw = 0 is what the
+linearisation point already is. The bench (``python -m quadlab bench``) measures where the time
+of a step goes.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from collections.abc import Iterable
@@ -51,9 +41,9 @@ import casadi as ca
 import numpy as np
 
 from . import _validate, codegen
-from .layout import LayoutName
-from .nmpc import NLP, NMPC, MPCSolution, WarmStart, build_nlp
+from .nmpc import NMPC, MPCSolution, WarmStart
 from .obstacles import Obstacle
+from .ocp import NLP, LayoutName
 from .params import MPCConfig, QuadParams
 
 log = logging.getLogger(__name__)
@@ -74,16 +64,14 @@ QPSolver = Literal["hpipm", "osqp", "qrqp"]
 
 SQP_TOLERANCE = 1e-4
 """The step that ends a converged SQP, max |dw| (m, rad, m/s, rad/s, N): at 1e-4 the plan moves
-by less than 0.1 mm or 0.1 mN per step. On the five course scenarios it needed 2 steps at the
-median; 1e-6 needed 3, and its p95 solve took 1.6 times as long."""
+by less than 0.1 mm or 0.1 mN per step."""
 
 # The iteration cap of each QP solver; a QP that reaches it is flagged in the log.
 QP_ITERATION_CAP: dict[QPSolver, int] = {"hpipm": 50, "osqp": 4000, "qrqp": 1000}
 
 # The QP solvers that suit the RTI, with quiet options; hpipm exploits the stage structure.
 # hpipm's speed_abs mode checks absolute residuals with fewer safeguards than its robust
-# default: 0.9 against 1.1 ms per QP on a converged three-pillars point, with the same 9
-# iterations; in flight robust hit the cap of 50 where speed_abs needed at most 7.
+# default, which hit the iteration cap in flight on the course's pillars.
 QP_SOLVERS: dict[QPSolver, dict] = {
     "hpipm": {
         "error_on_fail": False,
@@ -152,15 +140,12 @@ class SolveRecord(NamedTuple):
         Whether that step was within the controller's ``tolerance`` (False without one).
     solve : int
         The index of the solve (the sample), from 0.
-    rescued : bool
-        Whether a step failed and the controller's ``rescue`` NMPC solved the sample.
     """
 
     steps: int
     last_step: float
     converged: bool
     solve: int
-    rescued: bool = False
 
 
 def gauss_newton_hessian(nlp: NLP) -> ca.Function:
@@ -252,58 +237,47 @@ def fused_step(nlp: NLP, linearisation: ca.Function, qp: ca.Function) -> ca.Func
 
 
 class RTIController:
-    """An NMPC that takes one Gauss-Newton SQP step per sample.
+    """An NMPC that takes Gauss-Newton SQP steps instead of a converged interior-point solve.
 
-    It has the interface that :func:`quadlab.simulate.closed_loop` needs (``solve``,
-    ``fallback``, ``next_warm_start``, ``dt``, ``N``, ``params``, ``config``), and its plans
-    are :class:`~quadlab.nmpc.MPCSolution` like those of :class:`~quadlab.nmpc.NMPC`.
+    It has the controller interface of :class:`~quadlab.nmpc.NMPC` (``solve``, ``step``,
+    ``reset``, ``N``, ``dt``, ``params``, ``config``, ``nlp``), and its plans are
+    :class:`~quadlab.nmpc.MPCSolution`.
 
     Parameters
     ----------
     params : QuadParams, optional
     config : MPCConfig, optional
-        Hard constraints only (``soft=False, soft_states=False``, the defaults) for the
-        stage-wise layout hpipm needs.
+        Hard constraints only (``soft_obstacles=False, soft_states=False``) for the stage-wise
+        layout hpipm needs.
     obstacles : iterable of Cylinder or Box
     qpsol : {"hpipm", "osqp", "qrqp"}
         The QP solver. hpipm (default) solves the stage-structured QP by a Riccati recursion.
     first_iterations : int
-        SQP steps of the first, cold solve (no previous plan to linearise at), >= 1; the
-        most steps when ``tolerance`` is set. Three keep that solve short; against ten, they
-        raised the closed-loop cost of the five scenarios by 0.5 % in total (1.6 % at most,
-        on floating-pillar) when this was written.
+        SQP steps of a cold solve (no previous plan to linearise at), >= 1; the most steps
+        when ``tolerance`` is set.
+    compiled : bool
+        Evaluate the linearisation from C compiled once per structure and cached on disk
+        (:func:`quadlab.codegen.compile_functions`); without a compiler it runs interpreted,
+        and says so once in the log. Default False.
+    qp_options : dict, optional
+        Merged over the QP solver's entry of :data:`QP_SOLVERS` (one level deep).
     iterations : int
         SQP steps of a warm-started solve, >= 1: one is the real-time iteration; with
         ``tolerance`` set, the most steps of a converged SQP.
     tolerance : float, optional
-        Stop a solve at the first step with max |dw| <= tolerance (> 0): the SQP then has
-        converged to a KKT point of the NLP, since a zero step means the QP's multipliers
-        satisfy the NLP's optimality conditions at w. None (default) always takes the planned
-        steps. Whether each solve converged goes to :attr:`solve_log`.
-    rescue : bool
-        Hand a sample whose step failed (an infeasible QP, an evaluation error) to the course's
-        NMPC: IPOPT on the same obstacles and config, with its soft twins (notebook 09), from
-        the warm start's plan. Its plan flies, and the next sample's step starts from it.
-        Default False: the closed loop falls back instead.
-    compiled : bool
-        Evaluate the linearisation from C compiled with the system compiler and cached on
-        disk (:func:`quadlab.codegen.compile_functions`); without a compiler it runs
-        interpreted, and says so once in the log. Default False.
-    qp_options : dict, optional
-        Merged over the QP solver's entry of :data:`QP_SOLVERS` (one level deep, so
-        ``{"hpipm": {"mode": "robust"}}`` keeps the iteration cap).
+        Stop a solve at the first step with max |dw| <= tolerance (> 0): a zero step means
+        that w is a KKT point of the NLP. None (default) always takes the planned steps.
 
     Attributes
     ----------
     qp_log : list of QPRecord
-        Every QP solved, in order: iterations, status, whether it hit the cap, and the solve.
+        Every QP solved, in order.
     solve_log : list of SolveRecord
-        Every solve: its steps, the size of its last step, whether it converged and whether
-        the rescue NMPC solved the sample.
-    rescue : NMPC or None
-        The NMPC that solves a sample whose step failed (``rescue=True``).
+        Every solve: its steps, the size of its last step and whether it converged.
+    warm_start : WarmStart or None
+        The point the next :meth:`step` linearises at.
     compiled : bool
-        Whether the linearisation runs compiled (False after a fallback to interpreted).
+        Whether the linearisation runs compiled.
     """
 
     def __init__(
@@ -317,31 +291,17 @@ class RTIController:
         qp_options: dict | None = None,
         iterations: int = 1,
         tolerance: float | None = None,
-        rescue: bool = False,
     ) -> None:
         t0 = time.perf_counter()
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
-        first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
+        self.first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
         self.iterations = _validate.integer("iterations", iterations, minimum=1)
         self.tolerance = None if tolerance is None else _validate.positive("tolerance", tolerance)
         compiled = _validate.boolean("compiled", compiled)
-        params = QuadParams() if params is None else params
-        # The QP keeps the state bounds hard: hpipm's stage-wise layout has no slacks.
-        config = MPCConfig() if config is None else config
-        obstacles = tuple(obstacles)
         layout: LayoutName = "stagewise" if qpsol == "hpipm" else "seed"
-        # The NMPC holds the parameters, the first guess and the fallback; its own sqpmethod
-        # solver is the same step taken by CasADi, kept for comparison.
-        hessian = gauss_newton_hessian(build_nlp(params, config, obstacles, layout=layout))
-        options = {
-            "max_iter": 1, "max_iter_ls": 0, "hess_lag": hessian, "qpsol": qpsol,
-            "qpsol_options": QP_SOLVERS[qpsol],
-        }
-        self.nmpc = NMPC(
-            params, config, obstacles, solver="sqpmethod", solver_options=options, layout=layout
-        )
+        # The problem without a solver of its own: the NLP, its parameters, the cold guess.
+        self.problem = NMPC(params, config, obstacles, solver=None, layout=layout)
         self.qpsol = qpsol
-        self.first_iterations = first_iterations
         qp_options = _merged(QP_SOLVERS[qpsol], qp_options)
         self.qp_cap = _iteration_cap(qpsol, qp_options)
         self._lin, self._cost = rti_functions(self.nlp)
@@ -354,11 +314,9 @@ class RTIController:
             qp_options,
         )
         self._fused = fused_step(self.nlp, self._lin, self._qp)
-        self.rescue = (
-            NMPC(params, config, obstacles) if _validate.boolean("rescue", rescue) else None
-        )
         self.qp_log: list[QPRecord] = []
         self.solve_log: list[SolveRecord] = []
+        self.warm_start: WarmStart | None = None
         self._solves = 0
         self.build_time = time.perf_counter() - t0
 
@@ -371,59 +329,28 @@ class RTIController:
             self.compiled = True
             self.library = library
 
-    # The closed loop and the benchmark read these.
-    @property
-    def params(self) -> QuadParams:
-        """Prediction model parameters."""
-        return self.nmpc.params
-
-    @property
-    def config(self) -> MPCConfig:
-        """The controller's MPCConfig."""
-        return self.nmpc.config
-
-    @property
-    def N(self) -> int:
-        """Horizon length."""
-        return self.nmpc.N
-
-    @property
-    def dt(self) -> float:
-        """Sampling time [s]."""
-        return self.nmpc.dt
-
-    @property
-    def nlp(self) -> NLP:
-        """The transcribed NLP."""
-        return self.nmpc.nlp
+    params = property(lambda self: self.problem.params, doc="Prediction model parameters.")
+    config = property(lambda self: self.problem.config, doc="The controller's MPCConfig.")
+    obstacles = property(lambda self: self.problem.obstacles, doc="The obstacles.")
+    N = property(lambda self: self.problem.N, doc="Horizon length.")
+    dt = property(lambda self: self.problem.dt, doc="Sampling time [s].")
+    nlp = property(lambda self: self.problem.nlp, doc="The transcribed NLP.")
 
     @property
     def last_qp_iterations(self) -> int | None:
         """The iterations of the last QP solved (None before the first)."""
         return self.qp_log[-1].iterations if self.qp_log else None
 
-    def control_reference(self, a_steady=None) -> np.ndarray:
-        """The a_ref (4,) of the control cost [N] (see :meth:`NMPC.control_reference`)."""
-        return self.nmpc.control_reference(a_steady)
-
-    def solve(
-        self, s0, s_ref, warm_start: WarmStart | None = None, d=None, a_ref=None, weights=None
-    ) -> MPCSolution:
+    def solve(self, s0, reference, d=None, warm_start: WarmStart | None = None) -> MPCSolution:
         """SQP steps from the warm start: ``iterations`` of them (``first_iterations`` from a
         cold guess), fewer if a step is within ``tolerance``.
 
-        ``d``, ``a_ref`` and ``weights`` are the disturbance estimate, the steady thrusts and
-        the hold weights, as in :meth:`NMPC.solve`.
-
         The solution's ``success`` says that every QP was solved (or stopped at its cap,
-        logged as a warning) and the step is finite, its ``iterations`` counts the SQP steps
-        taken (fewer than planned if one failed) and ``solve_time`` is the wall time of the
-        steps [s]. With a ``tolerance`` its status is ``"SQP_Converged"`` or, when the steps
-        ran out first, ``"SQP_Step_Cap"``: a plan that is still flown, as an RTI's is. The QPs'
-        own iterations go to :attr:`qp_log`, each solve's steps to :attr:`solve_log`.
+        logged as a warning) and the step is finite; ``iterations`` counts the SQP steps.
+        With a ``tolerance`` its status is ``"SQP_Converged"`` or, when the steps ran out
+        first, ``"SQP_Step_Cap"``: a plan that is still flown, as an RTI's is.
         """
-        s0 = _validate.state("s0", s0)
-        p = ca.DM(self.nmpc.parameters(s0, s_ref, d, a_ref, weights))
+        p = ca.DM(self.problem.parameters(s0, reference, d))
         W, lam_x, lam_g = self._start(s0, warm_start)
         planned = self.iterations if warm_start is not None else self.first_iterations
         t0 = time.perf_counter()
@@ -438,36 +365,30 @@ class RTIController:
                 converged = self.tolerance is not None and step.size <= self.tolerance
         W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
         solve_time = time.perf_counter() - t0
-        rescued = not step.ok and self.rescue is not None
-        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves, rescued))
+        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves))
         self._solves += 1
         U, X = self.nlp.layout.unpack(W)
-        sol = MPCSolution(
+        if not step.ok:
+            log.info("RTI step failed: %s", step.record.status)
+        return MPCSolution(
             U, X, float(self._cost(W, p)), self._status(step, converged), step.ok, taken,
             solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
             function_time=linearising,
         )
-        if rescued:
-            return self._rescued(sol, s0, s_ref, warm_start, d, a_ref, weights)
-        if not step.ok:
-            log.info("RTI step failed: %s", step.record.status)
+
+    def step(self, s0, reference, d=None) -> MPCSolution:
+        """One sample: SQP steps from the shifted last plan; keep the next point."""
+        sol = self.solve(s0, reference, d, self.warm_start)
+        self.warm_start = self.next_warm_start(sol)
         return sol
 
-    def _rescued(self, failed: MPCSolution, s0, s_ref, warm_start, d, a_ref, weights):
-        """The rescue NMPC's plan for a sample whose step failed, from the warm start's plan;
-        the failed steps' time and iterations count with its own."""
-        log.info("RTI step failed (%s); the rescue NMPC solves the sample", failed.status)
-        guess = None
-        if warm_start is not None:
-            # Primal only: CasADi's hpipm interface leaves the dynamics rows' multipliers at 0.
-            U, X = self.nlp.layout.unpack(np.ravel(warm_start.W))
-            guess = WarmStart(self.rescue.nlp.layout.pack(U, X))
-        sol = self.rescue.solve(s0, s_ref, guess, d, a_ref, weights)
-        return dataclasses.replace(
-            sol, solve_time=failed.solve_time + sol.solve_time,
-            iterations=failed.iterations + sol.iterations,
-            function_time=failed.function_time + sol.function_time,
-        )
+    def reset(self) -> None:
+        """Forget the warm start: the next :meth:`step` starts cold (a new flight)."""
+        self.warm_start = None
+
+    def next_warm_start(self, sol: MPCSolution) -> WarmStart:
+        """The point after this controller's own solution: shifted, multipliers included."""
+        return sol.shifted()
 
     def _status(self, step: _Step, converged: bool) -> str:
         """The solve's status: the failed QP's, else how the steps ended."""
@@ -477,14 +398,13 @@ class RTIController:
             return "RTI_Step"
         return "SQP_Converged" if converged else "SQP_Step_Cap"
 
-    def _start(self, s0: np.ndarray, warm_start: WarmStart | None):
+    def _start(self, s0, warm_start: WarmStart | None):
         """The point of the first linearisation and its multipliers: the warm start's, or a
         hover plan at s0 with zero multipliers."""
         nlp = self.nlp
         if warm_start is None:
-            return self.nmpc.initial_guess(s0), np.zeros(nlp.n_w), np.zeros(nlp.n_g)
-        if not isinstance(warm_start, WarmStart):
-            raise ValueError(f"warm_start must be a WarmStart or None, got {warm_start!r}")
+            return self.problem.initial_guess(s0), np.zeros(nlp.n_w), np.zeros(nlp.n_g)
+        warm_start = _validate.instance("warm_start", warm_start, WarmStart)
         W = _validate.vector("warm_start.W", np.ravel(warm_start.W), nlp.n_w)
         lam_x = np.zeros(nlp.n_w) if warm_start.lam_x is None else warm_start.lam_x
         lam_g = np.zeros(nlp.n_g) if warm_start.lam_g is None else warm_start.lam_g
@@ -524,17 +444,6 @@ class RTIController:
                 self.qp_cap, status, self._solves,
             )
         return QPRecord(iterations, status, capped, self._solves)
-
-    def fallback(
-        self, previous: MPCSolution | None, s0, d=None, a_ref=None, s_ref=None
-    ) -> MPCSolution:
-        """The plan to fly when a step failed (see :meth:`NMPC.fallback`)."""
-        return self.nmpc.fallback(previous, s0, d, a_ref, s_ref)
-
-    def next_warm_start(self, plan: MPCSolution | None) -> WarmStart | None:
-        """The point the next QP is linearised at: a solved plan shifted with its multipliers,
-        a fallback plan as :meth:`NMPC.next_warm_start` gives it."""
-        return self.nmpc.next_warm_start(plan)
 
 
 def _iteration_cap(qpsol: QPSolver, options: dict) -> int:

@@ -1,50 +1,40 @@
-"""The multi-rate closed loop: plant RK4 at dt_plant, the controller every dt, first control held.
+"""The closed loop: the plant's RK4 every dt_plant, the controller every dt, its first control held.
 
-This is the seed's main program (its pseudo-code), made reusable. Each controller sample is a few
-named steps:
+One controller sample is a few named steps (:func:`closed_loop`):
 
-    y    = sensor.measure(s)                          # the true state plus seeded noise
-    s, d = estimator.update(y, a)                     # EKF on [s; d] (None: s = y, d = 0)
-    ref  = steady_target(target, d)                   # the (s_ref, a_ref) that d implies
-    ref  = guide.references(t, s, d)                  # or one per node along a planned path
-    plan = controller.solve(s, ref, warm, d)          # or controller.fallback(previous, s)
-    warm = controller.next_warm_start(plan)
-    a    = plan.U[0]                                  # held for dt / dt_plant plant steps
-    log the sample; fly the plant steps, logging t, s and a
+    y    = plant.measure(s)                        # the true state plus seeded noise
+    s, d = estimator.update(y, a)                  # an estimator object (None: s = y, d = 0)
+    ref  = reference(t, s, d)                      # a reference object (None: the fixed target)
+    plan = controller.step(s, ref, d)              # NMPC, RTI, or a Supervisor wrapping one
+    a    = plan.U[0]                               # held for dt / dt_plant plant steps
 
-The loop owns time and the log. The controller owns its plan, its warm start and its fallback
-(the previous plan advanced one sample, or hover thrust when there is none yet), so the loop never
-reaches into a plan's decision vector or multipliers.
+The loop owns time and the log. The controller owns its plan and its warm start, the supervisor
+(:mod:`quadlab.safety`) the retries and the fallback, the estimator its covariance and the
+reference its path. The loop never reaches into a plan's decision vector or multipliers.
 
-The plant may differ from the controller's model (:class:`Plant`: other parameters, the other
-Euler-rate model), feel a seeded wind (:class:`Wind`) and a deterministic shove (:class:`Push`),
-and hand the controller a noisy measurement. Every random draw is seeded. The floor is an
-obstacle: a plant that drops below z = 0 has crashed, and the flight ends there.
+The plant (:class:`Plant`) may differ from the controller's model, feel a seeded wind
+(:class:`Wind`) and a deterministic shove (:class:`Push`), and hand the controller a noisy
+measurement. The floor is an obstacle: a plant that drops below z = 0 after take-off has
+crashed, and the flight ends there.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, fields
-from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import guidance as _guidance
 from . import scenarios
-from ._validate import boolean, choice, instance, integer, nonnegative, positive, seed, vector
-from .dynamics import POS, VEL, VX, VY, VZ, Z, make_dynamics
-from .estimation import EKF, MHE, EstimatorKind, make_estimator, steady_target
+from ._validate import choice, instance, nonnegative, positive, seed, vector
+from .dynamics import POS, VEL, VX, VY, VZ, Z, hover_thrust, make_dynamics
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, min_clearance
-from .params import EulerRates, HoldWeights, QuadParams
+from .ocp import StageReference
+from .params import EulerRates, QuadParams
 from .sizes import N_INPUTS, N_STATES
-
-if TYPE_CHECKING:
-    from .nmpc import MPCSolution, WarmStart
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +42,12 @@ __all__ = ["Plant", "Push", "SimResult", "Summary", "Wind", "closed_loop", "make
 
 REACH_POSITION_TOL = 0.05  # m
 REACH_SPEED_TOL = 0.05  # m/s
-HOLD = HoldWeights()
-"""The closed loop's default hold weights."""
 NMPC_LAWS = ("nmpc", "nmpc-soft")  # the laws that are a successful solve
 TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becomes an obstacle
+# On the floor its reaction holds the vehicle up, so the model cannot tell an upward or a
+# sideways disturbance from it; only a missing thrust (a heavier plant, d_z < 0) is visible.
+_FLOOR_D_LOWER = np.array([0.0, 0.0, -np.inf])
+_FLOOR_D_UPPER = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -147,6 +139,9 @@ class Plant:
         Seed of the measurement noise, >= 0.
     push : Push, optional
         A deterministic shove, added to the wind.
+    dt_plant : float
+        The plant's RK4 step [s], > 0; the controller's dt must be a whole multiple of it.
+        Default 0.01.
     """
 
     params: QuadParams = field(default_factory=QuadParams)
@@ -155,9 +150,11 @@ class Plant:
     noise_std: tuple | float = 0.0
     noise_seed: int = 0
     push: Push | None = None
+    dt_plant: float = 0.01
 
     def __post_init__(self) -> None:
         instance("Plant.params", self.params, QuadParams)
+        object.__setattr__(self, "dt_plant", positive("Plant.dt_plant", self.dt_plant))
         choice("Plant.euler_rates", self.euler_rates, EulerRates)
         if self.wind is not None:
             instance("Plant.wind", self.wind, Wind)
@@ -184,12 +181,12 @@ class Plant:
 _PLANT_CACHE: dict = {}
 
 
-def make_plant_step(plant: Plant, dt_plant: float) -> ca.Function:
+def make_plant_step(plant: Plant) -> ca.Function:
     """The plant's RK4 step ``(s, [a; F_wind]) -> s_next`` over dt_plant, cached per plant."""
-    key = (plant.params, plant.euler_rates, float(dt_plant))
+    key = (plant.params, plant.euler_rates, plant.dt_plant)
     if key not in _PLANT_CACHE:
         f = make_dynamics(plant.params, plant.euler_rates, disturbance=True)
-        _PLANT_CACHE[key] = make_rk4(f, dt_plant)
+        _PLANT_CACHE[key] = make_rk4(f, plant.dt_plant)
     return _PLANT_CACHE[key]
 
 
@@ -374,553 +371,166 @@ class SimResult:
         statuses, counts = np.unique(self.status[~self.success], return_counts=True)
         return {str(s): int(n) for s, n in zip(statuses, counts, strict=True)}
 
-    def save(self, path) -> Path:
-        """Write every array to an ``.npz`` file; :meth:`load` reads it back exactly."""
-        path = Path(path)
-        data = {f.name: getattr(self, f.name) for f in fields(self)}
-        data = {k: v for k, v in data.items() if v is not None}
-        np.savez_compressed(path, **{k: np.asarray(v) for k, v in data.items()})
-        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
-
-    @classmethod
-    def load(cls, path) -> SimResult:
-        """Read a result written by :meth:`save`; ``ValueError`` for a missing or bad file."""
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"SimResult.load: no such file {str(path)!r}")
-        try:
-            data = np.load(path, allow_pickle=False)
-            if not hasattr(data, "files"):
-                raise ValueError("it holds a single array, not a saved result")
-            with data:
-                names = [f.name for f in fields(cls)]
-                missing = [n for n in names if n not in data.files and n not in _OPTIONAL]
-                if missing:
-                    raise ValueError(f"it lacks the fields {missing}")
-                values = {n: data[n] for n in names if n in data.files}
-        except Exception as exc:  # zipfile, pickle, OS and format errors: "not a result file"
-            raise ValueError(
-                f"SimResult.load: {str(path)!r} is not a valid result file: {exc}"
-            ) from None
-        _check_shapes(values, path)
-        values["scenario"] = str(values["scenario"])
-        values["dt"] = float(values["dt"])
-        for name in ("ending", "guidance"):
-            if name in values:
-                values[name] = str(values[name])
-        return cls(**values)
 
 
-# Fields a result may lack (None, or "completed" for ending, when built without them).
-_OPTIONAL = (
-    "max_slack", "law", "estimated", "disturbance", "ending", "path", "references", "guidance",
-)
-_PER_SAMPLE = ("max_slack", "law")
-
-
-def _check_shapes(values: dict, path: Path) -> None:
-    """Raise ``ValueError`` unless the loaded arrays have the shapes a SimResult needs."""
-
-    def length(name: str, axis: int, ndim: int) -> int:
-        shape = np.shape(values[name])
-        return shape[axis] if len(shape) == ndim else -1
-
-    K, M = length("t", 0, 1), length("solve_t", 0, 1)
-    N = length("planned_controls", 1, 3)
-    expected = {
-        "t": (K,),
-        "states": (K, N_STATES),
-        "controls": (K, N_INPUTS),
-        "solve_t": (M,),
-        "predictions": (M, N + 1, N_STATES),
-        "planned_controls": (M, N, N_INPUTS),
-        "measured": (M, N_STATES),
-        "status": (M,),
-        "success": (M,),
-        "fallback": (M,),
-        "iterations": (M,),
-        "solve_time": (M,),
-        "cost": (M,),
-        "target": (N_STATES,),
-        "scenario": (),
-        "dt": (),
-    }
-    for name in _PER_SAMPLE:
-        if name in values:
-            expected[name] = (M,)
-    if "disturbance" in values:
-        expected["disturbance"] = (M, 3)
-    if "estimated" in values:
-        expected["estimated"] = (M, N_STATES)
-    for name in ("ending", "guidance"):
-        if name in values:
-            expected[name] = ()
-    if "references" in values:
-        expected["references"] = (M, N + 1, N_STATES)
-    if "path" in values:
-        expected["path"] = (length("path", 0, 2), 3)
-    expected["cylinders"] = (length("cylinders", 0, 2), 5)
-    expected["boxes"] = (length("boxes", 0, 2), 6)
-    for name, shape in expected.items():
-        got = np.shape(values[name])
-        if got != shape or min(shape, default=0) < 0 or K < 1:
-            raise ValueError(
-                f"SimResult.load: {str(path)!r} has {name} of shape {got}, which does not fit "
-                "a saved result"
-            )
-    text = ("status", "scenario", "law", "ending", "guidance")
-    if any(values[name].dtype.kind != "U" for name in text if name in values):
-        raise ValueError(f"SimResult.load: {str(path)!r} holds non-text status, scenario or law")
-
-
-_CONTROLLER_NEEDS = ("solve", "fallback", "next_warm_start", "dt", "N", "params", "config")
-
-
-def _check_controller(controller) -> None:
-    missing = [name for name in _CONTROLLER_NEEDS if not hasattr(controller, name)]
-    if missing:
-        raise ValueError(
-            f"controller must be an NMPC or provide {missing}, got {type(controller).__name__}"
-        )
-
-
-@dataclass(frozen=True)
-class _Run:
-    """The checked arguments of one flight.
-
-    Attributes
-    ----------
-    scenario : Scenario
-    plant : Plant
-    dt_plant : float
-        Plant RK4 step [s].
-    steps_per_solve : int
-        Plant steps per controller sample, dt / dt_plant, >= 1.
-    n_steps : int
-        Plant steps of the whole flight, >= 1.
-    give_up_after : int or None
-        Failed solves in a row that end the flight (None: never).
-    estimator : EKF, MHE or None
-        The disturbance estimator, reset for this flight (None: the nominal controller).
-    correct_target : bool
-        Hand the controller the steady (s_ref, a_ref) that the estimate implies.
-    hold : HoldWeights or None
-        The weights for holding the target, near it (None: the controller's own throughout).
-    guide : PathGuide, TrackingGuide or None
-        Where the stage references come from (None: the target at every node).
-    """
-
-    scenario: scenarios.Scenario
-    plant: Plant
-    dt_plant: float
-    steps_per_solve: int
-    n_steps: int
-    give_up_after: int | None
-    estimator: EKF | MHE | None = None
-    correct_target: bool = True
-    hold: HoldWeights | None = None
-    guide: object = None
-
-    @property
-    def times(self) -> np.ndarray:
-        """Plant time stamps (n_steps + 1,) [s], ``k dt_plant``."""
-        return np.arange(self.n_steps + 1) * self.dt_plant
-
-
-def _check_run(
-    controller, scenario, t_end, dt_plant, plant, give_up_after, estimator=None,
-    correct_target=True, hold=None, guidance=None,
-) -> _Run:
-    """The arguments of :func:`closed_loop`, checked, with their defaults filled in."""
-    scenario = scenarios.get(scenario)
-    _check_controller(controller)
-    t_end = scenario.t_end if t_end is None else positive("t_end", t_end)
-    if dt_plant is None:
-        dt_plant = controller.config.dt_plant
-    dt_plant = positive("dt_plant", dt_plant)
-    ratio = controller.dt / dt_plant
-    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
-        raise ValueError(
-            f"the NMPC's dt = {controller.dt!r} must be a whole multiple of dt_plant = {dt_plant!r}"
-        )
-    n_steps = round(t_end / dt_plant)
-    if n_steps < 1:
-        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step of {dt_plant!r} s")
-    if give_up_after is not None:
-        give_up_after = integer("give_up_after", give_up_after, minimum=1)
-    plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
-    return _Run(
-        scenario, plant, dt_plant, round(ratio), n_steps, give_up_after,
-        _estimator(estimator, controller), boolean("correct_target", correct_target),
-        _hold(hold, estimator), _guidance.make_guide(guidance, scenario, controller.config),
-    )
-
-
-def _hold(hold, estimator) -> HoldWeights | None:
-    if isinstance(hold, str):
-        choice("hold", hold, Literal["auto"])
-        return HOLD if estimator is not None else None
-    return None if hold is None else instance("hold", hold, HoldWeights)
-
-
-def _estimator(estimator, controller) -> EKF | MHE | None:
-    """The estimator by name, built on the controller's model, or the one given, reset."""
-    if estimator is None:
-        return None
-    if isinstance(estimator, str):
-        kind = choice("estimator", estimator, EstimatorKind)
-        return make_estimator(
-            kind, controller.params, controller.dt, euler_rates=controller.config.euler_rates
-        )
-    instance("estimator", estimator, (EKF, MHE))
-    estimator.reset()
-    return estimator
-
-
-def _reference(run: _Run, controller, d: np.ndarray | None):
-    """The target and thrusts to hand the controller: the steady pair under d, or the plain
-    target (and hover thrust) without an estimate or without the correction."""
-    target = run.scenario.target
-    if d is None or not run.correct_target:
-        return target, None
-    try:
-        return steady_target(target, d, controller.params)
-    except ValueError:
-        # An estimate that cancels gravity (a transient, far from any real wind) has no upright
-        # steady state; aim at the plain target until the estimate settles.
-        return target, None
-
-
-class _Sensor:
-    """What the controller sees: the true state plus the plant's seeded Gaussian noise."""
-
-    def __init__(self, plant: Plant) -> None:
-        self._std = np.asarray(plant.noise_std)
-        self._rng = np.random.default_rng(plant.noise_seed)
-
-    def measure(self, s: np.ndarray) -> np.ndarray:
-        """The measurement (12,) of the true state ``s`` (12,); one draw per call."""
-        return s + self._std * self._rng.standard_normal(N_STATES)
-
-
-def _usable(sol: MPCSolution) -> bool:
-    """Whether a solve may fly: it succeeded and its plan is finite."""
-    return bool(sol.success and np.all(np.isfinite(sol.U)) and np.all(np.isfinite(sol.X)))
-
-
-def _solve_or_fall_back(
-    controller,
-    measured: np.ndarray,
-    target: np.ndarray,
-    previous: MPCSolution | None,
-    warm: WarmStart | None,
-    t: float,
-    d: np.ndarray | None = None,
-    a_ref: np.ndarray | None = None,
-    weights: HoldWeights | None = None,
-) -> tuple[MPCSolution, MPCSolution]:
-    """One controller sample: solve from the measurement, or let the controller fall back.
-
-    Parameters
-    ----------
-    controller
-        The NMPC (or any object with ``solve`` and ``fallback``).
-    measured, target : (12,) ndarray
-        The measured state and the target state.
-    previous : MPCSolution or None
-        The plan flown at the last sample (None before the first).
-    warm : WarmStart or None
-        The guess for this solve.
-    t : float
-        Time of the sample [s], for the log messages.
-    d, a_ref : ndarray or None
-        The disturbance estimate (3,) [N] and the steady thrusts (4,) [N] for the solve.
-    weights : HoldWeights or None
-        Weights for this solve instead of the controller's own.
-
-    Returns
-    -------
-    solution, plan : MPCSolution
-        What the solver returned, and the plan to fly: the solution itself when it is usable,
-        else ``controller.fallback(previous, measured)``.
-    """
-    if d is None and weights is None and a_ref is None:
-        sol = controller.solve(measured, target, warm)
-    else:
-        sol = controller.solve(measured, target, warm, d=d, a_ref=a_ref, weights=weights)
-    if _usable(sol):
-        return sol, sol
-    plan = controller.fallback(previous, measured, d, a_ref, target)
-    if plan.law in ("hold", "lqr"):
-        log.warning(
-            "t=%.2f s: solve failed (%s); flying the %s fallback", t, sol.status, plan.law,
-        )
-    else:
-        log.warning("t=%.2f s: solve failed (%s); flying the shifted previous plan", t, sol.status)
-    return sol, plan
-
-
-_SAMPLE_ROWS = (
-    "solve_t", "predictions", "planned_controls", "measured", "status", "success", "fallback",
-    "iterations", "solve_time", "cost", "max_slack", "law", "estimated", "disturbance",
-)
-
-
-class _FlightLog:
+class _Log:
     """The record of one flight as it goes: plant rows per step, controller rows per sample."""
 
-    def __init__(self, run: _Run) -> None:
-        self.t = run.times
-        self.states = np.zeros((run.n_steps + 1, N_STATES))
-        self.controls = np.zeros((run.n_steps + 1, N_INPUTS))
-        self.states[0] = run.scenario.start
+    def __init__(self, scenario: scenarios.Scenario, n_steps: int, dt_plant: float) -> None:
+        self.t = np.arange(n_steps + 1) * dt_plant
+        self.states = np.zeros((n_steps + 1, N_STATES))
+        self.controls = np.zeros((n_steps + 1, N_INPUTS))
+        self.states[0] = scenario.start
+        self.airborne = bool(scenario.start[Z] > TAKE_OFF_HEIGHT)
         self.ending = "completed"
-        self.airborne = bool(run.scenario.start[Z] > TAKE_OFF_HEIGHT)
-        self._rows: dict[str, list] = {name: [] for name in _SAMPLE_ROWS}
-        self.references: list = []
+        self.samples: list[tuple] = []
 
-    def sample(
-        self, t: float, measured, sol: MPCSolution, plan: MPCSolution, s=None, d=None
-    ) -> None:
-        """Log one controller sample: the solver's report and the plan that flew."""
-        row = {
-            "solve_t": t,
-            "predictions": plan.X,
-            "planned_controls": plan.U,
-            "measured": measured,
-            "status": sol.status,
-            "success": sol.success,
-            "fallback": plan.law not in NMPC_LAWS,
-            "iterations": sol.iterations,
-            "solve_time": sol.solve_time,
-            "cost": sol.cost,
-            "max_slack": getattr(sol, "max_slack", 0.0),
-            "law": plan.law,
-            "estimated": measured if s is None else s,
-            "disturbance": np.zeros(3) if d is None else d,
-        }
-        for name, value in row.items():
-            self._rows[name].append(value)
+    def sample(self, t: float, y, s, d, ref: StageReference, plan) -> None:
+        """One controller sample: what it saw, what it aimed at, and the plan that flew."""
+        self.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
 
-    def result(
-        self, controller, scenario: scenarios.Scenario, last: int, a, guide=None
-    ) -> SimResult:
-        """The SimResult of the flight up to plant step ``last``; ``a`` (4,) flew last; the
-        guide (None: point-to-point) gives the path."""
+    def fly(self, step, forces: np.ndarray, a: np.ndarray, k0: int, k1: int) -> bool:
+        """The plant steps k0..k1-1 with the thrusts ``a`` (4,) held; False once the flight
+        ends (a non-finite state, or below the floor after take-off: a crash). Before take-off
+        the floor carries the vehicle, whose thrust may still be building up."""
+        for k in range(k0, k1):
+            self.controls[k] = a
+            s = np.asarray(step(self.states[k], np.concatenate([a, forces[k]]))).ravel()
+            if not np.all(np.isfinite(s)):
+                log.error("t=%.2f s: the plant state is no longer finite; the flight ends",
+                          self.t[k])
+                self.ending, self.last = "non-finite", k
+                return False
+            if s[Z] < 0 and not self.airborne:
+                s[Z], s[VZ], s[VX], s[VY] = 0.0, max(s[VZ], 0.0), 0.0, 0.0
+            self.airborne = self.airborne or s[Z] > TAKE_OFF_HEIGHT
+            self.states[k + 1] = s
+            if s[Z] < 0:
+                log.error("t=%.2f s: the vehicle hit the floor; the flight ends", self.t[k + 1])
+                self.ending, self.last = "floor", k + 1
+                return False
+        return True
+
+    def result(self, scenario: scenarios.Scenario, controller, reference, a) -> SimResult:
+        """The SimResult of the flight up to its last plant step."""
+        last = getattr(self, "last", len(self.t) - 1)
         t, states, controls = self.t[: last + 1], self.states[: last + 1], self.controls[: last + 1]
         controls[-1] = controls[-2] if last else a
-        rows, N = self._rows, controller.N
-
-        def stacked(name: str, *shape: int) -> np.ndarray:
-            return np.asarray(rows[name], dtype=float).reshape(-1, *shape)
-
+        times, ys, ss, ds, refs, plans = zip(*self.samples, strict=True)
+        N = controller.N
+        stage_wise = any(np.ndim(r) == 2 for r in refs)
+        path = getattr(reference, "path", None)
         cylinders, boxes = _obstacle_table(scenario.obstacles)
         return SimResult(
-            t=t,
-            states=states,
-            controls=controls,
-            solve_t=np.asarray(rows["solve_t"], dtype=float),
-            predictions=stacked("predictions", N + 1, N_STATES),
-            planned_controls=stacked("planned_controls", N, N_INPUTS),
-            measured=stacked("measured", N_STATES),
-            status=np.asarray(rows["status"], dtype=str),
-            success=np.asarray(rows["success"], dtype=bool),
-            fallback=np.asarray(rows["fallback"], dtype=bool),
-            iterations=np.asarray(rows["iterations"], dtype=int),
-            solve_time=np.asarray(rows["solve_time"], dtype=float),
-            cost=np.asarray(rows["cost"], dtype=float),
-            target=np.asarray(scenario.target, dtype=float),
-            cylinders=cylinders,
-            boxes=boxes,
-            scenario=scenario.name,
-            dt=float(controller.dt),
-            max_slack=np.asarray(rows["max_slack"], dtype=float),
-            law=np.asarray(rows["law"], dtype=str),
-            estimated=stacked("estimated", N_STATES),
-            disturbance=stacked("disturbance", 3),
-            ending=self.ending,
-            path=None if guide is None else np.asarray(guide.path.points, dtype=float),
-            references=None if guide is None else np.asarray(self.references, dtype=float),
-            guidance="off" if guide is None else guide.status,
+            t=t, states=states, controls=controls, solve_t=np.array(times, dtype=float),
+            predictions=np.array([p.X for p in plans]), planned_controls=np.array(
+                [p.U for p in plans]), measured=np.array(ys),
+            status=np.array([p.status for p in plans], dtype=str),
+            success=np.array([p.success for p in plans], dtype=bool),
+            fallback=np.array([p.law not in NMPC_LAWS for p in plans], dtype=bool),
+            iterations=np.array([p.iterations for p in plans], dtype=int),
+            solve_time=np.array([p.solve_time for p in plans], dtype=float),
+            cost=np.array([p.cost for p in plans], dtype=float),
+            target=np.asarray(scenario.target, dtype=float), cylinders=cylinders, boxes=boxes,
+            scenario=scenario.name, dt=float(controller.dt),
+            max_slack=np.array([p.max_slack for p in plans], dtype=float),
+            law=np.array([p.law for p in plans], dtype=str), estimated=np.array(ss),
+            disturbance=np.array(ds), ending=self.ending,
+            path=None if path is None else np.asarray(path.points, dtype=float),
+            references=np.array([np.broadcast_to(r, (N + 1, N_STATES)) for r in refs])
+            if stage_wise else None,
+            guidance=getattr(reference, "status", "off"),
         )
 
 
-def _plant_steps(step, record: _FlightLog, disturbance, a, k0: int, k1: int, bar) -> int | None:
-    """Fly the plant steps k0..k1-1 with the thrusts ``a`` (4,) held, logging each.
-
-    Returns the step at which the flight ends, or None when every step went through: the step
-    before a state that is no longer finite, or the first state below the floor (z < 0) once
-    the vehicle has flown, which is a crash. ``record.ending`` says which. Before take-off the
-    floor carries the vehicle: the scenarios start on the ground, and a heavier plant must not
-    count as crashed while its thrust is still building up.
-    """
-    for k in range(k0, k1):
-        record.controls[k] = a
-        s_next = np.asarray(step(record.states[k], np.concatenate([a, disturbance[k]]))).ravel()
-        bar.update(1)
-        if not np.all(np.isfinite(s_next)):
-            log.error(
-                "t=%.2f s: the plant state is no longer finite; the flight ends here", record.t[k]
-            )
-            record.ending = "non-finite"
-            return k
-        if s_next[Z] < 0 and not record.airborne:
-            # Resting on the floor: its reaction stops the sink and its grip the slide.
-            s_next[Z], s_next[VZ] = 0.0, max(s_next[VZ], 0.0)
-            s_next[VX] = s_next[VY] = 0.0
-        record.airborne = record.airborne or s_next[Z] > TAKE_OFF_HEIGHT
-        record.states[k + 1] = s_next
-        if s_next[Z] < 0:
-            log.error("t=%.2f s: the vehicle hit the floor; the flight ends here", record.t[k + 1])
-            record.ending = "floor"
-            return k + 1
-    return None
-
-
-def _hold_weights(run: _Run, s: np.ndarray) -> HoldWeights | None:
-    """The hold weights once the vehicle is within their radius of the target, else None."""
-    hold = run.hold
-    if hold is None or np.linalg.norm(s[POS] - run.scenario.target[POS]) >= hold.radius:
-        return None
-    return hold
-
-
-# On the floor its reaction holds the vehicle up, so the model cannot tell an upward or a
-# sideways disturbance from it; only a missing thrust (a heavier plant, d_z < 0) is visible.
-_FLOOR_D_LOWER = np.array([0.0, 0.0, -np.inf])
-_FLOOR_D_UPPER = np.zeros(3)
-
-
-def _estimate(
-    estimator, measured: np.ndarray, a_applied, flying: bool = True
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The state to plan from and the disturbance estimate: the estimator's, or the raw
-    measurement and None without one. Before take-off the estimate is projected onto what the
-    floor lets it see (see ``_FLOOR_D_*``), and the raw measurement is planned from."""
+def _estimate(estimator, y: np.ndarray, a, airborne: bool):
+    """The state to plan from and the disturbance estimate (y and None without an estimator).
+    Before take-off the estimate is projected onto what the floor lets it see, and the raw
+    measurement is planned from."""
     if estimator is None:
-        return measured, None
-    est = estimator.update(measured, a_applied)
-    if flying:
+        return y, None
+    est = estimator.update(y, a)
+    if airborne:
         return est.s, est.d
-    return measured, estimator.project(_FLOOR_D_LOWER, _FLOOR_D_UPPER)
+    return y, estimator.project(_FLOOR_D_LOWER, _FLOOR_D_UPPER)
 
 
-def _fly(controller, run: _Run, progress: bool) -> SimResult:
-    """The multi-rate loop: one controller sample, then its plant steps, until the end."""
-    sc, n = run.scenario, run.n_steps
-    step = make_plant_step(run.plant, run.dt_plant)
-    disturbance = run.plant.disturbance(run.times)
-    sensor, record = _Sensor(run.plant), _FlightLog(run)
-    plan, warm, failed_in_a_row, last, a = None, None, 0, n, None
-    flying = bool(sc.start[Z] > TAKE_OFF_HEIGHT)
-    if run.guide is not None:
-        run.guide.begin(sc, controller)
-    with tqdm(total=n, disable=not progress, desc=sc.name, unit="step", leave=False) as bar:
-        for k in range(0, n, run.steps_per_solve):
-            t = record.t[k]
-            measured = sensor.measure(record.states[k])
-            s, d = _estimate(run.estimator, measured, a, flying)
-            flying = flying or measured[Z] > TAKE_OFF_HEIGHT
-            s_ref, a_ref = _reference(run, controller, d)
-            if run.guide is not None:  # the stage references of the path or trajectory
-                s_ref, a_ref = run.guide.references(t, s, d if run.correct_target else None)
-                record.references.append(np.broadcast_to(s_ref, (controller.N + 1, N_STATES)))
-            weights = _hold_weights(run, s)
-            sol, plan = _solve_or_fall_back(
-                controller, s, s_ref, plan, warm, t, d, a_ref, weights
-            )
-            record.sample(t, measured, sol, plan, s, d)
-            warm = controller.next_warm_start(plan)
-            a = plan.U[0]
-            failed_in_a_row = 0 if plan.law in NMPC_LAWS else failed_in_a_row + 1
-            if run.give_up_after is not None and failed_in_a_row >= run.give_up_after:
-                log.error(
-                    "t=%.2f s: %d failed solves in a row; the flight ends here", t, failed_in_a_row
-                )
-                record.ending, last = "gave up", k
-                break
-            k_end = min(k + run.steps_per_solve, n)
-            stopped = _plant_steps(step, record, disturbance, a, k, k_end, bar)
-            if stopped is not None:
-                last = stopped
-                break
-    return record.result(controller, sc, last, a, run.guide)
+def _first_control(plan, a_last: np.ndarray | None, hover: np.ndarray) -> np.ndarray:
+    """The thrusts to hold until the next sample: the plan's first, or (a failed plan that is
+    not finite) the last ones applied, hover thrust before any."""
+    if not plan.success:
+        log.warning("solve failed (%s); flying its plan", plan.status)
+    if np.all(np.isfinite(plan.U[0])):
+        return plan.U[0]
+    return hover if a_last is None else a_last
 
 
 def closed_loop(
     controller,
     scenario: scenarios.Scenario | str,
-    t_end: float | None = None,
-    dt_plant: float | None = None,
     plant: Plant | None = None,
+    estimator=None,
+    reference=None,
+    t_end: float | None = None,
     progress: bool = False,
-    give_up_after: int | None = None,
-    estimator: EstimatorKind | EKF | MHE | None = "ekf",
-    correct_target: bool = True,
-    hold: HoldWeights | Literal["auto"] | None = "auto",
-    guidance: _guidance.GuidanceMode | _guidance.Trajectory | object | None = "auto",
 ) -> SimResult:
     """Fly a scenario in closed loop.
 
     Parameters
     ----------
-    controller : NMPC or any object with ``solve``, ``fallback``, ``next_warm_start``, ``dt``,
-        ``N``, ``params`` and ``config``
-        Built for the scenario's obstacles.
+    controller : NMPC, RTIController or Supervisor
+        Anything with ``step(s, reference, d)``, ``reset()``, ``N``, ``dt`` and ``params``,
+        built for the scenario's obstacles.
     scenario : Scenario or str
         What to fly (a name is looked up with :func:`quadlab.scenarios.get`).
-    t_end : float, optional
-        Flight time [s], >= dt_plant; default ``scenario.t_end``.
-    dt_plant : float, optional
-        Plant RK4 step [s]; ``controller.dt`` must be a whole multiple of it. Default: the
-        controller's ``config.dt_plant`` (0.01 s).
     plant : Plant, optional
-        The simulated vehicle; default: the controller's parameters, full model, no wind or
-        noise.
+        The simulated vehicle; default: the controller's parameters, no wind or noise.
+    estimator : EKF or MHE, optional
+        The disturbance estimator (:mod:`quadlab.estimation`), reset for the flight. None
+        (default) plans from the raw measurement with d = 0.
+    reference : callable, optional
+        ``reference(t, s, d) -> StageReference`` (:mod:`quadlab.references`,
+        :mod:`quadlab.guidance`). None (default): the scenario's target at every node.
+    t_end : float, optional
+        Flight time [s]; default ``scenario.t_end``.
     progress : bool
         Show a tqdm progress bar.
-    give_up_after : int, optional
-        End the flight after this many failed solves in a row, >= 1: the controller has lost
-        the vehicle, and flying a stale plan on would only waste time. Default: fly on to
-        ``t_end`` whatever happens.
-    estimator : {"ekf", "mhe"}, EKF, MHE or None
-        The disturbance estimator (:mod:`quadlab.estimation`), built on the controller's model.
-        Default ``"ekf"``: offset-free control. ``None`` flies the nominal controller on the raw
-        measurement with d = 0, as notebooks 03-08 do.
-    correct_target : bool
-        Hand the controller the steady state and thrusts that hold the vehicle at the target
-        under the estimated d (:func:`quadlab.estimation.steady_target`). Default True; without
-        it the control cost pulls towards hover thrust and leaves an offset.
-    hold : HoldWeights, "auto" or None
-        Stiffer weights for holding the target against gusts, used while the vehicle is within
-        ``hold.radius`` of it. ``"auto"`` (the default): ``HoldWeights()`` (0.5 m) with an
-        estimator, None without one, so that ``estimator=None`` alone gives the nominal
-        controller of notebooks 03-08. None keeps the controller's own weights throughout.
-    guidance : {"auto", "always"}, Trajectory, PathGuide, TrackingGuide or None
-        Where the stage references come from (:mod:`quadlab.guidance`). ``"auto"`` (the
-        default) plans a path when the straight line to the target crosses the keep-out
-        region, and flies point-to-point otherwise; ``"always"`` plans every flight; a
-        Trajectory is tracked in time; None flies point-to-point, as notebooks 03-05 do.
 
     Returns
     -------
     SimResult
-        A failed solve never raises. The controller's fallback flies instead (the last good
-        plan advanced to the current sample for up to three samples, then the LQR at hover, see
-        :meth:`quadlab.nmpc.NMPC.fallback`), the next solve is warm started from it, and a
-        warning is logged; ``status``, ``success``, ``fallback`` and ``law`` record every
-        sample. A plant below the floor after take-off ends the flight as a crash. If the
-        plant state stops being finite (a vehicle tumbling through the Euler-angle
-        singularity), the flight ends there with an error in the log, and the result is
-        shorter than ``t_end``; so it does after ``give_up_after`` failed solves in a row.
-
-    Notes
-    -----
-    Every random draw (gusts, measurement noise) comes from a seeded generator, and IPOPT is
-    deterministic, so the same inputs give bit-identical results apart from ``solve_time``.
+        A failed solve never raises: its plan is logged and flown as it is, unless a
+        supervisor flies a fallback instead. A crash or a non-finite state ends the flight
+        early, with an error in the log.
     """
-    run = _check_run(
-        controller, scenario, t_end, dt_plant, plant, give_up_after, estimator, correct_target,
-        hold, guidance,
-    )
-    return _fly(controller, run, progress)
+    sc = scenarios.get(scenario)
+    plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
+    t_end = sc.t_end if t_end is None else positive("t_end", t_end)
+    ratio = controller.dt / plant.dt_plant
+    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
+        raise ValueError(f"the controller's dt = {controller.dt!r} must be a whole multiple of "
+                         f"dt_plant = {plant.dt_plant!r}")
+    n, every = round(t_end / plant.dt_plant), round(ratio)
+    if n < 1:
+        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step")
+    target = StageReference(sc.target)
+    step, forces, record = make_plant_step(plant), plant.disturbance(
+        np.arange(n + 1) * plant.dt_plant), _Log(sc, n, plant.dt_plant)
+    rng, std = np.random.default_rng(plant.noise_seed), np.asarray(plant.noise_std)
+    hover = np.full(N_INPUTS, hover_thrust(controller.params))
+    controller.reset()
+    if estimator is not None:
+        estimator.reset()
+    a, airborne = None, record.airborne
+    for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
+        t = record.t[k]
+        y = record.states[k] + std * rng.standard_normal(N_STATES)
+        s, d = _estimate(estimator, y, a, airborne)
+        airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
+        ref = target if reference is None else reference(t, s, d)
+        plan = controller.step(s, ref, d)
+        record.sample(t, y, s, d, ref, plan)
+        a = _first_control(plan, a, hover)
+        if not record.fly(step, forces, a, k, min(k + every, n)):
+            break
+    return record.result(sc, controller, reference, a)

@@ -1,14 +1,25 @@
-"""Where every block of the NLP lives: the decision vector W, the constraints g, the parameters P.
+"""The NLP's one home: the layouts of W, g and P, and the transcription of the OCP.
+
+The optimal control problem over the horizon N:
+
+    min_{a_k, s_k}  J = sum_{k<N} (s_k - s_r,k)' Q (s_k - s_r,k) + (a_k - a_r,k)' R (a_k - a_r,k)
+                        + (s_N - s_r,N)' Qf (s_N - s_r,N)
+    s.t.  s_0 = s0,  s_{k+1} = F_rk4(s_k, a_k, dt),
+          a_min <= a_k <= a_max,  s_lo <= s_k <= s_hi (k = 1..N),  h_j(s_k) >= 0 (k = 1..N)
+
+with ``a_r = 0`` for the seed's absolute control cost and ``a_r = a_hover`` for the
+``"hover_deviation"`` mode. The references are stage-wise (one row per node); point-to-point is
+every node given the same target.
 
 Nobody slices W, g or P by hand; they use the index arrays and the ``pack``/``unpack`` helpers
-here. Every layout is built from the sizes in :mod:`quadlab.sizes`.
+here.
 
 Names
 -----
 The math writes the state ``s`` (12,) and the rotor thrusts ``a`` (4,), and so do the layouts:
 ``DecisionLayout.s`` holds the positions of s_0..s_N in W, ``DecisionLayout.a`` those of
-a_0..a_{N-1}. Results hold the same blocks as trajectory matrices, named as in the OCP's
-matrix form: ``X`` (N+1, 12), row k the state s_k, and ``U`` (N, 4), row k the thrusts a_k.
+a_0..a_{N-1}. Results hold the same blocks as trajectory matrices: ``X`` (N+1, 12), row k the
+state s_k, and ``U`` (N, 4), row k the thrusts a_k.
 
 Decision vector W
 -----------------
@@ -23,31 +34,66 @@ Decision vector W
 Parameters P
 ------------
 :class:`ParameterLayout` names the blocks of P (the measured state, the state reference of
-every node, the weights, the control reference of every stage, the soft penalty). A new block
-is one more row of its table; callers that ``pack`` by name do not change.
+every node, the weights, the control reference of every stage, the soft penalty, the
+disturbance estimate). Retuning, a new target or a new estimate changes P, never the solver.
+
+:func:`build_nlp` writes the NLP in named steps: the decision symbols, the dynamics rows, the
+obstacle rows, the state-bound rows, the objective and the bounds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from typing import Literal
 
+import casadi as ca
 import numpy as np
 
-from . import _validate
+from . import _validate, dynamics
+from .dynamics import make_dynamics
+from .integrators import make_rk4
+from .obstacles import Box, Cylinder, Obstacle, constraint
+from .params import MPCConfig, QuadParams, Weights
 from .sizes import N_INPUTS, N_STATES
 
 LayoutName = Literal["seed", "stagewise"]
+Transcription = Literal["multiple", "single"]
 
 __all__ = [
+    "NLP",
     "ConstraintLayout",
     "DecisionLayout",
-    "EstimationLayout",
     "LayoutName",
     "ParameterLayout",
+    "StageReference",
+    "Transcription",
+    "build_nlp",
     "shift_rows",
+    "stage_cost",
+    "stage_rows",
     "translate",
 ]
+
+
+@dataclass(frozen=True, eq=False)
+class StageReference:
+    """What one solve aims at: the state and control references and the weights.
+
+    Parameters
+    ----------
+    s : (12,) or (N+1, 12) array_like
+        The target, handed to every node, or one reference state per node s_0..s_N.
+    a : (4,) or (N, 4) array_like, optional
+        The steady thrusts of the ``"hover_deviation"`` control cost [N], for every stage or
+        one row per stage; None: hover thrust.
+    weights : Weights, optional
+        Weights for this solve instead of the config's.
+    """
+
+    s: np.ndarray
+    a: np.ndarray | None = None
+    weights: Weights | None = None
 
 
 def shift_rows(values: np.ndarray) -> np.ndarray:
@@ -89,9 +135,9 @@ class DecisionLayout:
     s : (N+1, 12) int ndarray
         Positions of the states s_k in W; (N+1, 0) for single shooting.
     slack_obs : (N, n_obs) int ndarray
-        Positions of the obstacle slacks (empty unless soft).
+        Positions of the obstacle slacks (empty unless ``soft_obstacles``).
     slack_state : (N, 12) int ndarray
-        Positions of the state-bound slacks of s_1..s_N (empty unless soft).
+        Positions of the state-bound slacks of s_1..s_N (empty unless ``soft_states``).
     size : int
         Length of W.
     """
@@ -109,19 +155,17 @@ class DecisionLayout:
         cls,
         N: int,
         n_obs: int = 0,
-        soft: bool = False,
+        soft_obstacles: bool = False,
         name: LayoutName = "seed",
-        soft_states: bool | None = None,
+        soft_states: bool = False,
     ) -> DecisionLayout:
         """Lay out W of multiple shooting for horizon N, n_obs obstacles and optional slacks:
-        obstacle slacks with ``soft``, state-bound slacks with ``soft_states`` (default: as
-        ``soft``)."""
+        obstacle slacks with ``soft_obstacles``, state-bound slacks with ``soft_states``."""
         name = _validate.choice("layout", name, LayoutName)
-        soft_states = soft if soft_states is None else soft_states
-        if name == "stagewise" and (soft or soft_states):
+        if name == "stagewise" and (soft_obstacles or soft_states):
             raise ValueError(
                 "the 'stagewise' layout does not support soft constraints: use "
-                "MPCConfig(soft=False, soft_states=False)"
+                "MPCConfig(soft_obstacles=False, soft_states=False)"
             )
         c = _Counter()
         if name == "seed":
@@ -134,24 +178,23 @@ class DecisionLayout:
                 a_rows.append(c.take(N_INPUTS))
             s_rows.append(c.take(N_STATES))
             a, s = np.array(a_rows), np.array(s_rows)
-        return cls._with_slacks(c, N, name, a, s, n_obs, soft, soft_states)
+        return cls._with_slacks(c, N, name, a, s, n_obs, soft_obstacles, soft_states)
 
     @classmethod
     def single_shooting(
-        cls, N: int, n_obs: int = 0, soft: bool = False, soft_states: bool | None = None
+        cls, N: int, n_obs: int = 0, soft_obstacles: bool = False, soft_states: bool = False
     ) -> DecisionLayout:
         """Lay out W of single shooting: the thrusts, then the slacks; no states."""
         c = _Counter()
         a = c.block((N, N_INPUTS))
         s = np.zeros((N + 1, 0), dtype=int)
-        soft_states = soft if soft_states is None else soft_states
-        return cls._with_slacks(c, N, "seed", a, s, n_obs, soft, soft_states)
+        return cls._with_slacks(c, N, "seed", a, s, n_obs, soft_obstacles, soft_states)
 
     @classmethod
     def _with_slacks(
-        cls, c: _Counter, N, name, a, s, n_obs: int, soft: bool, soft_states: bool
+        cls, c: _Counter, N, name, a, s, n_obs: int, soft_obstacles: bool, soft_states: bool
     ) -> DecisionLayout:
-        slack_obs = c.block((N, n_obs if soft else 0))
+        slack_obs = c.block((N, n_obs if soft_obstacles else 0))
         slack_state = c.block((N, N_STATES if soft_states else 0))
         return cls(N, name, a, s, slack_obs, slack_state, c.n)
 
@@ -437,66 +480,317 @@ class ParameterLayout:
         per node."""
         return [P[row.tolist()] for row in getattr(self, name)]
 
-
 @dataclass(frozen=True, eq=False)
-class EstimationLayout:
-    """Index arrays of the moving-horizon estimator's NLP (see :class:`quadlab.estimation.MHE`).
-
-    Its decision vector holds the augmented states ``z_j = [s_j; d_j]`` of the window nodes
-    j = 0..M; its parameter vector holds the measurements y_0..y_M, the applied thrusts
-    a_0..a_{M-1} and the arrival prior z_bar.
+class NLP:
+    """A transcribed NMPC problem, ready for ``casadi.nlpsol``.
 
     Attributes
     ----------
-    M : int
-        Window length [samples].
-    z : (M+1, n_z) int ndarray
-        Positions of z_j in the decision vector.
-    y : (M+1, n_s) int ndarray
-        Positions of the measurements in the parameter vector.
-    a : (M, n_a) int ndarray
-        Positions of the applied thrusts in the parameter vector.
-    prior : (n_z,) int ndarray
-        Position of the arrival prior in the parameter vector.
-    size, param_size : int
-        Lengths of the decision and the parameter vectors.
+    problem : dict
+        ``{"x": W, "p": P, "f": objective, "g": g}`` as CasADi SX.
+    lbw, ubw : (n_w,) ndarray
+        Bounds on W.
+    lbg, ubg : (n_g,) ndarray
+        Bounds on g.
+    layout : DecisionLayout
+        Where a_k, s_k and the slacks sit in W.
+    glayout : ConstraintLayout
+        Where each block of constraints sits in g.
+    playout : ParameterLayout
+        Where each block of parameters sits in P.
+    trajectory : casadi.Function
+        ``(W, P) -> (U (4 x N), X (12 x N+1))``; for single shooting it rolls the states out.
+    cost : casadi.Function
+        ``(W, P) -> J``, the seed objective without the slack penalty.
+    transcription : {"multiple", "single"}
+    equality : list of bool
+        Which rows of g are equalities (for solvers that want to know).
     """
 
-    M: int
-    z: np.ndarray
-    y: np.ndarray
-    a: np.ndarray
-    prior: np.ndarray
-    size: int
-    param_size: int
+    problem: dict
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    layout: DecisionLayout
+    glayout: ConstraintLayout
+    playout: ParameterLayout
+    trajectory: ca.Function
+    cost: ca.Function
+    transcription: Transcription
+    equality: list = field(default_factory=list)
 
-    @classmethod
-    def build(
-        cls, M: int, n_s: int = N_STATES, n_d: int = 3, n_a: int = N_INPUTS
-    ) -> EstimationLayout:
-        """Lay out a window of M samples for n_s states, n_d disturbances and n_a inputs."""
-        w, p = _Counter(), _Counter()
-        z = w.take((M + 1) * (n_s + n_d)).reshape(M + 1, n_s + n_d)
-        y = p.take((M + 1) * n_s).reshape(M + 1, n_s)
-        a = p.take(M * n_a).reshape(M, n_a)
-        prior = p.take(n_s + n_d)
-        return cls(M, z, y, a, prior, w.n, p.n)
+    @property
+    def n_w(self) -> int:
+        """Number of decision variables."""
+        return self.layout.size
 
-    def pack(self, Z) -> np.ndarray:
-        """The decision vector from the window's augmented states Z (M+1, n_z)."""
-        w = np.zeros(self.size)
-        w[self.z] = Z
-        return w
+    @property
+    def n_g(self) -> int:
+        """Number of constraints (rows of g)."""
+        return self.glayout.size
 
-    def pack_params(self, Y, A, prior) -> np.ndarray:
-        """The parameter vector from Y (M+1, n_s), A (M, n_a) and the prior (n_z,)."""
-        p = np.zeros(self.param_size)
-        p[self.y], p[self.a], p[self.prior] = Y, A, prior
-        return p
 
-    def shift(self, w) -> np.ndarray:
-        """The window moved on by one sample, the last node repeated (a warm start)."""
-        w = np.asarray(w, dtype=float).ravel()
-        out = w.copy()
-        out[self.z] = shift_rows(w[self.z])
-        return out
+def stage_cost(e, a_dev, q, r):
+    """The stage cost ``e' diag(q) e + a_dev' diag(r) a_dev`` of the objective J.
+
+    Parameters
+    ----------
+    e : (12,) array or CasADi column
+        State error s_k - s_ref; numpy arrays may hold one error per row, (n, 12).
+    a_dev : (4,) array or CasADi column
+        Control deviation a_k - a_ref [N]; (n, 4) with ``e`` of (n, 12).
+    q, r : (12,) and (4,) array or CasADi column
+        Diagonals of Q and R.
+
+    Returns
+    -------
+    float, (n,) ndarray or CasADi expression
+        The cost; a CasADi expression if any argument is one, the NLP's own form.
+    """
+    if any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (e, a_dev, q, r)):
+        return ca.dot(q * e, e) + ca.dot(r * a_dev, a_dev)
+    e, a_dev = np.asarray(e, dtype=float), np.asarray(a_dev, dtype=float)
+    q, r = np.asarray(q, dtype=float), np.asarray(r, dtype=float)
+    cost = np.sum(q * e * e, axis=-1) + np.sum(r * a_dev * a_dev, axis=-1)
+    return float(cost) if np.ndim(cost) == 0 else cost
+
+
+@dataclass(frozen=True, eq=False)
+class _Trajectory:
+    """The NLP's symbols: W and P, P's blocks by name, and the thrusts and states they imply."""
+
+    layout: DecisionLayout
+    W: ca.SX
+    P: ca.SX
+    par: dict
+    A: list
+    S: list
+
+
+class _Rows:
+    """The rows of g, each block put where the constraint layout says."""
+
+    def __init__(self, size: int) -> None:
+        self.g: list = [None] * size
+
+    def put(self, rows: np.ndarray, expr) -> None:
+        for i, row in enumerate(rows):
+            self.g[row] = expr[i]
+
+    def vertcat(self) -> ca.SX:
+        return ca.vertcat(*self.g)
+
+
+def build_nlp(
+    params: QuadParams,
+    config: MPCConfig,
+    obstacles: Iterable[Obstacle] = (),
+    transcription: Transcription = "multiple",
+    layout: LayoutName = "seed",
+) -> NLP:
+    """Transcribe the OCP into an NLP.
+
+    Parameters
+    ----------
+    params : QuadParams
+        The prediction model's physical parameters.
+    config : MPCConfig
+    obstacles : iterable of Cylinder or Box
+        Their constraints act on s_1..s_N.
+    transcription : {"multiple", "single"}
+        Multiple shooting (states are decision variables) or single shooting (states eliminated
+        by a forward rollout; kept for teaching).
+    layout : {"seed", "stagewise"}
+        Order of W and g (see :class:`DecisionLayout`).
+
+    Returns
+    -------
+    NLP
+    """
+    obstacles = _obstacle_tuple(obstacles)
+    transcription = _validate.choice("transcription", transcription, Transcription)
+    layout = _validate.choice("layout", layout, LayoutName)
+    multiple = transcription == "multiple"
+    if not multiple and layout != "seed":
+        raise ValueError("single shooting has no states in W; use layout='seed'")
+    # The prediction model takes the disturbance estimate d (a parameter) as an external force.
+    F = make_rk4(make_dynamics(params, config.euler_rates, disturbance=True), config.dt)
+    lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
+    traj = _decision_symbols(lay, play, F, multiple)
+    g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
+    J = _objective(traj, play, config.terminal_cost == "lqr")
+    penalty = _slack_penalty(traj) if config.soft_obstacles or config.soft_states else 0
+    lbw, ubw = _decision_bounds(lay, config, multiple)
+    lbg, ubg = _constraint_bounds(glay, config)
+    equality = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
+    W, P = traj.W, traj.P
+    trajectory = ca.Function(
+        "trajectory", [W, P], [ca.horzcat(*traj.A), ca.horzcat(*traj.S)], ["W", "P"], ["U", "X"]
+    )
+    cost = ca.Function("cost", [W, P], [J], ["W", "P"], ["J"])
+    problem = {"x": W, "p": P, "f": J + penalty, "g": g}
+    return NLP(
+        problem, lbw, ubw, lbg, ubg, lay, glay, play, trajectory, cost, transcription, equality
+    )
+
+
+def _obstacle_tuple(obstacles: Iterable[Obstacle]) -> tuple[Obstacle, ...]:
+    obstacles = tuple(obstacles)
+    for i, obs in enumerate(obstacles):
+        _validate.instance(f"obstacles[{i}]", obs, (Cylinder, Box))
+    return obstacles
+
+
+def _layouts(
+    config: MPCConfig, n_obs: int, multiple: bool, layout: LayoutName
+) -> tuple[DecisionLayout, ConstraintLayout, ParameterLayout]:
+    """The layouts of W, g and P. Soft bounds and single shooting write state bounds as rows."""
+    N, soft_states = config.N, config.soft_states
+    if multiple:
+        lay = DecisionLayout.build(N, n_obs, config.soft_obstacles, layout, soft_states)
+    else:
+        lay = DecisionLayout.single_shooting(N, n_obs, config.soft_obstacles, soft_states)
+    state_rows = soft_states or not multiple
+    glay = ConstraintLayout.build(N, n_obs, multiple, state_rows, stagewise=layout == "stagewise")
+    return lay, glay, ParameterLayout.build(N)
+
+
+def _decision_symbols(
+    lay: DecisionLayout, play: ParameterLayout, F: ca.Function, multiple: bool
+) -> _Trajectory:
+    """W and P, and the thrusts a_k and states s_k: read from W, or rolled out from s0."""
+    W = ca.SX.sym("W", lay.size)
+    P = ca.SX.sym("P", play.size)
+    par = play.symbols(P)
+    A = [W[lay.a[k].tolist()] for k in range(lay.N)]
+    if multiple:
+        S = [W[lay.s[k].tolist()] for k in range(lay.N + 1)]
+    else:
+        S = [par["s0"]]
+        for k in range(lay.N):
+            S.append(F(S[k], ca.vertcat(A[k], par["d"])))
+    return _Trajectory(lay, W, P, par, A, S)
+
+
+def _constraint_rows(
+    glay: ConstraintLayout,
+    traj: _Trajectory,
+    F: ca.Function | None,
+    obstacles: tuple[Obstacle, ...],
+    config: MPCConfig,
+) -> ca.SX:
+    """g: ``s_0 - s0``, the shooting gaps (multiple shooting: F given), the obstacle rows and,
+    where the layout has them, the state-bound rows."""
+    rows = _Rows(glay.size)
+    rows.put(glay.init, traj.S[0] - traj.par["s0"])
+    if F is not None:
+        _dynamics_rows(rows, glay, traj, F)
+    _obstacle_rows(rows, glay, traj, obstacles, config)
+    if glay.state_lower.size:
+        _state_bound_rows(rows, glay, traj, config.soft_states)
+    return rows.vertcat()
+
+
+def _dynamics_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, F) -> None:
+    """The shooting gaps ``s_{k+1} - F(s_k, a_k, d) = 0``."""
+    S, A, d = traj.S, traj.A, traj.par["d"]
+    for k in range(len(A)):
+        rows.put(glay.dynamics[k], S[k + 1] - F(S[k], ca.vertcat(A[k], d)))
+
+
+def _obstacle_rows(
+    rows: _Rows,
+    glay: ConstraintLayout,
+    traj: _Trajectory,
+    obstacles: tuple[Obstacle, ...],
+    config: MPCConfig,
+) -> None:
+    """``h_j(s_{k+1}) (+ slack) >= 0`` for every obstacle j on the nodes 1..N."""
+    if not obstacles:
+        return
+    lay = traj.layout
+    for k in range(lay.N):
+        s = traj.S[k + 1]
+        x, y, z = s[dynamics.X], s[dynamics.Y], s[dynamics.Z]
+        h = [constraint(obs, x, y, z, config) for obs in obstacles]
+        if config.soft_obstacles:
+            h = [hj + traj.W[int(lay.slack_obs[k, j])] for j, hj in enumerate(h)]
+        rows.put(glay.obstacles[k], ca.vertcat(*h))
+
+
+def _state_bound_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, soft: bool) -> None:
+    """The state bounds of s_1..s_N as rows, ``s_lo <= s + slack`` and ``s - slack <= s_hi``."""
+    lay = traj.layout
+    for k in range(lay.N):
+        s = traj.S[k + 1]
+        slack = traj.W[lay.slack_state[k].tolist()] if soft else 0
+        rows.put(glay.state_lower[k], s + slack)
+        rows.put(glay.state_upper[k], s - slack)
+
+
+def _objective(traj: _Trajectory, play: ParameterLayout, full_terminal: bool = False) -> ca.SX:
+    """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost, each node
+    against its own reference s_ref_k (and a_ref_k); point-to-point has every row equal. A full
+    terminal weight (the LQR's P) adds its off-diagonal part ``qf_cross``."""
+    par, S = traj.par, traj.S
+    s_ref, a_ref = play.stage_symbols(traj.P, "s_ref"), play.stage_symbols(traj.P, "a_ref")
+    J = 0
+    for k, a in enumerate(traj.A):
+        J += stage_cost(S[k] - s_ref[k], a - a_ref[k], par["q"], par["r"])
+    eN = S[-1] - s_ref[-1]
+    J += ca.dot(par["qf"] * eN, eN)
+    if full_terminal:
+        n = eN.numel()
+        J += ca.bilin(ca.reshape(par["qf_cross"], n, n), eN, eN)
+    return J
+
+
+def _slack_penalty(traj: _Trajectory) -> ca.SX:
+    """The exact L1 penalty rho * (sum of slacks); the slacks are >= 0."""
+    W, lay = traj.W, traj.layout
+    return traj.par["rho"] * (
+        ca.sum1(W[lay.slack_obs.ravel().tolist()]) + ca.sum1(W[lay.slack_state.ravel().tolist()])
+    )
+
+
+def _decision_bounds(
+    lay: DecisionLayout, config: MPCConfig, multiple: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on W: thrusts on every a_k, hard state bounds on s_1..s_N (s_0 too with
+    ``bound_s0``), slacks >= 0."""
+    lbw, ubw = np.full(lay.size, -np.inf), np.full(lay.size, np.inf)
+    lbw[lay.a], ubw[lay.a] = config.thrust_min, config.thrust_max
+    s_lo, s_hi = np.array(config.state_lower), np.array(config.state_upper)
+    if multiple and not config.soft_states:
+        first = 0 if config.bound_s0 else 1
+        lbw[lay.s[first:]], ubw[lay.s[first:]] = s_lo, s_hi
+    elif multiple and config.bound_s0:
+        lbw[lay.s[0]], ubw[lay.s[0]] = s_lo, s_hi
+    lbw[lay.slacks] = 0.0
+    return lbw, ubw
+
+
+def _constraint_bounds(glay: ConstraintLayout, config: MPCConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on g: equalities for the gaps and s0, h >= 0, the state bounds' rows."""
+    lbg, ubg = np.zeros(glay.size), np.zeros(glay.size)
+    lbg[glay.obstacles], ubg[glay.obstacles] = 0.0, np.inf
+    if glay.state_lower.size:
+        s_lo, s_hi = np.array(config.state_lower), np.array(config.state_upper)
+        lbg[glay.state_lower], ubg[glay.state_lower] = s_lo, np.inf
+        lbg[glay.state_upper], ubg[glay.state_upper] = -np.inf, s_hi
+    return lbg, ubg
+
+def stage_rows(name: str, value, rows: int, width: int) -> np.ndarray:
+    """A reference checked at the door: one row (width,), returned as it is, or one row per
+    node (rows, width); finite numbers, else ``ValueError`` naming ``name`` and the value."""
+    if np.ndim(value) != 2:
+        return _validate.vector(name, value, width)
+    arr = _validate.vector(name, np.ravel(value)).reshape(np.shape(value))
+    if arr.shape != (rows, width):
+        raise ValueError(
+            f"{name} must have shape ({width},) or ({rows}, {width}), got {arr.shape}"
+        )
+    return arr
+
+
