@@ -21,7 +21,6 @@ import json
 import os
 import platform
 import resource
-import shutil
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,11 +33,10 @@ from tqdm.auto import tqdm
 
 from . import presets, scenarios
 from ._validate import integer
-from .dynamics import make_dynamics
+from .dynamics import hover_thrust, make_dynamics
 from .integrators import make_rk4
-from .nmpc import stage_cost
+from .ocp import stage_cost
 from .params import QuadParams
-from .presets import Preset
 from .scenarios import Scenario
 from .simulate import SimResult, closed_loop
 
@@ -49,6 +47,7 @@ __all__ = [
     "YARDSTICK",
     "BenchResult",
     "BenchRow",
+    "Config",
     "MemoryCheck",
     "closed_loop_cost",
     "current_rss_mb",
@@ -82,14 +81,16 @@ def closed_loop_cost(result: SimResult, yardstick=None) -> float:
     result : SimResult
     yardstick : NMPC or RTIController, optional
         The controller whose NLP stage cost measures the flight: the diagonals q (12,) and
-        r (4,) of its config and its ``control_reference()`` a_ref (4,) [N]. Default: the
-        :data:`YARDSTICK` preset without obstacles, so that every controller is measured alike,
-        whatever it was tuned with.
+        r (4,) of its config and its control reference a_ref (4,) [N] (hover thrust, or 0 for
+        the absolute control cost). Default: the :data:`YARDSTICK` preset without obstacles,
+        so that every controller is measured alike, whatever it was tuned with.
     """
     yardstick = _yardstick() if yardstick is None else yardstick
-    q = np.asarray(yardstick.config.q_diag, dtype=float)
-    r = np.asarray(yardstick.config.r_diag, dtype=float)
-    a_ref = np.asarray(yardstick.control_reference(), dtype=float)
+    cfg = yardstick.config
+    q = np.asarray(cfg.q_diag, dtype=float)
+    r = np.asarray(cfg.r_diag, dtype=float)
+    hover = hover_thrust(yardstick.params) if cfg.control_cost == "hover_deviation" else 0.0
+    a_ref = np.full(4, hover)
     stride = round(result.dt / (result.t[1] - result.t[0])) if len(result.t) > 1 else 1
     idx = np.arange(0, len(result.t) - 1, stride)
     costs = stage_cost(result.states[idx] - result.target, result.controls[idx] - a_ref, q, r)
@@ -168,12 +169,12 @@ def memory_check(config: str = "default", scenario: str = "two-pillars", flights
     """Fly the same scenario ``flights`` times, each with a fresh controller, and record the
     resident memory after each flight."""
     flights = integer("flights", flights, minimum=2)  # one flight has nothing to compare with
-    preset = presets.get(config)
+    chosen = Config.parse(config)
     sc = scenarios.get(scenario)
     rss = []
     for _ in range(flights):
-        controller = presets.build(preset.name, sc.obstacles)
-        closed_loop(controller, sc, t_end=t_end, estimator=None, guidance=None)
+        controller = chosen.build(sc.obstacles)
+        closed_loop(controller, sc, t_end=t_end)
         del controller
         gc.collect()
         rss.append(round(current_rss_mb(), 1))
@@ -288,16 +289,44 @@ def _converged_rate(controller) -> float:
     return float(np.mean([record.converged for record in log]))
 
 
-def _missing(preset: Preset) -> bool:
-    """Whether the executable the preset needs is missing from the PATH."""
-    return bool(preset.needs) and shutil.which(preset.needs) is None
+@dataclass(frozen=True)
+class Config:
+    """A configuration of the bench: a preset, interpreted or compiled (``"NAME:compiled"``)."""
+
+    preset: str
+    compiled: bool = False
+
+    @classmethod
+    def parse(cls, label: str) -> Config:
+        """The configuration of a label ``NAME`` or ``NAME:compiled``; ``ValueError`` for an
+        unknown preset or suffix."""
+        name, _, suffix = str(label).partition(":")
+        presets.get(name)
+        if suffix not in ("", "compiled"):
+            raise ValueError(f"config {label!r}: the only suffix is ':compiled'")
+        return cls(name, suffix == "compiled")
+
+    @property
+    def name(self) -> str:
+        """The label of the configuration."""
+        return f"{self.preset}:compiled" if self.compiled else self.preset
+
+    def describe(self) -> str:
+        """One line for the legend."""
+        text = presets.describe(self.preset)
+        return text + ("; its functions compiled and cached on disk" if self.compiled else "")
+
+    def build(self, obstacles):
+        """A fresh controller of this configuration for the obstacles."""
+        return presets.build(self.preset, obstacles, compiled=self.compiled)
 
 
 class _CpuTimed:
     """A controller proxy that records, for every solve, the process CPU time and the parts
     of its wall time [s]: the NLP's function evaluations (``MPCSolution.function_time``), the
     solver's own work (the rest of ``solve_time``) and the Python around the solver call (the
-    wall time of ``solve`` beyond ``solve_time``: checks, packing P, unpacking the plan).
+    wall time of ``step`` beyond ``solve_time``: checks, packing P, unpacking the plan, the
+    warm start).
 
     Wall time counts the time the process waits for a core; on a loaded machine that
     dominates. CPU time does not, so it separates the solver's cost from the machine's load.
@@ -311,28 +340,26 @@ class _CpuTimed:
     def __getattr__(self, name):
         return getattr(self._controller, name)
 
-    def solve(self, *args, **kwargs):
+    def step(self, *args, **kwargs):
         t0, w0 = time.process_time(), time.perf_counter()
-        sol = self._controller.solve(*args, **kwargs)
+        sol = self._controller.step(*args, **kwargs)
         wall = time.perf_counter() - w0
         self.cpu_times.append(time.process_time() - t0)
         self.parts.append((sol.function_time, sol.solve_time, wall))
         return sol
 
 
-def _fly(preset: Preset, sc: Scenario, t_end: float | None) -> tuple[BenchRow, SimResult | None]:
-    """Fly one scenario with a fresh controller of the preset: its row, and the flight."""
-    if _missing(preset):
-        return BenchRow(preset.name, sc.name, note=f"skipped: no {preset.needs} on the PATH"), None
+def _fly(preset: Config, sc: Scenario, t_end: float | None) -> tuple[BenchRow, SimResult | None]:
+    """Fly one scenario with a fresh controller of the configuration: its row, and the flight."""
     t0 = time.perf_counter()
     try:
-        controller = presets.build(preset.name, sc.obstacles)
+        controller = preset.build(sc.obstacles)
     except ValueError as exc:
         note = f"build failed: {str(exc).splitlines()[0]}"
         return BenchRow(preset.name, sc.name, note=note), None
     build_time = getattr(controller, "build_time", time.perf_counter() - t0)
     timed = _CpuTimed(controller)
-    result = closed_loop(timed, sc, t_end=t_end, estimator=None, guidance=None)
+    result = closed_loop(timed, sc, t_end=t_end)
     s = result.summary()
     times = np.asarray(result.solve_time, dtype=float)
     cpu = np.asarray(timed.cpu_times)
@@ -520,7 +547,7 @@ class BenchResult:
             "x ...: seed-like's value / this configuration's (speed-up), same run.",
         ]
         for name in self.configs:
-            parts.append(f"  {name}: {presets.describe(name)}")
+            parts.append(f"  {name}: {Config.parse(name).describe()}")
         for name in self.configs:
             r = self.row(name)
             if r.qp_iterations:
@@ -573,7 +600,7 @@ class BenchResult:
             ) else {}
             rows.append(d)
         return clean({
-            "configs": {name: presets.describe(name) for name in self.configs},
+            "configs": {name: Config.parse(name).describe() for name in self.configs},
             "scenarios": list(self.scenarios),
             "budget_s": BUDGET,
             "baseline": BASELINE,
@@ -613,7 +640,7 @@ def _scenarios(names: Iterable[str] | None) -> list[Scenario]:
 
 
 def _fly_all(
-    chosen: Sequence[Preset], scs: Sequence[Scenario], t_end: float | None, progress: bool,
+    chosen: Sequence[Config], scs: Sequence[Scenario], t_end: float | None, progress: bool,
     keep_results: bool,
 ) -> tuple[list[BenchRow], dict]:
     """Every (preset, scenario) flight in order: the rows, and the kept SimResults."""
@@ -647,7 +674,8 @@ def run_bench(
     scenarios : iterable of str, optional
         Default: every built-in scenario.
     configs : iterable of str, optional
-        Preset names (:func:`quadlab.presets.names`); default :data:`quadlab.presets.COMPARED`.
+        Preset names (:func:`quadlab.presets.names`), each optionally ``NAME:compiled``;
+        default :data:`quadlab.presets.COMPARED`.
     t_end : float, optional
         Flight time [s] for every scenario; default each scenario's own.
     memory_flights : int
@@ -662,13 +690,14 @@ def run_bench(
     configs = tuple(presets.COMPARED if configs is None else configs)
     if not scs or not configs:
         raise ValueError("run_bench needs at least one scenario and one configuration")
-    chosen = [presets.get(c) for c in configs]
+    chosen = [Config.parse(c) for c in configs]
+    configs = tuple(c.name for c in chosen)
     t0 = time.perf_counter()
     rows, results = _fly_all(chosen, scs, t_end, progress, keep_results)
     pooled = [_pooled(p.name, [r for r in rows if r.config == p.name]) for p in chosen]
     memory = None
     which = chosen[1] if len(chosen) > 1 else chosen[0]
-    if memory_flights and not _missing(which):
+    if memory_flights:
         # Short flights suffice to see a leak; the full ones were flown above.
         memory = memory_check(which.name, scs[0].name, memory_flights, t_end or _MEMORY_T_END)
     return BenchResult(

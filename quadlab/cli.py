@@ -1,7 +1,7 @@
-"""The command line: ``python -m quadlab run | scenarios | bench``.
+"""The command line: ``python -m quadlab run | scenarios | bench | robustness``.
 
     python -m quadlab run                          # fly three-pillars, write its figures
-    python -m quadlab run --all --out figures      # every scenario
+    python -m quadlab run --all --out figures      # every scenario, and figures/run.json
     python -m quadlab scenarios                    # what can be flown
     python -m quadlab bench --json b.json --plot b.png
 
@@ -12,17 +12,18 @@ with argparse's code 2 and a usage message.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
+import numpy as np
 
 from . import _validate, presets, scenarios
 
 __all__ = ["build_parser", "main"]
 
 DEFAULT_SCENARIO = "three-pillars"
-RUN_PRESET = "default"
-"""The preset ``run`` flies: the course's recommended setup."""
 
 
 def _argument(option: str, parse: Callable[[str], object], kind: str, check: Callable) -> Callable:
@@ -44,9 +45,17 @@ def _argument(option: str, parse: Callable[[str], object], kind: str, check: Cal
 
 
 _t_end = _argument("--t-end", float, "a number of seconds", _validate.positive)
+_config = _argument("--configs", str, "NAME or NAME:compiled",
+                    lambda option, label: _check_config(label))
 _memory_flights = _argument(
     "--memory-flights", int, "an integer", lambda option, n: _validate.integer(option, n, minimum=0)
 )
+
+
+def _check_config(label: str) -> str:
+    from .bench import Config
+
+    return Config.parse(label).name
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="flight time [s] (default: each scenario's own)")
     run.add_argument("--out", type=Path, default=Path("figures"), metavar="DIR",
                      help="where to write the PNGs (default: figures)")
+    run.add_argument("--json", type=Path, default=None, metavar="PATH",
+                     help="where to write one summary per flight (default: DIR/run.json)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the scenarios")
@@ -79,9 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
                    metavar="NAME", help=f"default: the course's ({', '.join(course)}; the traps "
                    "are left to guidance)")
-    b.add_argument("--configs", nargs="+", choices=presets.names(), default=None,
+    b.add_argument("--configs", nargs="+", type=_config, default=None,
                    metavar="NAME", help=f"default: {' '.join(presets.COMPARED)} (all: "
-                   f"{', '.join(presets.names())})")
+                   f"{', '.join(presets.names())}; NAME:compiled compiles its functions)")
     b.add_argument("--t-end", type=_t_end, default=None, metavar="S",
                    help="flight time [s] of every scenario (default: each scenario's own)")
     b.add_argument("--memory-flights", type=_memory_flights, default=3, metavar="K",
@@ -134,6 +145,22 @@ def _cmd_scenarios() -> int:
     return 0
 
 
+def _summary(result) -> dict:
+    """The headline numbers of one flight for ``run --json``."""
+    from .robustness import floor_clearance, mean_tail_error
+
+    s = result.summary()
+    laws, counts = np.unique(result.law, return_counts=True)
+    return {
+        "scenario": result.scenario, "reached": s.reached, "final_error_m": s.final_error,
+        "mean_error_last_2s_m": mean_tail_error(result),
+        "min_clearance_obstacles_m": s.min_clearance,
+        "min_clearance_floor_m": floor_clearance(result),
+        "solve_median_s": s.solve_median, "solve_p95_s": s.solve_p95, "solve_max_s": s.solve_max,
+        "laws": {str(k): int(n) for k, n in zip(laws, counts, strict=True)},
+    }
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     # Before anything imports pyplot: render off screen.
     import matplotlib
@@ -142,23 +169,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from .plotting import plot_controls, plot_flight_3d, plot_states, plot_top_view
-    from .simulate import closed_loop
 
     names = scenarios.names() if args.all else (args.scenario,)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in names:
-        sc = scenarios.get(name)
-        controller = presets.build(RUN_PRESET, sc.obstacles)
-        result = closed_loop(controller, sc, t_end=args.t_end, progress=not args.no_progress)
-        summary = result.summary()
-        rows.append((name, summary))
+        result = presets.fly(name, t_end=args.t_end, progress=not args.no_progress)
+        rows.append((name, result.summary(), _summary(result)))
         for suffix, fig in (
             ("3d", plot_flight_3d(result, title=name, predictions_on_top=True)),
             ("top", plot_top_view(result)),
             ("states", plot_states(result)),
-            ("controls", plot_controls(result, controller.params, zoom=1.0)),
+            ("controls", plot_controls(result, zoom=1.0)),
         ):
             fig.savefig(out / f"{name}_{suffix}.png", dpi=80)
             plt.close(fig)
@@ -166,14 +189,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"{'scenario':18s} {'reached':>7s} {'final err m':>11s} {'min clear m':>11s} "
         f"{'success %':>9s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s}"
     )
-    for name, s in rows:
+    for name, s, _ in rows:
         print(
             f"{name:18s} {s.reached!s:>7s} {s.final_error:11.3f} {s.min_clearance:11.3f} "
             f"{100 * s.success_rate:9.1f} {1e3 * s.solve_median:9.1f} {1e3 * s.solve_p95:7.1f} "
             f"{1e3 * s.solve_max:7.1f}"
         )
-    print(f"figures written to {out}/")
-    failed = [name for name, s in rows if s.collided or not s.reached]
+    path = out / "run.json" if args.json is None else args.json
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps([row for _, _, row in rows], indent=1) + "\n")
+    print(f"figures written to {out}/, summaries to {path}")
+    failed = [name for name, s, _ in rows if s.collided or not s.reached]
     if failed:
         print(f"FAILED (collided or target missed): {', '.join(failed)}")
         return 1

@@ -23,7 +23,6 @@ from .dynamics import hover_thrust
 from .lqr import hover_lqr
 from .obstacles import Box, Cylinder, Obstacle
 from .ocp import (
-    NLP,
     ConstraintLayout,
     DecisionLayout,
     LayoutName,
@@ -175,6 +174,10 @@ class NMPC:
 
     Attributes
     ----------
+    N : int
+        Horizon length.
+    dt : float
+        Sampling time [s].
     nlp : NLP
     warm_start : WarmStart or None
         The guess of the next :meth:`step`.
@@ -228,6 +231,8 @@ class NMPC:
         if _validate.boolean("compiled", compiled):
             self._load_compiled()
         self._riccati: dict = {}
+        self._slacks = self.nlp.layout.slacks
+        self.N, self.dt = cfg.N, cfg.dt
         self.warm_start: WarmStart | None = None
         self.build_time = time.perf_counter() - t0
         _BUILDS += solver is not None
@@ -242,16 +247,6 @@ class NMPC:
             self.solver = ca.nlpsol("nmpc", self.solver_name, str(library.path),
                                     self.solver_options)
             self.compiled, self.library = True, library
-
-    @property
-    def N(self) -> int:
-        """Horizon length."""
-        return self.config.N
-
-    @property
-    def dt(self) -> float:
-        """Sampling time [s]."""
-        return self.config.dt
 
     def retune(self, **changes) -> None:
         """Change the config's NLP-parameter fields (:data:`quadlab.params.TUNING_FIELDS`)
@@ -273,15 +268,21 @@ class NMPC:
         d : (3,) array_like, optional
             The estimated disturbance force [N]; 0 if None.
         """
+        cfg = self.config
         ref = reference if isinstance(reference, StageReference) else StageReference(reference)
-        w = self.config.weights if ref.weights is None else ref.weights
+        w = cfg.weights if ref.weights is None else ref.weights
         w = _validate.instance("reference.weights", w, Weights)
-        qf, qf_cross = self.terminal_weight(w)
+        qf, qf_cross = w.qf_diag, 0.0
+        if cfg.terminal_cost == "lqr":
+            qf, qf_cross = self.terminal_weight(w)
+        if ref.a is not None:
+            a_ref = self._control_reference(ref.a)
+        else:
+            a_ref = hover_thrust(self.params) if cfg.control_cost == "hover_deviation" else 0.0
         return self.nlp.playout.pack(
             s0=_validate.state("s0", s0), s_ref=stage_rows("s_ref", ref.s, self.N + 1, N_STATES),
-            q=w.q_diag, r=w.r_diag, qf=qf, a_ref=self._control_reference(ref.a),
-            rho=self.config.soft_penalty, d=np.zeros(3) if d is None else _validate.vector(
-                "d", d, 3), qf_cross=qf_cross,
+            q=w.q_diag, r=w.r_diag, qf=qf, a_ref=a_ref, rho=cfg.soft_penalty,
+            d=0.0 if d is None else _validate.vector("d", d, 3), qf_cross=qf_cross,
         )
 
     def terminal_weight(self, weights: Weights) -> tuple[np.ndarray, np.ndarray]:
@@ -298,24 +299,19 @@ class NMPC:
         return np.diag(P).copy(), P - np.diag(np.diag(P))
 
     def _control_reference(self, a_ref) -> np.ndarray:
-        """a_ref for P: hover thrust (None), one row (4,) or one per stage (N, 4); zeros for
-        the seed's ``"absolute"`` control cost."""
-        hover = self.config.control_cost == "hover_deviation"
-        if a_ref is None:
-            return np.full(N_INPUTS, hover_thrust(self.params) if hover else 0.0)
+        """a_ref for P: one row (4,) or one per stage (N, 4); zeros for the seed's
+        ``"absolute"`` control cost."""
         rows = stage_rows("a_ref", a_ref, self.N, N_INPUTS)
-        return rows if hover else np.zeros_like(rows)
+        return rows if self.config.control_cost == "hover_deviation" else np.zeros_like(rows)
 
     def initial_guess(self, s0) -> np.ndarray:
         """The cold-start W: all zeros (seed) or hover thrust with every state at s0."""
+        lay = self.nlp.layout
         if self.cold_guess == "zeros":
-            return np.zeros(self.nlp.n_w)
+            return np.zeros(lay.size)
         U = np.full((self.N, N_INPUTS), hover_thrust(self.params))
-        return self.pack(U, np.tile(np.asarray(s0, dtype=float), (self.N + 1, 1)))
-
-    def pack(self, U: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """W of a plan U (N, 4), X (N+1, 12); single shooting keeps no states in W."""
-        return self.nlp.layout.pack(U, X[:, :0] if self.nlp.transcription == "single" else X)
+        X = np.tile(np.asarray(s0, dtype=float), (self.N + 1, 1))
+        return lay.pack(U, X[:, :0] if self.nlp.transcription == "single" else X)
 
     def solve(self, s0, reference, d=None, warm_start: WarmStart | None = None) -> MPCSolution:
         """One solve of the NLP from ``warm_start`` (the cold guess if None).
@@ -336,18 +332,25 @@ class NMPC:
         """
         nlp = self.nlp
         p = self.parameters(s0, reference, d)
-        args = {"x0": self.initial_guess(s0), "p": p, "lbx": nlp.lbw, "ubx": nlp.ubw,
-                "lbg": nlp.lbg, "ubg": nlp.ubg}
-        if warm_start is not None:
-            args.update(_warm_args(_validate.instance("warm_start", warm_start, WarmStart), nlp))
+        args = {"p": p, "lbx": nlp.lbw, "ubx": nlp.ubw, "lbg": nlp.lbg, "ubg": nlp.ubg}
+        if warm_start is None:
+            args["x0"] = self.initial_guess(s0)
+        else:
+            warm = _validate.instance("warm_start", warm_start, WarmStart)
+            for name, key, n in (("W", "x0", nlp.n_w), ("lam_x", "lam_x0", nlp.n_w),
+                                 ("lam_g", "lam_g0", nlp.n_g)):
+                if getattr(warm, name) is not None:
+                    args[key] = _validate.vector(f"warm_start.{name}",
+                                                 np.ravel(getattr(warm, name)), n)
         t0 = time.perf_counter()
         try:
             out = self.solver(**args)
             stats = self.solver.stats()
             status = str(stats.get("return_status", "unknown"))
             success = bool(stats.get("success", False))
-            iterations, W = int(stats.get("iter_count", -1)), np.asarray(out["x"]).ravel()
-            lam_x, lam_g = np.asarray(out["lam_x"]).ravel(), np.asarray(out["lam_g"]).ravel()
+            iterations = int(stats.get("iter_count", -1))
+            W, lam_x, lam_g = out["x"].full().ravel(), out["lam_x"].full().ravel(), out[
+                "lam_g"].full().ravel()
         except RuntimeError as exc:
             # An evaluation error (NaN, inf) inside CasADi: a failure like any other.
             status, success, iterations, stats = f"exception: {exc}".splitlines()[0], False, -1, {}
@@ -355,15 +358,19 @@ class NMPC:
                 nlp.n_g)
         solve_time = time.perf_counter() - t0
         success = success and bool(np.all(np.isfinite(W)))
-        U, X = (np.asarray(m).T for m in nlp.trajectory(W, p))
-        slacks = W[nlp.layout.slacks]
-        function_times = [v for k, v in stats.items() if k.startswith("t_wall_nlp_")]
+        U, X = nlp.trajectory(W, p)
+        slacks = W[self._slacks]
+        # The solver's own timers of f, g, their derivatives and the Hessian (NaN without).
+        function_time = float("nan")
+        for key, value in stats.items():
+            if key.startswith("t_wall_nlp_"):
+                function_time = np.nan_to_num(function_time) + value
         if not success:
             log.info("NMPC solve failed: %s", status)
         return MPCSolution(
-            U, X, float(nlp.cost(W, p)), status, success, iterations, solve_time, W, lam_x, lam_g,
-            nlp.layout, nlp.glayout, float(slacks.max()) if slacks.size else 0.0,
-            float(sum(function_times)) if function_times else float("nan"),
+            U.full().T, X.full().T, float(nlp.cost(W, p)), status, success, iterations,
+            solve_time, W, lam_x, lam_g, nlp.layout, nlp.glayout,
+            float(slacks.max()) if slacks.size else 0.0, function_time,
         )
 
     def step(self, s0, reference, d=None) -> MPCSolution:
@@ -384,13 +391,3 @@ class NMPC:
             return WarmStart(sol.W)
         return sol.shifted()
 
-
-def _warm_args(warm_start: WarmStart, nlp: NLP) -> dict:
-    """The nlpsol arguments of a warm start, each checked against the NLP's sizes."""
-    args = {}
-    for name, key, n in (("W", "x0", nlp.n_w), ("lam_x", "lam_x0", nlp.n_w),
-                         ("lam_g", "lam_g0", nlp.n_g)):
-        value = getattr(warm_start, name)
-        if value is not None:
-            args[key] = _validate.vector(f"warm_start.{name}", np.ravel(value), n)
-    return args

@@ -72,7 +72,6 @@ __all__ = [
     "shift_rows",
     "stage_cost",
     "stage_rows",
-    "translate",
 ]
 
 
@@ -305,67 +304,6 @@ class ConstraintLayout:
         return out
 
 
-def translate(
-    W, lam_x, lam_g, src: tuple[DecisionLayout, ConstraintLayout],
-    dst: tuple[DecisionLayout, ConstraintLayout], rho: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A primal-dual point of one multiple-shooting NLP in the layout of a harder or softer
-    twin of the same horizon and obstacles (hard and soft state bounds, hard and soft
-    obstacles), so that a switch between them keeps the warm start's multipliers.
-
-    W's thrusts and states carry over and new slacks start at 0. A state bound's multiplier
-    moves between a bound on W (``lam_x``, hard) and its two rows of g (``lam_g``, soft: the
-    negative part on the lower row, the positive part on the upper); the rows of s0, the
-    dynamics and the obstacles keep theirs. A new slack at 0 gets the multiplier of its
-    bound sigma >= 0 that stationarity asks for, ``-(rho - |multiplier of its row(s)|)``, with
-    CasADi's sign convention (``L = J + lam_x' W + lam_g' g``).
-
-    Parameters
-    ----------
-    W, lam_x : (src.size,) array_like
-    lam_g : (gsrc.size,) array_like
-    src, dst : (DecisionLayout, ConstraintLayout)
-        The layouts of the point and of the result.
-    rho : float
-        The exact penalty's weight.
-
-    Returns
-    -------
-    W, lam_x : (dst.size,) ndarray
-    lam_g : (gdst.size,) ndarray
-    """
-    (lay, glay), (lay2, glay2) = src, dst
-    W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
-    W2 = lay2.pack(*lay.unpack(W))
-    lam_x2 = lay2.pack(*lay.unpack(lam_x))
-    lam_g2 = np.zeros(glay2.size)
-    for name in ("init", "dynamics", "obstacles"):
-        a, b = getattr(glay, name), getattr(glay2, name)
-        if a.shape == b.shape:
-            lam_g2[b] = lam_g[a]
-    # The multiplier of each state bound of s_1..s_N, from wherever src keeps it.
-    if glay.state_lower.size:
-        m = lam_g[glay.state_lower] + lam_g[glay.state_upper]
-    else:
-        m = lam_x[lay.s[1:]]
-    if glay2.state_lower.size:
-        lam_x2[lay2.s[1:]] = 0.0
-        lam_g2[glay2.state_lower], lam_g2[glay2.state_upper] = np.minimum(m, 0), np.maximum(m, 0)
-        if lay2.slack_state.size:
-            lam_x2[lay2.slack_state] = -np.maximum(rho - np.abs(m), 0.0)
-    else:
-        lam_x2[lay2.s[1:]] = m
-    if lay2.slack_obs.size and not lay.slack_obs.size:
-        lam_x2[lay2.slack_obs] = -np.maximum(rho - np.abs(lam_g2[glay2.obstacles]), 0.0)
-    elif lay2.slack_obs.size:
-        lam_x2[lay2.slack_obs] = lam_x[lay.slack_obs]
-        W2[lay2.slack_obs] = W[lay.slack_obs]
-    if lay2.slack_state.size and lay.slack_state.size:
-        lam_x2[lay2.slack_state] = lam_x[lay.slack_state]
-        W2[lay2.slack_state] = W[lay.slack_state]
-    return W2, lam_x2, lam_g2
-
-
 # -- the parameter vector P --------------------------------------------------------------------
 
 # The blocks of P in their order: (name, shape, default), for horizon N. The references hold one
@@ -429,29 +367,30 @@ class ParameterLayout:
     d: np.ndarray
     qf_cross: np.ndarray
     size: int
+    blocks: tuple = field(repr=False, default=())
 
     @classmethod
     def build(cls, N: int) -> ParameterLayout:
         """Lay out P for horizon N, block after block in the order of the attributes above."""
         c = _Counter()
-        blocks = {name: c.block(shape) for name, shape, _ in _parameter_blocks(N)}
-        return cls(N, **blocks, size=c.n)
+        table = _parameter_blocks(N)
+        blocks = {name: c.block(shape) for name, shape, _ in table}
+        return cls(N, **blocks, size=c.n, blocks=table)
 
     @property
     def names(self) -> tuple[str, ...]:
         """The names of the blocks, in their order in P."""
-        return tuple(name for name, _, _ in _parameter_blocks(self.N))
+        return tuple(name for name, _, _ in self.blocks)
 
     def pack(self, **values) -> np.ndarray:
         """P (size,) from its blocks by name; each value is broadcast to its block's shape.
 
         ``ValueError`` for an unknown or missing block, or a value that does not fit.
         """
-        unknown = sorted(set(values) - set(self.names))
-        if unknown:
-            raise ValueError(f"ParameterLayout.pack: unknown blocks {unknown}; has {self.names}")
         P = np.zeros(self.size)
-        for name, shape, default in _parameter_blocks(self.N):
+        given = len(values)
+        for name, shape, default in self.blocks:
+            given -= name in values
             if name not in values and default is None:
                 raise ValueError(f"ParameterLayout.pack needs the block {name!r}")
             value = values.get(name, default)
@@ -462,6 +401,9 @@ class ParameterLayout:
                     f"ParameterLayout.pack: {name} must be numbers of shape {shape}, "
                     f"got {value!r}"
                 ) from None
+        if given:
+            unknown = sorted(set(values) - set(self.names))
+            raise ValueError(f"ParameterLayout.pack: unknown blocks {unknown}; has {self.names}")
         return P
 
     def unpack(self, P) -> dict[str, np.ndarray]:
@@ -505,6 +447,8 @@ class NLP:
     transcription : {"multiple", "single"}
     equality : list of bool
         Which rows of g are equalities (for solvers that want to know).
+    n_w, n_g : int
+        Lengths of W and g.
     """
 
     problem: dict
@@ -519,16 +463,12 @@ class NLP:
     cost: ca.Function
     transcription: Transcription
     equality: list = field(default_factory=list)
+    n_w: int = field(init=False)
+    n_g: int = field(init=False)
 
-    @property
-    def n_w(self) -> int:
-        """Number of decision variables."""
-        return self.layout.size
-
-    @property
-    def n_g(self) -> int:
-        """Number of constraints (rows of g)."""
-        return self.glayout.size
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "n_w", self.layout.size)
+        object.__setattr__(self, "n_g", self.glayout.size)
 
 
 def stage_cost(e, a_dev, q, r):

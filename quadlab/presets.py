@@ -37,7 +37,7 @@ from typing import Literal
 
 from . import guidance, scenarios
 from ._validate import boolean, choice, choices
-from .estimation import EKF
+from .estimation import EstimatorKind, make_estimator
 from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
@@ -208,19 +208,46 @@ def full_stack(
     params: QuadParams | None = None,
     config: MPCConfig | None = None,
     preset: str = "default",
+    estimator: EstimatorKind | None = "ekf",
+    controller=None,
 ) -> Stack:
-    """The course's full stack for a scenario: the preset's controller, supervised by the soft
-    twins and the shift-then-LQR fallback (``default``; the presets that bring a supervisor keep
-    theirs); an EKF on [s; d] on the same model; the planned-path guide where the straight line
-    is blocked, else the target corrected by d; and the hold weights near the target."""
+    """The course's full stack for a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+    params : QuadParams, optional
+        The prediction model.
+    config : MPCConfig, optional
+    preset : str
+        The controller's recipe; a plain controller is supervised by its soft twins (an NMPC)
+        and the shift-then-LQR fallback; a preset that brings a supervisor keeps it.
+    estimator : {"ekf", "mhe"} or None
+        The disturbance estimator on [s; d], on the controller's model; None plans from the
+        measurement (and flies without the hold weights).
+    controller : optional
+        A controller of an earlier stack for the same obstacles, to fly again (a sweep flies
+        many plants with one).
+
+    Returns
+    -------
+    Stack
+        The supervised controller, the estimator, and the reference: the planned-path guide
+        where the straight line is blocked, else the target corrected by d; with the hold
+        weights near the target when there is an estimator.
+    """
     sc = scenarios.get(scenario)
-    controller = build(preset, sc.obstacles, params, config)
-    if not isinstance(controller, Supervisor):
-        twins = SoftTwins() if isinstance(controller, NMPC) else None
-        controller = Supervisor(controller, twins, ShiftThenLQR(3))
-    estimator = EKF(controller.params, controller.dt, euler_rates=controller.config.euler_rates)
-    reference = Hold(guidance.guide(sc, controller), sc.target)
-    return Stack(controller, estimator, reference)
+    if controller is None:
+        controller = build(preset, sc.obstacles, params, config)
+        if not isinstance(controller, Supervisor):
+            twins = SoftTwins() if isinstance(controller, NMPC) else None
+            controller = Supervisor(controller, twins, ShiftThenLQR(3))
+    if estimator is None:
+        return Stack(controller, None, guidance.guide(sc, controller))
+    kind = choice("estimator", estimator, EstimatorKind)
+    est = make_estimator(kind, controller.params, controller.dt,
+                         euler_rates=controller.config.euler_rates)
+    return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target))
 
 
 def fly(

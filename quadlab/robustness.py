@@ -159,8 +159,9 @@ def run_sweep(
     estimator: str | None = "ekf",
     config: str = "default",
 ) -> list[SweepRow]:
-    """Fly every scenario against every disturbance with the closed loop of a preset
-    (:mod:`quadlab.presets`; ``"default"``, the course's NMPC, unless told otherwise)."""
+    """Fly every scenario against every disturbance with the full stack
+    (:func:`quadlab.presets.full_stack`) around a preset's controller (``"default"``, the
+    course's NMPC, unless told otherwise)."""
     names = scenarios.names() if scenario_names is None else tuple(scenario_names)
     for name in names:
         scenarios.get(name)
@@ -172,9 +173,11 @@ def run_sweep(
     controllers = {}
     for name, dist in tqdm(cases, disable=not progress, desc="robustness", unit="flight"):
         sc = scenarios.get(name)
-        if name not in controllers:
-            controllers[name] = presets.build(config, sc.obstacles)
-        result = closed_loop(controllers[name], sc, plant=dist.plant(), estimator=estimator)
+        stack = presets.full_stack(sc, preset=config, estimator=estimator,
+                                   controller=controllers.get(name))
+        controllers[name] = stack.controller
+        result = closed_loop(stack.controller, sc, dist.plant(), stack.estimator,
+                             stack.reference)
         rows.append(evaluate(result, name, dist))
     return rows
 

@@ -18,6 +18,7 @@ every sample with its own solve, failed or not. The :class:`Supervisor` stands a
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import replace
 from typing import Protocol
 
@@ -28,12 +29,15 @@ from .dynamics import PSI, Z, make_dynamics
 from .integrators import make_rk4
 from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
-from .ocp import NLP, StageReference, translate
+from .ocp import NLP, ConstraintLayout, DecisionLayout, StageReference
 from .sizes import N_INPUTS
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Rescue", "ShiftThenLQR", "SoftTwins", "Supervisor", "bound_excess", "usable"]
+__all__ = [
+    "Rescue", "ShiftThenLQR", "SoftTwins", "Supervisor", "bound_excess", "carried_over",
+    "translate", "usable",
+]
 
 # How far outside a state bound [the state's unit: m, rad, m/s, rad/s] a measured s0 may lie and
 # still go to the hard NLP first. The plant overshoots the plan's bounds by a few mm/s as it
@@ -67,9 +71,70 @@ def _with_totals(sol: MPCSolution, attempts: list[MPCSolution], **changes) -> MP
     )
 
 
+def translate(
+    W, lam_x, lam_g, src: tuple[DecisionLayout, ConstraintLayout],
+    dst: tuple[DecisionLayout, ConstraintLayout], rho: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A primal-dual point of one multiple-shooting NLP in the layout of a harder or softer
+    twin of the same horizon and obstacles (hard and soft state bounds, hard and soft
+    obstacles), so that a switch between them keeps the warm start's multipliers.
+
+    W's thrusts and states carry over and new slacks start at 0. A state bound's multiplier
+    moves between a bound on W (``lam_x``, hard) and its two rows of g (``lam_g``, soft: the
+    negative part on the lower row, the positive part on the upper); the rows of s0, the
+    dynamics and the obstacles keep theirs. A new slack at 0 gets the multiplier of its
+    bound sigma >= 0 that stationarity asks for, ``-(rho - |multiplier of its row(s)|)``, with
+    CasADi's sign convention (``L = J + lam_x' W + lam_g' g``).
+
+    Parameters
+    ----------
+    W, lam_x : (src.size,) array_like
+    lam_g : (gsrc.size,) array_like
+    src, dst : (DecisionLayout, ConstraintLayout)
+        The layouts of the point and of the result.
+    rho : float
+        The exact penalty's weight.
+
+    Returns
+    -------
+    W, lam_x : (dst.size,) ndarray
+    lam_g : (gdst.size,) ndarray
+    """
+    (lay, glay), (lay2, glay2) = src, dst
+    W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
+    W2 = lay2.pack(*lay.unpack(W))
+    lam_x2 = lay2.pack(*lay.unpack(lam_x))
+    lam_g2 = np.zeros(glay2.size)
+    for name in ("init", "dynamics", "obstacles"):
+        a, b = getattr(glay, name), getattr(glay2, name)
+        if a.shape == b.shape:
+            lam_g2[b] = lam_g[a]
+    # The multiplier of each state bound of s_1..s_N, from wherever src keeps it.
+    if glay.state_lower.size:
+        m = lam_g[glay.state_lower] + lam_g[glay.state_upper]
+    else:
+        m = lam_x[lay.s[1:]]
+    if glay2.state_lower.size:
+        lam_x2[lay2.s[1:]] = 0.0
+        lam_g2[glay2.state_lower], lam_g2[glay2.state_upper] = np.minimum(m, 0), np.maximum(m, 0)
+        if lay2.slack_state.size:
+            lam_x2[lay2.slack_state] = -np.maximum(rho - np.abs(m), 0.0)
+    else:
+        lam_x2[lay2.s[1:]] = m
+    if lay2.slack_obs.size and not lay.slack_obs.size:
+        lam_x2[lay2.slack_obs] = -np.maximum(rho - np.abs(lam_g2[glay2.obstacles]), 0.0)
+    elif lay2.slack_obs.size:
+        lam_x2[lay2.slack_obs] = lam_x[lay.slack_obs]
+        W2[lay2.slack_obs] = W[lay.slack_obs]
+    if lay2.slack_state.size and lay.slack_state.size:
+        lam_x2[lay2.slack_state] = lam_x[lay.slack_state]
+        W2[lay2.slack_state] = W[lay.slack_state]
+    return W2, lam_x2, lam_g2
+
+
 def carried_over(plan: MPCSolution, nlp: NLP, rho: float) -> WarmStart:
     """The warm start that ``plan`` (any layout of the same horizon) gives an NLP: the plan's
-    point in the NLP's layout, multipliers translated (:func:`quadlab.ocp.translate`)."""
+    point in the NLP's layout, multipliers translated (:func:`translate`)."""
     if plan.law == "lqr" or nlp.transcription != "multiple":
         X = plan.X[:, :0] if nlp.transcription == "single" else plan.X
         return WarmStart(nlp.layout.pack(plan.U, X))
@@ -105,6 +170,14 @@ class SoftTwins:
             return ()
         return (() if cfg.soft_states else ("states",)) + (("obstacles",) if nmpc.obstacles
                                                            else ())
+
+    def build(self, nmpc: NMPC) -> float:
+        """Build every twin of the NMPC's ladder now rather than at its first use (an
+        interactive tool's build then covers all of it). Returns the time taken [s]."""
+        t0 = time.perf_counter()
+        for kind in self.ladder(nmpc):
+            self.twin(nmpc, kind)
+        return time.perf_counter() - t0
 
     def twin(self, nmpc: NMPC, kind: str) -> NMPC:
         """The twin of this kind, built at its first use, with the NMPC's current weights."""
@@ -157,7 +230,7 @@ def _translated(warm_start: WarmStart, nmpc: NMPC, twin: NMPC) -> WarmStart:
     """The NMPC's warm start in a twin's layout (primal only for single shooting)."""
     nlp = nmpc.nlp
     if nlp.transcription != "multiple" or warm_start.lam_x is None:
-        return WarmStart(twin.pack(*nlp.layout.unpack(warm_start.W)))
+        return WarmStart(twin.nlp.layout.pack(*nlp.layout.unpack(warm_start.W)))
     lam_g = np.zeros(nlp.n_g) if warm_start.lam_g is None else warm_start.lam_g
     return WarmStart(*translate(warm_start.W, warm_start.lam_x, lam_g, (nlp.layout, nlp.glayout),
                                 (twin.nlp.layout, twin.nlp.glayout), nmpc.config.soft_penalty))

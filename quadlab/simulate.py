@@ -164,8 +164,18 @@ class Plant:
             std = np.full(N_STATES, nonnegative("Plant.noise_std", self.noise_std))
         else:
             std = vector("Plant.noise_std", self.noise_std, N_STATES, minimum=0.0)
-        object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
+        object.__setattr__(self, "noise_std", tuple(np.asarray(std, dtype=float).tolist()))
         object.__setattr__(self, "noise_seed", seed("Plant.noise_seed", self.noise_seed))
+
+    def steps_per_sample(self, dt: float) -> int:
+        """Plant steps per controller sample of ``dt`` [s]; ``ValueError`` unless dt is a
+        whole multiple of dt_plant."""
+        # dt / dt_plant is a float quotient: 0.3 / 0.1 is 2.9999999999999996, still whole.
+        ratio = positive("dt", dt) / self.dt_plant
+        if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
+            raise ValueError(f"the controller's dt = {dt!r} must be a whole multiple of "
+                             f"Plant.dt_plant = {self.dt_plant!r}")
+        return round(ratio)
 
     def disturbance(self, t: np.ndarray) -> np.ndarray:
         """The total external force (K, 3) [N], wind plus push, at the times t (K,) [s]."""
@@ -383,11 +393,9 @@ class _Log:
         self.states[0] = scenario.start
         self.airborne = bool(scenario.start[Z] > TAKE_OFF_HEIGHT)
         self.ending = "completed"
+        # Per controller sample: t, the measurement, the state planned from, d, the state
+        # reference and the plan that flew.
         self.samples: list[tuple] = []
-
-    def sample(self, t: float, y, s, d, ref: StageReference, plan) -> None:
-        """One controller sample: what it saw, what it aimed at, and the plan that flew."""
-        self.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
 
     def fly(self, step, forces: np.ndarray, a: np.ndarray, k0: int, k1: int) -> bool:
         """The plant steps k0..k1-1 with the thrusts ``a`` (4,) held; False once the flight
@@ -444,11 +452,8 @@ class _Log:
 
 
 def _estimate(estimator, y: np.ndarray, a, airborne: bool):
-    """The state to plan from and the disturbance estimate (y and None without an estimator).
-    Before take-off the estimate is projected onto what the floor lets it see, and the raw
-    measurement is planned from."""
-    if estimator is None:
-        return y, None
+    """The state to plan from and the disturbance estimate. Before take-off the estimate is
+    projected onto what the floor lets it see, and the raw measurement is planned from."""
     est = estimator.update(y, a)
     if airborne:
         return est.s, est.d
@@ -506,11 +511,7 @@ def closed_loop(
     sc = scenarios.get(scenario)
     plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
     t_end = sc.t_end if t_end is None else positive("t_end", t_end)
-    ratio = controller.dt / plant.dt_plant
-    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
-        raise ValueError(f"the controller's dt = {controller.dt!r} must be a whole multiple of "
-                         f"dt_plant = {plant.dt_plant!r}")
-    n, every = round(t_end / plant.dt_plant), round(ratio)
+    n, every = round(t_end / plant.dt_plant), plant.steps_per_sample(controller.dt)
     if n < 1:
         raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step")
     target = StageReference(sc.target)
@@ -525,11 +526,11 @@ def closed_loop(
     for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
         t = record.t[k]
         y = record.states[k] + std * rng.standard_normal(N_STATES)
-        s, d = _estimate(estimator, y, a, airborne)
+        s, d = (y, None) if estimator is None else _estimate(estimator, y, a, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
         ref = target if reference is None else reference(t, s, d)
         plan = controller.step(s, ref, d)
-        record.sample(t, y, s, d, ref, plan)
+        record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
         a = _first_control(plan, a, hover)
         if not record.fly(step, forces, a, k, min(k + every, n)):
             break

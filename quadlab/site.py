@@ -26,7 +26,6 @@ import html
 import importlib
 import importlib.metadata
 import importlib.util
-import io
 import logging
 import pkgutil
 import re
@@ -38,13 +37,13 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, TextIO
 
 __all__ = [
     "DEFAULT_OUT",
     "NOTEBOOKS",
     "README",
-    "SiteReport",
+    "SiteSummary",
     "api_modules",
     "build_site",
     "cli",
@@ -98,38 +97,6 @@ _BARE_LINKABLE = {"function", "class", "exception", "data"}
 _BARE_DATA_MIN_LENGTH = 3  # the maths' one-letter names (``s``, ``X``, ``U``) are no constants
 
 
-@dataclass(frozen=True)
-class SiteReport:
-    """What :func:`build_site` wrote.
-
-    Attributes
-    ----------
-    out : Path
-        The site's folder, with ``index.html`` at its root.
-    pages : int
-        The number of HTML pages.
-    size_bytes : int
-        The size of every file of the site together [bytes].
-    seconds : float
-        The wall time of the build [s].
-    warnings : str
-        Sphinx's warnings, one a line (empty when there were none).
-    """
-
-    out: Path
-    pages: int
-    size_bytes: int
-    seconds: float
-    warnings: str
-
-    def __str__(self) -> str:
-        return (
-            f"site written to {self.out}/ ({self.pages} pages, "
-            f"{self.size_bytes / 2**20:.1f} MB, {self.seconds:.0f} s); open "
-            f"{self.out / 'index.html'}"
-        )
-
-
 # ---------------------------------------------------------------------------------------------
 # The API reference: which modules, which members
 # ---------------------------------------------------------------------------------------------
@@ -181,25 +148,46 @@ def api_modules() -> list[str]:
     return names
 
 
-def _top_level_names(module: ModuleType) -> set[str]:
-    """The names that a module's own source binds at its top level (def, class, assignment)."""
+def _bindings(module: ModuleType) -> tuple[set[str], dict[str, str]]:
+    """What a module's own source binds at its top level.
+
+    Returns
+    -------
+    defined : set of str
+        The names it defines (def, class, assignment).
+    imported : dict
+        ``name -> full name at home`` of the names it imports from a module of the package
+        (``from .robustness import PENALTY_TARGET``).
+    """
     import ast
     import inspect
 
     try:
         tree = ast.parse(inspect.getsource(module))
     except (OSError, TypeError, SyntaxError):
-        return set()
-    names: set[str] = set()
+        return set(), {}
+    defined: set[str] = set()
+    imported: dict[str, str] = {}
+    package = module.__name__ if hasattr(module, "__path__") else module.__name__.rpartition(".")[0]
 
     def visit(statements: Iterable[ast.stmt]) -> None:
         for node in statements:
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
-                names.add(node.name)
+                defined.add(node.name)
             elif isinstance(node, ast.Assign | ast.AnnAssign | ast.AugAssign):
                 targets = node.targets if isinstance(node, ast.Assign) else [node.target]
                 for target in targets:
-                    names.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+                    defined.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")
+                if node.level:
+                    base = base[: len(base) - node.level + 1]
+                    source = ".".join([*base, *([node.module] if node.module else [])])
+                else:
+                    source = node.module or ""
+                if source == PACKAGE or source.startswith(f"{PACKAGE}."):
+                    for alias in node.names:
+                        imported[alias.asname or alias.name] = f"{source}.{alias.name}"
             elif isinstance(node, ast.If | ast.Try | ast.With):
                 # Definitions under ``if TYPE_CHECKING`` / ``try: import`` fallbacks.
                 for block in ("body", "orelse", "finalbody", "handlers"):
@@ -207,7 +195,7 @@ def _top_level_names(module: ModuleType) -> set[str]:
                         visit(child.body if isinstance(child, ast.ExceptHandler) else [child])
 
     visit(tree.body)
-    return names
+    return defined, imported
 
 
 def _members(module: ModuleType) -> tuple[list[str], list[tuple[str, str]]]:
@@ -216,37 +204,37 @@ def _members(module: ModuleType) -> tuple[list[str], list[tuple[str, str]]]:
     Returns
     -------
     own : list of str
-        The names the module defines (its ``__all__``, or else its public names).
+        The names the module makes public (its ``__all__``, or else its public names) and that
+        have no other public home in the package: documented on its page.
     reexported : list of (str, str)
-        ``(name, full name at home)`` of the members defined in another quadlab module; they are
-        documented once, at home, and linked from here, so that a name has one entry.
+        ``(name, full name at home)`` of the members that another public quadlab module
+        defines; they are documented once, at home, and linked from here, so that each name
+        has one entry.
     """
     modname = module.__name__
     public = getattr(module, "__all__", None)
     if public is None:
         public = [n for n in vars(module) if not n.startswith("_")]
-    defined_here = _top_level_names(module)
+    defined, imported = _bindings(module)
     own: list[str] = []
     reexported: list[tuple[str, str]] = []
     for name in public:
-        if not hasattr(module, name):
-            continue
+        if not hasattr(module, name) or isinstance(getattr(module, name), ModuleType):
+            continue  # a submodule has a page of its own
         value = getattr(module, name)
         home = getattr(value, "__module__", None)
-        if isinstance(value, ModuleType):
-            continue  # a submodule: it has its own page
-        if name in defined_here or home == modname:
+        if name not in defined and name in imported:
+            home = imported[name].rpartition(".")[0]
+            full = imported[name]
+        else:
+            full = f"{home}.{getattr(value, '__qualname__', name)}"
+        if name in defined or home == modname:
             own.append(name)
         elif isinstance(home, str) and home.startswith(f"{PACKAGE}.") and _is_public(home):
-            qualname = getattr(value, "__qualname__", name)
-            reexported.append((name, f"{home}.{qualname}"))
-        elif isinstance(home, str) and home.startswith(f"{PACKAGE}."):
-            # Defined in a private module (say quadlab.exercises._feedback): this is its
-            # public home.
-            own.append(name)
-        elif home is None or not home.startswith(PACKAGE):
-            # A constant or a third-party object bound by an import: documented here, since
-            # this module makes it public.
+            reexported.append((name, full))
+        else:
+            # From a private module (say quadlab.exercises._feedback), or a third-party
+            # object: this module is its public home.
             own.append(name)
     return own, reexported
 
@@ -727,23 +715,64 @@ def _markdown_tables(lines: list[str]) -> list[str]:
     return out
 
 
+def _is_type_doc(obj: Any, lines: list[str]) -> bool:
+    import inspect
+
+    doc = inspect.getdoc(type(obj))
+    if not doc:
+        return False
+    # autodoc may put the type's signature lines first: look for the doc's opening words.
+    opening = " ".join(doc.split()[:12])
+    return opening in " ".join(" ".join(lines).split())
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
+
+
 def _plain_docstring(app: Any, what: str, name: str, obj: Any, options: Any,
                      lines: list[str]) -> None:
-    """Read the package's docstrings as they are written: their Markdown tables become
-    tables and their bars (``|x|``) stay text, instead of reST errors on the page."""
+    """Read the package's docstrings as they are written, not as reST errors on the page.
+
+    Markdown tables become tables; bars (``max |dw|``) stay text; a line that ends with a colon
+    and goes on indented (a formula, a list) is shown as a block, as in the source.
+    """
+    if what in ("data", "attribute") and _is_type_doc(obj, lines):
+        # A constant without a docstring of its own: autodoc falls back on its type's (a
+        # dict's, an ndarray's), which says nothing about the constant.
+        lines[:] = []
+        return
     if any(_GRID_BORDER.match(line) for line in lines):
         return  # a reST grid table: its bars are markup
-    converted = _markdown_tables(lines)
+    source = _markdown_tables(lines)
+    converted: list[str] = []
     literal_indent: int | None = None
-    for k, line in enumerate(converted):
-        indent = len(line) - len(line.lstrip())
+    for k, line in enumerate(source):
+        indent = _indent(line)
         if literal_indent is not None:
             if not line.strip() or indent > literal_indent:
-                continue  # inside a literal block (after ``::``): bars are shown as they are
+                converted.append(line)  # a literal block or a directive's body: as it is
+                continue
             literal_indent = None
-        converted[k] = _escape_bars(line)
-        if line.rstrip().endswith("::"):
+        following = source[k + 1] if k + 1 < len(source) else ""
+        after_blanks = next((n for n in source[k + 1:] if n.strip()), "")
+        if line.lstrip().startswith(".. ") or line.rstrip().endswith("::"):
+            converted.append(line if line.lstrip().startswith(".. ") else _escape_bars(line))
             literal_indent = indent
+            if not line.lstrip().startswith(".. ") and following.strip():
+                converted.append("")  # reST wants a blank line before a literal block
+            continue
+        if line.rstrip().endswith(":") and after_blanks and _indent(after_blanks) > indent:
+            # A colon, then an indented block: a formula or a list, as in the source. reST
+            # would read it as a quote (an error where it has no blank line before it).
+            if re.match(r"^\s*([-*+]|\d+[.)])\s", after_blanks):
+                converted += [_escape_bars(line), ""] if following.strip() else [
+                    _escape_bars(line)]
+            else:
+                converted += [_escape_bars(line) + ":", ""]
+                literal_indent = indent
+            continue
+        converted.append(_escape_bars(line))
     lines[:] = converted
 
 
@@ -753,7 +782,36 @@ def _drop_problematic(app: Any, doctree: Any, docname: str) -> None:
     from docutils import nodes
 
     for node in list(doctree.findall(nodes.problematic)):
-        node.replace_self(nodes.Text(node.astext()))
+        node.replace_self(nodes.inline(node.astext(), node.astext(), ids=node["ids"]))
+
+
+def _member_types_unlinker() -> type:
+    """A post-transform that leaves as text the type names that only a member would match.
+
+    A docstring's types (``(N+1, 12) ndarray``) become cross-references that Sphinx resolves
+    by the name's last part: ``N`` and ``K`` would link to some class's attribute ``N`` or
+    ``K``, which is not what the type means. The class is made here, when Sphinx runs.
+    """
+    from sphinx import addnodes
+    from sphinx.transforms.post_transforms import SphinxPostTransform
+
+    members = {"attribute", "method", "property"}
+
+    class UnlinkMemberTypes(SphinxPostTransform):
+        default_priority = 5  # before the references are resolved (10)
+
+        def run(self, **kwargs: Any) -> None:
+            kinds: dict[str, set[str]] = {}
+            for full, entry in self.env.domains["py"].objects.items():
+                kinds.setdefault(full.rpartition(".")[2], set()).add(entry.objtype)
+            for node in list(self.document.findall(addnodes.pending_xref)):
+                if node.get("refdomain") != "py" or not node.get("refspecific"):
+                    continue
+                found = kinds.get(node["reftarget"], set())
+                if "." not in node["reftarget"] and found and found <= members:
+                    node.replace_self(node.children)
+
+    return UnlinkMemberTypes
 
 
 def _mathjax_source() -> Path:
@@ -792,10 +850,12 @@ def setup(app: Any) -> dict[str, Any]:
     dict
         The extension's metadata: safe for parallel reading and writing.
     """
-    app.connect("autodoc-process-docstring", _plain_docstring)
+    # Before napoleon (priority 500) reads the docstring's sections.
+    app.connect("autodoc-process-docstring", _plain_docstring, priority=400)
     app.connect("doctree-resolved", _drop_problematic)
     app.connect("doctree-resolved", _link_api_names)
     app.connect("build-finished", _copy_mathjax)
+    app.add_post_transform(_member_types_unlinker())
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
 
 
@@ -867,7 +927,10 @@ def _check_out(out: Path) -> None:
         )
 
 
-def build_site(out: Path | None = None, *, jobs: int = 2, verbose: bool = False) -> SiteReport:
+def build_site(
+    out: Path | None = None, *, jobs: int = 2, warnings: TextIO | None = None,
+    verbose: bool = False,
+) -> Path:
     """Build the course's website into ``out``, offline, from the committed notebooks.
 
     Parameters
@@ -875,16 +938,18 @@ def build_site(out: Path | None = None, *, jobs: int = 2, verbose: bool = False)
     out : Path, optional
         The folder to write the site into; ``index.html`` is at its root. Default:
         :data:`DEFAULT_OUT`, ``site/`` at the repository root (git-ignored). A folder that a
-        site was built in before is emptied first.
+        site was built in before is replaced, once the new site is complete.
     jobs : int
         Processes for reading and writing the pages (Sphinx's ``-j``), at least 1.
+    warnings : text stream, optional
+        Where Sphinx's warnings go (default: ``sys.stderr``).
     verbose : bool
-        Print Sphinx's progress (its warnings are in the report either way).
+        Print Sphinx's progress to ``sys.stdout``.
 
     Returns
     -------
-    SiteReport
-        Where the site is, its page count, size, build time and warnings.
+    Path
+        The site's folder (absolute).
 
     Raises
     ------
@@ -892,6 +957,8 @@ def build_site(out: Path | None = None, *, jobs: int = 2, verbose: bool = False)
         When ``out`` is a file, or a non-empty folder that holds no site; when ``jobs`` < 1.
     FileNotFoundError
         When there is no notebook in :data:`NOTEBOOKS`.
+    ImportError
+        When a module of the package (outside ``quadlab.exercises``) does not import.
     RuntimeError
         When Sphinx, myst-nb, furo or the MathJax copy is missing (the ``site`` extra), or
         the build fails.
@@ -915,37 +982,58 @@ def build_site(out: Path | None = None, *, jobs: int = 2, verbose: bool = False)
 
     global _API_MODULES
     _API_MODULES = None  # find the modules again: the package may have changed
-    start = time.perf_counter()
     title, _, _ = _sections(README.read_text(encoding="utf-8") if README.exists() else "")
-    warnings = io.StringIO()
     with tempfile.TemporaryDirectory(prefix="quadlab-site-") as tmp:
-        src, doctrees = Path(tmp) / "src", Path(tmp) / "doctrees"
+        src, doctrees, html_dir = Path(tmp) / "src", Path(tmp) / "doctrees", Path(tmp) / "html"
         _write_sources(src, notebooks)
-        if out.exists():
-            shutil.rmtree(out)
         # A fresh docutils namespace: the build's directives and roles do not leak into
         # (or clash with) a second build in the same process.
         with docutils_namespace():
             app = Sphinx(
-                srcdir=src, confdir=None, outdir=out, doctreedir=doctrees, buildername="html",
-                confoverrides=_config(title), status=sys.stdout if verbose else None,
-                warning=warnings, freshenv=True, parallel=jobs if jobs > 1 else 0,
+                srcdir=src, confdir=None, outdir=html_dir, doctreedir=doctrees,
+                buildername="html", confoverrides=_config(title),
+                status=sys.stdout if verbose else None,
+                warning=sys.stderr if warnings is None else warnings,
+                freshenv=True, parallel=jobs if jobs > 1 else 0,
             )
             app.build()
         if app.statuscode:
-            raise RuntimeError(f"the site's build failed:\n{warnings.getvalue()}")
-    files = [p for p in out.rglob("*") if p.is_file()]
-    return SiteReport(
-        out=out,
-        pages=sum(p.suffix == ".html" for p in files),
-        size_bytes=sum(p.stat().st_size for p in files),
-        seconds=time.perf_counter() - start,
-        warnings=warnings.getvalue().strip(),
-    )
+            raise RuntimeError("the site's build failed (see its warnings)")
+        sources = html_dir / "_sources"
+        if sources.is_dir() and not any(sources.iterdir()):
+            sources.rmdir()  # left empty: the pages' sources are not copied
+        # The old site is replaced only by a complete new one.
+        if out.exists():
+            shutil.rmtree(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(html_dir), str(out))
+    return out
+
+
+@dataclass(frozen=True)
+class SiteSummary:
+    """What a built site holds.
+
+    Attributes
+    ----------
+    pages : int
+        Its HTML pages.
+    size_bytes : int
+        Its files' sizes added up [bytes].
+    """
+
+    pages: int
+    size_bytes: int
+
+    @classmethod
+    def of(cls, out: Path) -> SiteSummary:
+        """The summary of the site in the folder ``out``."""
+        files = [p for p in Path(out).rglob("*") if p.is_file()]
+        return cls(sum(p.suffix == ".html" for p in files), sum(p.stat().st_size for p in files))
 
 
 def cli(out: Path | None = None) -> int:
-    """``python -m quadlab site``: build the site, print where it is; the exit code.
+    """``python -m quadlab site``: build the site and say where it is.
 
     Parameters
     ----------
@@ -955,19 +1043,21 @@ def cli(out: Path | None = None) -> int:
     Returns
     -------
     int
-        0 when the site was built; 2 for a bad ``--out``; 1 when the tools are missing or the
-        build failed.
+        The exit code: 0 when the site was built; 2 for a bad ``--out``; 1 when the tools are
+        missing, a module does not import, or the build failed.
     """
+    start = time.perf_counter()
     try:
-        report = build_site(out)
+        site = build_site(out)
     except ValueError as exc:
         print(f"python -m quadlab site: {exc}", file=sys.stderr)
         return 2
     except (RuntimeError, FileNotFoundError, ImportError) as exc:
         print(f"python -m quadlab site: {exc}", file=sys.stderr)
         return 1
-    if report.warnings:
-        n = len(report.warnings.splitlines())
-        print(f"{n} warning line(s) from Sphinx:\n{report.warnings}", file=sys.stderr)
-    print(report)
+    summary = SiteSummary.of(site)
+    print(
+        f"site written to {site}/ ({summary.pages} pages, {summary.size_bytes / 2**20:.1f} MB, "
+        f"{time.perf_counter() - start:.0f} s); open {site / 'index.html'}"
+    )
     return 0

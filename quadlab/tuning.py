@@ -3,8 +3,9 @@
 This is the pure logic behind the tuning panel of :mod:`quadlab.widgets`; it knows nothing of
 ipywidgets. The split follows the NLP:
 
-- :class:`Weights` are NLP parameters (the diagonals of Q, R, Qf and the control-cost mode).
-  Changing them never rebuilds the solver: the cached controller is retuned in place.
+- :class:`WeightGroups` set the cost weights (:class:`quadlab.params.Weights`, NLP parameters)
+  in groups, as a person tunes them, and the control-cost mode. Changing them never rebuilds the
+  solver: the cached controller is retuned in place.
 - :class:`Structure` (scenario, horizon N, obstacle smoothing and buffers) fixes the NLP's shape.
   A new structure builds a new solver once; :class:`ControllerCache` keeps it for when the same
   structure comes back.
@@ -26,9 +27,9 @@ import numpy as np
 from . import presets, scenarios
 from ._validate import choice, instance, integer, nonnegative, positive, real
 from .dynamics import ANG, POS, RATE, VEL, X, Y, Z
-from .nmpc import NMPC
 from .obstacles import Cylinder
-from .params import BoxForm, ControlCost, MPCConfig, QuadParams
+from .params import BoxForm, ControlCost, MPCConfig, QuadParams, Weights
+from .safety import ShiftThenLQR, SoftTwins, Supervisor
 from .scenarios import Scenario
 from .simulate import REACH_POSITION_TOL, REACH_SPEED_TOL, SimResult, closed_loop
 from .sizes import N_INPUTS
@@ -40,7 +41,7 @@ __all__ = [
     "ControllerCache",
     "FlightMetrics",
     "Structure",
-    "Weights",
+    "WeightGroups",
     "flight_metrics",
     "fly_tuned",
     "metrics_table",
@@ -58,11 +59,12 @@ TUNED_PRESET = "default"
 
 _DEFAULT = MPCConfig()
 BASE_QF = _DEFAULT.qf_diag
-"""The terminal weight that ``Weights.qf_scale`` multiplies: the default ``MPCConfig.qf_diag``."""
+"""The terminal weight that ``WeightGroups.qf_scale`` multiplies: the default
+``MPCConfig.qf_diag``."""
 
 
 @dataclass(frozen=True)
-class Weights:
+class WeightGroups:
     """The cost weights in groups, as a person tunes them.
 
     Q is block diagonal with one weight per group of states; R weighs every rotor alike; Qf is
@@ -98,12 +100,12 @@ class Weights:
 
     def __post_init__(self) -> None:
         for name in ("q_pos", "q_att", "q_vel", "q_rate", "qf_scale"):
-            object.__setattr__(self, name, nonnegative(f"Weights.{name}", getattr(self, name)))
-        object.__setattr__(self, "r", positive("Weights.r", self.r))
-        choice("Weights.control_cost", self.control_cost, ControlCost)
+            object.__setattr__(self, name, nonnegative(f"WeightGroups.{name}", getattr(self, name)))
+        object.__setattr__(self, "r", positive("WeightGroups.r", self.r))
+        choice("WeightGroups.control_cost", self.control_cost, ControlCost)
 
     @classmethod
-    def from_config(cls, config: MPCConfig) -> Weights:
+    def from_config(cls, config: MPCConfig) -> WeightGroups:
         """The grouped weights nearest a config's: each group's mean, and the mean ratio of
         ``qf_diag`` to :data:`BASE_QF` (exact for configs whose groups are uniform)."""
         instance("config", config, MPCConfig)
@@ -117,6 +119,11 @@ class Weights:
             qf_scale=float(np.mean(np.asarray(config.qf_diag) / np.asarray(BASE_QF))),
             control_cost=config.control_cost,
         )
+
+    @property
+    def weights(self) -> Weights:
+        """The cost weights these groups give."""
+        return Weights(self.q_diag, self.r_diag, self.qf_diag)
 
     @property
     def q_diag(self) -> tuple[float, ...]:
@@ -228,8 +235,8 @@ class ControllerCache:
     params : QuadParams, optional
         The prediction model. Default ``QuadParams()``.
     config : MPCConfig, optional
-        The base configuration; a :class:`Structure` and :class:`Weights` override their fields.
-        Default ``MPCConfig()``.
+        The base configuration; a :class:`Structure` and :class:`WeightGroups` override their
+        fields. Default ``MPCConfig()``.
     max_size : int
         How many built solvers to keep (least recently used ones are dropped), >= 1.
 
@@ -268,20 +275,23 @@ class ControllerCache:
     def __len__(self) -> int:
         return len(self._store)
 
-    def controller(self, structure: Structure, weights: Weights) -> NMPC:
-        """The controller for this structure (built now if it is new), retuned to ``weights``."""
+    def controller(self, structure: Structure, weights: WeightGroups) -> Supervisor:
+        """The controller for this structure (built now if it is new, the course's NMPC with its
+        soft twins and fallback), retuned to ``weights``."""
         instance("structure", structure, Structure)
-        instance("weights", weights, Weights)
+        instance("weights", weights, WeightGroups)
         key = self._key(structure)
         self.last_built = key not in self._store
         if self.last_built:
             config = weights.apply(structure.apply(self.config))
             t0 = time.perf_counter()
-            self._store[key] = presets.build(
+            nmpc = presets.build(
                 TUNED_PRESET, structure.get_scenario().obstacles, self.params, config
             )
+            twins = SoftTwins()
             # The soft twins too: a retune must never stop a flight to build one.
-            self._store[key].build_twins()
+            twins.build(nmpc)
+            self._store[key] = Supervisor(nmpc, twins, ShiftThenLQR(3))
             self.last_build_time = time.perf_counter() - t0
             self.builds += 1
             while len(self._store) > self.max_size:
@@ -294,7 +304,7 @@ class ControllerCache:
 
 def fly_tuned(
     cache: ControllerCache,
-    weights: Weights,
+    weights: WeightGroups,
     structure: Structure,
     t_end: float | None = None,
 ) -> SimResult:
@@ -307,7 +317,7 @@ def fly_tuned(
     Parameters
     ----------
     cache : ControllerCache
-    weights : Weights
+    weights : WeightGroups
     structure : Structure
     t_end : float, optional
         Flight time [s]; default the scenario's.
@@ -318,9 +328,7 @@ def fly_tuned(
     """
     instance("cache", cache, ControllerCache)
     controller = cache.controller(structure, weights)
-    return closed_loop(
-        controller, structure.get_scenario(), t_end=t_end, estimator=None, guidance=None
-    )
+    return closed_loop(controller, structure.get_scenario(), t_end=t_end)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from .tuning import (
     N_MIN,
     ControllerCache,
     Structure,
-    Weights,
+    WeightGroups,
     flight_metrics,
     fly_tuned,
 )
@@ -71,7 +71,7 @@ def _clip(value: float, lo: float, hi: float) -> float:
     return min(max(value, lo), hi)
 
 
-def _controls(weights: Weights, config: MPCConfig, scenario: str) -> dict:
+def _controls(weights: WeightGroups, config: MPCConfig, scenario: str) -> dict:
     """The panel's controls by the field they set, at the start values, clipped to their ranges."""
     slider_style = {"description_width": "90px"}
     layout = w.Layout(width="330px")
@@ -177,7 +177,7 @@ class TuningPanel:
     ) -> None:
         config = MPCConfig() if config is None else config
         self.cache = ControllerCache(QuadParams() if params is None else params, config)
-        weights = Weights.from_config(config)
+        weights = WeightGroups.from_config(config)
         if scenario not in names():
             raise ValueError(f"scenario must be one of {', '.join(names())}; got {scenario!r}")
         self.t_end = t_end
@@ -203,9 +203,9 @@ class TuningPanel:
         """The controls' current values by field."""
         return {name: control.value for name, control in self.controls.items()}
 
-    def _settings(self, overrides: dict) -> tuple[Weights, Structure]:
+    def _settings(self, overrides: dict) -> tuple[WeightGroups, Structure]:
         values = {**self.values(), **overrides}
-        weights = Weights(**{k: values[k] for k in _WEIGHT_FIELDS})
+        weights = WeightGroups(**{k: values[k] for k in _WEIGHT_FIELDS})
         structure = Structure(
             scenario=values["scenario"],
             N=values["N"],

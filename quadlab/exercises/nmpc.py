@@ -21,6 +21,7 @@ from .._validate import instance, integer
 from ..dynamics import INPUT_NAMES, STATE_NAMES, hover_thrust, make_dynamics
 from ..integrators import make_rk4
 from ..params import MPCConfig, QuadParams
+from ..simulate import Plant
 from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
@@ -270,7 +271,7 @@ def _defect_traps(s, a, s_next, dt, params: QuadParams, config: MPCConfig):
         ("F is the RK4 map over dt, not the right-hand side f (a rate, not a state).",
          s_next - flat(f(s, a))),
         ("one RK4 step over dt, as in the NLP, not the plant's substeps.",
-         s_next - flat(make_rk4(f, dt, round(config.plant_steps))(s, a))),
+         s_next - flat(make_rk4(f, dt, Plant().steps_per_sample(dt))(s, a))),
         (f"the model: the NLP predicts with euler_rates={config.euler_rates!r}, not {other!r}.",
          s_next - flat(make_rk4(make_dynamics(params, other), dt)(s, a))),
     )

@@ -7,7 +7,7 @@ As in the other notebooks' checks, ``None`` (the placeholder) gets a reminder to
 answer, and an answer of the wrong kind (a string, a bool, NaN) raises ``ValueError``.
 
 Two checks are build-it: :func:`check_warm_start_shift` runs the learner's receding-horizon shift
-on random plans against :func:`quadlab.layout.shift_rows`, and :func:`check_closed_loop_sample`
+on random plans against :func:`quadlab.ocp.shift_rows`, and :func:`check_closed_loop_sample`
 runs the learner's controller sample with a scripted controller whose solves sometimes fail, and
 with a real :class:`quadlab.nmpc.NMPC`.
 """
@@ -24,9 +24,10 @@ import numpy as np
 from .._validate import instance, positive
 from ..dynamics import hover_state, make_dynamics
 from ..integrators import make_rk4
-from ..layout import shift_rows
 from ..nmpc import NMPC
+from ..ocp import shift_rows
 from ..params import MPCConfig, QuadParams
+from ..simulate import Plant
 from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
@@ -55,24 +56,32 @@ def _check_config(config: MPCConfig | None) -> MPCConfig:
     return MPCConfig() if config is None else instance("config", config, MPCConfig)
 
 
-def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feedback:
+def _check_plant(plant: Plant | None) -> Plant:
+    return Plant() if plant is None else instance("plant", plant, Plant)
+
+
+def check_plant_steps_per_solve(
+    answer, config: MPCConfig | None = None, plant: Plant | None = None
+) -> Feedback:
     """Check how many plant RK4 steps the closed loop takes between two NMPC solves.
 
     Parameters
     ----------
     answer : int or None
     config : MPCConfig, optional
-        Gives ``dt`` and ``dt_plant``; default ``MPCConfig()``.
+        Gives ``dt``; default ``MPCConfig()``.
+    plant : Plant, optional
+        Gives ``dt_plant``; default ``Plant()``.
 
     Returns
     -------
     Feedback
     """
-    config = _check_config(config)
+    config, plant = _check_config(config), _check_plant(plant)
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The number of plant steps")
-    (right,) = _right_plant_steps_per_solve(config)
+    (right,) = _right_plant_steps_per_solve(config, plant)
     if _is(value, right):
         return verdict(True, "")
     if value <= 0:
@@ -81,7 +90,7 @@ def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feed
         return verdict(
             False, "That is the ratio upside down: how many plant steps fit into one NMPC sample?"
         )
-    if _is(value, round(1 / config.dt_plant)):
+    if _is(value, round(1 / plant.dt_plant)):
         return verdict(
             False, "That is the number of plant steps in one second, not in one NMPC sample."
         )
@@ -97,7 +106,7 @@ def check_plant_steps_per_solve(answer, config: MPCConfig | None = None) -> Feed
             "Close, but the steps run from one solve up to, not including, the "
             "next: count intervals, not time stamps.",
         )
-    return verdict(False, "Compare MPCConfig.dt with MPCConfig.dt_plant.")
+    return verdict(False, "Compare MPCConfig.dt with Plant.dt_plant.")
 
 
 def check_solves_per_flight(
@@ -142,7 +151,7 @@ def check_solves_per_flight(
             False,
             "Do not forget the solve at t = 0: the loop solves before it first moves the plant.",
         )
-    if _is(value, round(t_end / config.dt_plant)):
+    if _is(value, round(t_end / Plant().dt_plant)):
         return verdict(
             False, "That counts plant steps; the NMPC runs only every dt, not every dt_plant."
         )
@@ -397,20 +406,15 @@ class _ScriptedController:
         self.N, self.dt, self._rng = N, MPCConfig().dt, rng
         self.succeeds, self.calls = True, []
 
-    def _plan(self, s0, success: bool, law: str) -> _Plan:
+    def _plan(self, s0, success: bool) -> _Plan:
         U = self._rng.uniform(0.5, 2.5, (self.N, N_INPUTS))
         X = np.vstack([np.asarray(s0, dtype=float), self._rng.normal(0, 1, (self.N, N_STATES))])
-        return _Plan(U, X, success, law, "Solve_Succeeded" if success else "Infeasible")
+        return _Plan(U, X, success, "nmpc", "Solve_Succeeded" if success else "Infeasible")
 
-    def solve(self, s0, s_ref, warm_start=None, d=None, a_ref=None, weights=None) -> _Plan:
-        plan = self._plan(s0, self.succeeds, "nmpc")
-        self.calls.append(("solve", (np.array(s0, dtype=float), np.array(s_ref, dtype=float),
+    def solve(self, s0, reference, d=None, warm_start=None) -> _Plan:
+        plan = self._plan(s0, self.succeeds)
+        self.calls.append(("solve", (np.array(s0, dtype=float), np.array(reference, dtype=float),
                                      warm_start), plan))
-        return plan
-
-    def fallback(self, previous, s0, d=None, a_ref=None, s_ref=None) -> _Plan:
-        plan = self._plan(s0, previous is not None, "shifted" if previous else "hold")
-        self.calls.append(("fallback", (previous, np.array(s0, dtype=float)), plan))
         return plan
 
     def next_warm_start(self, plan) -> _Warm:
@@ -423,14 +427,13 @@ class _ScriptedController:
 
 
 _SCRIPT = (False, True, True, False, False, True)
-"""Which solves of the scripted run succeed: a failure before any plan, and failures after a
-solved and after a fallen-back plan."""
+"""Which solves of the scripted run succeed: the plain loop flies a failed solve's plan too."""
 
 
-def _run_sample(fn: Callable, controller, s, target, previous, warm):
+def _run_sample(fn: Callable, controller, s, target, warm):
     """The learner's (a, plan, warm_next), or the verdict on a function that cannot give it."""
     try:
-        out = fn(controller, s.copy(), target.copy(), previous, warm)
+        out = fn(controller, s.copy(), target.copy(), warm)
     except Exception as exc:  # the learner's code: any error becomes a hint
         return raised(exc)
     if out is None:
@@ -444,7 +447,8 @@ def _solve_hint(ctrl: _ScriptedController, s, target, warm) -> tuple[str, _Plan 
     """How the sample called solve: '' and the solve's plan, or a hint."""
     solves = ctrl.called("solve")
     if not solves:
-        return "call controller.solve(s, target, warm) first: every sample plans afresh.", None
+        return "call controller.solve(s, target, warm_start=warm) first: every sample plans " \
+            "afresh.", None
     if len(solves) > 1:
         return "solve once per sample: a second solve costs a second time budget.", None
     (s0, s_ref, warm_start), sol = solves[0]
@@ -457,29 +461,7 @@ def _solve_hint(ctrl: _ScriptedController, s, target, warm) -> tuple[str, _Plan 
     return "", sol
 
 
-def _fallback_hint(ctrl: _ScriptedController, sol: _Plan, s, previous) -> tuple[str, _Plan | None]:
-    """Whether the sample fell back when, and only when, the solve failed: '' and the plan to
-    fly, or a hint."""
-    fallbacks = ctrl.called("fallback")
-    if sol.success:
-        if fallbacks:
-            return "fall back only when the solve failed; this one succeeded.", None
-        return "", sol
-    if not fallbacks:
-        return ("not falling back on failure: when the solve fails (its success is False), fly "
-                "controller.fallback(previous, s) instead."), None
-    (previous_given, s0), plan = fallbacks[-1]
-    if previous_given is sol:
-        return ("fallback takes the plan flown at the last sample (previous), not the failed "
-                "solve."), None
-    if previous_given is not previous:
-        return "hand fallback the plan flown at the last sample, previous.", None
-    if not np.allclose(s0, s):
-        return "fallback needs the measured state s.", None
-    return "", plan
-
-
-def _control_hint(a, plan: _Plan, sol: _Plan) -> str:
+def _control_hint(a, plan: _Plan) -> str:
     """'' when ``a`` is the control to apply now; else a hint."""
     try:
         a = np.asarray(a, dtype=float)
@@ -495,52 +477,43 @@ def _control_hint(a, plan: _Plan, sol: _Plan) -> str:
         return "that is the plan's last control; the vehicle flies its first row now."
     if np.allclose(a, plan.U[1]):
         return "U[1] is planned for the next sample; the vehicle flies the first row now."
-    if plan is not sol and np.allclose(a, sol.U[0]):
-        return "you applied the failed solve's control; fly the fallback's."
-    return "apply the first control of the plan you fly."
+    return "apply the first control of the plan."
 
 
-def _warm_hint(warm_next, warm, plan: _Plan, sol: _Plan) -> str:
+def _warm_hint(warm_next, warm, plan: _Plan) -> str:
     """'' when ``warm_next`` is the controller's next warm start for ``plan``; else a hint."""
     if isinstance(warm_next, _Warm) and warm_next.plan is plan:
         return ""
     if warm_next is warm:
         return ("you handed on the warm start you were given; the next solve needs "
-                "controller.next_warm_start(plan) of the plan you fly.")
-    if isinstance(warm_next, _Warm) and warm_next.plan is sol:
-        return ("the next warm start comes from the plan you fly (the fallback), not from the "
-                "failed solve.")
-    return ("hand on controller.next_warm_start(plan) for the plan you fly: the controller "
+                "controller.next_warm_start(plan) of this sample's plan.")
+    return ("hand on controller.next_warm_start(plan) for this sample's plan: the controller "
             "knows how to advance it.")
 
 
-def _sample_hint(ctrl: _ScriptedController, s, target, previous, warm, out) -> tuple[str, _Plan]:
-    """Grade one sample of the scripted run: '' and the plan flown, or a hint."""
+def _sample_hint(ctrl: _ScriptedController, s, target, warm, out) -> str:
+    """Grade one sample of the scripted run: '' when it is right, or a hint."""
     a, plan_out, warm_next = out
-    hint, sol = _solve_hint(ctrl, s, target, warm)
+    hint, plan = _solve_hint(ctrl, s, target, warm)
     if hint:
-        return hint, None
-    hint, plan = _fallback_hint(ctrl, sol, s, previous)
-    if hint:
-        return hint, None
-    hint = _control_hint(a, plan, sol)
+        return hint
+    hint = _control_hint(a, plan)
     if not hint and plan_out is not plan:
-        hint = ("return the plan you fly: the next sample's fallback starts from it."
-                if plan is not sol else "return the plan you fly, the solve's.")
-    return hint or _warm_hint(warm_next, warm, plan, sol), plan
+        hint = "return the plan you fly, the solve's (a failed one too: the plain loop flies it)."
+    return hint or _warm_hint(warm_next, warm, plan)
 
 
 def _scripted_hint(fn: Callable, rng: np.random.Generator) -> str | Feedback:
     """Run the learner's sample through :data:`_SCRIPT`: '' when every sample is right."""
     ctrl = _ScriptedController(rng)
-    target, previous, warm = hover_state(1.0, -0.5, 1.5), None, None
+    target, warm = hover_state(1.0, -0.5, 1.5), None
     for succeeds in _SCRIPT:
         s = hover_state(z=1.0) + rng.normal(0, 0.1, N_STATES)
         ctrl.succeeds, ctrl.calls = succeeds, []
-        out = _run_sample(fn, ctrl, s, target, previous, warm)
+        out = _run_sample(fn, ctrl, s, target, warm)
         if isinstance(out, Feedback):
             return out
-        hint, previous = _sample_hint(ctrl, s, target, previous, warm, out)
+        hint = _sample_hint(ctrl, s, target, warm, out)
         if hint:
             return hint
         warm = out[2]
@@ -567,15 +540,14 @@ def _same_warm(got, want) -> bool:
 
 
 def _real_hint(fn: Callable, samples: int = 3) -> str | Feedback:
-    """Run the learner's sample with a real NMPC against the package's own sample."""
+    """Run the learner's sample with a real NMPC against what its own ``step`` does."""
     ctrl = _tiny_nmpc()
     F = make_rk4(make_dynamics(ctrl.params, ctrl.config.euler_rates), ctrl.dt)
-    s, target, previous, warm = hover_state(z=1.0), hover_state(0.6, -0.3, 1.3), None, None
+    s, target, warm = hover_state(z=1.0), hover_state(0.6, -0.3, 1.3), None
     for _ in range(samples):
-        sol = ctrl.solve(s, target, warm)
-        plan = sol if sol.success else ctrl.fallback(previous, s)
+        plan = ctrl.solve(s, target, warm_start=warm)
         want_warm = ctrl.next_warm_start(plan)
-        out = _run_sample(fn, ctrl, s, target, previous, warm)
+        out = _run_sample(fn, ctrl, s, target, warm)
         if isinstance(out, Feedback):
             return out
         if np.shape(out[0]) != (N_INPUTS,) or not np.allclose(out[0], plan.U[0], atol=1e-8):
@@ -584,42 +556,41 @@ def _real_hint(fn: Callable, samples: int = 3) -> str | Feedback:
             return ("with a real NMPC your next warm start differs from "
                     "controller.next_warm_start(plan).")
         s = np.asarray(F(s, plan.U[0])).ravel()
-        previous, warm = plan, want_warm
+        warm = want_warm
     return ""
 
 
 def check_closed_loop_sample(fn: Callable, seed: int = 0) -> Feedback:
-    """Build it: one controller sample ``fn(controller, s, target, previous, warm) ->
-    (a, plan, warm_next)``.
+    """Build it: one controller sample ``fn(controller, s, target, warm) -> (a, plan,
+    warm_next)``, what :meth:`quadlab.nmpc.NMPC.step` does.
 
-    The sample solves from the measured state, falls back when the solve fails, takes the
-    control to apply now and hands on the next warm start, all with the controller's own
-    methods: ``solve(s, target, warm)``, ``fallback(previous, s)`` and
-    ``next_warm_start(plan)``.
+    The sample solves from the measured state towards the target from the warm start, takes
+    the control to apply now and hands on the next warm start, all with the controller's own
+    methods: ``solve(s, target, warm_start=warm)`` and ``next_warm_start(plan)``.
 
     Parameters
     ----------
     fn : callable or None
-        ``fn(controller, s, target, previous, warm)`` with the controller, the measured state
-        ``s`` (12,), the target state (12,), the plan flown at the last sample (None at the
-        first) and the warm start for this solve (None at the first). It returns the thrusts
-        to apply now ``a`` (4,) [N], the plan it flies and the warm start for the next sample.
+        ``fn(controller, s, target, warm)`` with the controller, the measured state ``s``
+        (12,), the target state (12,) and the warm start for this solve (None at the first).
+        It returns the thrusts to apply now ``a`` (4,) [N], the plan it flies and the warm
+        start for the next sample.
     seed : int
         Seed of the scripted controller's plans and states.
 
     Returns
     -------
     Feedback
-        "Right." when ``fn`` does what the package's loop does, both with a scripted controller
-        whose solves sometimes fail and with a real :class:`~quadlab.nmpc.NMPC`; otherwise a
-        hint.
+        "Right." when ``fn`` does what the controller's ``step`` does, both with a scripted
+        controller whose solves sometimes fail and with a real :class:`~quadlab.nmpc.NMPC`;
+        otherwise a hint.
 
     Raises
     ------
     ValueError
         If ``fn`` is not callable (nor None).
     """
-    signature = "fn(controller, s, target, previous, warm)"
+    signature = "fn(controller, s, target, warm)"
     if not learner_function("check_closed_loop_sample", fn, signature):
         return _FILL_IN
     for hint in (_scripted_hint(fn, np.random.default_rng(seed)), _real_hint(fn)):
@@ -636,8 +607,10 @@ def check_closed_loop_sample(fn: Callable, seed: int = 0) -> Feedback:
 # ---------------------------------------------------------------------------------------------
 
 
-def _right_plant_steps_per_solve(config: MPCConfig | None = None) -> tuple[int]:
-    return (_check_config(config).plant_steps,)
+def _right_plant_steps_per_solve(
+    config: MPCConfig | None = None, plant: Plant | None = None
+) -> tuple[int]:
+    return (_check_plant(plant).steps_per_sample(_check_config(config).dt),)
 
 
 def _right_solves_per_flight(t_end: float = 10.0, config: MPCConfig | None = None) -> tuple[int]:

@@ -9,7 +9,14 @@ from __future__ import annotations
 from .._validate import positive
 from ..params import MPCConfig
 from ..simulate import SimResult
-from ..tuning import ControllerCache, FlightMetrics, Structure, Weights, flight_metrics, fly_tuned
+from ..tuning import (
+    ControllerCache,
+    FlightMetrics,
+    Structure,
+    WeightGroups,
+    flight_metrics,
+    fly_tuned,
+)
 from ._feedback import Feedback, verdict
 
 __all__ = ["FOREST_MARGIN", "FOREST_T_LIMIT", "check_forest_weights"]
@@ -20,7 +27,7 @@ FOREST_T_LIMIT = 5.0
 FOREST_MARGIN = MPCConfig().buffer_xy
 """Distance [m] the flown path must keep from every pillar: the default buffer."""
 
-_FILL_IN = Feedback(False, "Replace None with your Weights(...), then run this cell again.")
+_FILL_IN = Feedback(False, "Replace None with your WeightGroups(...), then run this cell again.")
 
 # Solvers built for the forest, kept across calls so that trying new weights is quick.
 _CACHE = ControllerCache(max_size=4)
@@ -36,7 +43,7 @@ def check_forest_weights(
 
     Parameters
     ----------
-    weights : Weights or None
+    weights : WeightGroups or None
         The answer.
     buffer_xy : float
         The horizontal buffer the NLP keeps its nodes out of [m], in [0, 0.5]. The margin the
@@ -52,14 +59,16 @@ def check_forest_weights(
     Raises
     ------
     ValueError
-        If ``weights`` is not a ``Weights`` (or None), ``t_limit`` is not positive, or the buffer
-        is out of range.
+        If ``weights`` is not a ``WeightGroups`` (or None), ``t_limit`` is not positive, or the
+        buffer is out of range.
     """
     t_limit = positive("t_limit", t_limit)
     if weights is None:
         return _FILL_IN
-    if not isinstance(weights, Weights):
-        raise ValueError(f"weights must be a quadlab.tuning.Weights, got {type(weights).__name__}")
+    if not isinstance(weights, WeightGroups):
+        raise ValueError(
+            f"weights must be a quadlab.tuning.WeightGroups, got {type(weights).__name__}"
+        )
     structure = Structure(scenario="forest", buffer_xy=buffer_xy)
     result = fly_tuned(_CACHE, weights, structure)
     m = flight_metrics(result)
