@@ -224,6 +224,8 @@ class BenchRow:
     functions_median: float = float("nan")
     solver_median: float = float("nan")
     python_median: float = float("nan")
+    sample_median: float = float("nan")
+    python_share: float = float("nan")
     qp_iterations_median: float = float("nan")
     qp_iterations_max: float = float("nan")
     qp_capped: int = 0
@@ -265,6 +267,8 @@ def _part_stats(parts: Sequence[tuple[float, float, float]]) -> dict:
         "functions_median": float(np.median(functions[timed])) if timed.any() else float("nan"),
         "solver_median": float(np.median(solve - np.nan_to_num(functions))),
         "python_median": float(np.median(wall - solve)),
+        "sample_median": float(np.median(wall)),
+        "python_share": float(np.median((wall - solve) / wall)),
         "parts": tuple(map(tuple, table.tolist())),
     }
 
@@ -383,7 +387,7 @@ def _fly(preset: Config, sc: Scenario, t_end: float | None) -> tuple[BenchRow, S
         **_stats(times, times[1:]),
         **_part_stats(timed.parts),
         **_qp_stats(
-            [q.iterations for q in getattr(controller, "qp_log", ())],
+            [q.iterations for q in getattr(controller, "qp_log", ()) if q.iterations >= 0],
             sum(q.capped for q in getattr(controller, "qp_log", ())),
         ),
     )
@@ -518,7 +522,7 @@ class BenchResult:
         """Where a solve's wall time goes, per configuration (pooled): the medians of the
         NLP's function evaluations, the solver's own work and the Python around it [ms]."""
         head = (f"{'config':13s} {'med ms':>7s} {'functions':>9s} {'solver':>7s} {'python':>7s}"
-                f" {'iters':>5s}")
+                f" {'sample':>7s} {'py %':>5s} {'iters':>5s}")
         lines = [head, "-" * len(head)]
         for name in self.configs:
             r = self.row(name)
@@ -528,6 +532,7 @@ class BenchResult:
             lines.append(
                 f"{name:13s} {1e3 * r.solve_median:7.2f} {1e3 * r.functions_median:9.2f}"
                 f" {1e3 * r.solver_median:7.2f} {1e3 * r.python_median:7.2f}"
+                f" {1e3 * r.sample_median:7.2f} {100 * r.python_share:5.0f}"
                 f" {r.iterations_median:5.0f}"
             )
         return "\n".join(lines)
@@ -538,9 +543,11 @@ class BenchResult:
             self.table(),
             "",
             self.breakdown(),
-            "functions: the NLP's function evaluations (RTI: its linearisation); solver: the",
-            "rest of the solver call (IPOPT's or fatrop's linear algebra, the QP); python: the",
-            "controller's Python around the call; each a median over the solves on its own.",
+            "functions: the NLP's function evaluations (RTI: its linearisation; nan for a lean",
+            "buffered call, which keeps no timers); solver: the rest of the solver call (IPOPT's",
+            "or fatrop's linear algebra, the QP); python: the controller's Python around the",
+            "call; sample: the whole controller call of a sample; py %: the Python's share of",
+            "it; each a median over the samples on its own.",
             "",
             "med/p95/max: wall time per solve; max2: worst after the first (cold) solve;",
             "cpu: process CPU time per solve (what the load does not inflate);",

@@ -6,7 +6,11 @@ generated source, which encodes every sparsity pattern and constant of the Funct
 NLP's structure and its model parameters): the same structure finds its library on disk and
 loads it in milliseconds, a different one gets its own.
 
-The cache directory is ``$QUADLAB_CACHE`` if set, else ``~/.cache/quadlab``.
+The cache directory is ``$QUADLAB_CACHE`` if set, else ``~/.cache/quadlab``. Loading a library
+runs its code, so the cache is trusted only when it is the user's alone: the folder is created
+for the user only (mode 0700), and a folder or a library that another user owns or can write to
+is refused with a warning; the Functions are then compiled afresh into a private temporary
+folder.
 """
 
 from __future__ import annotations
@@ -25,7 +29,10 @@ import casadi as ca
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CompiledFunctions", "cache_dir", "compile_count", "compile_functions", "find_compiler"]
+__all__ = [
+    "CompiledFunctions", "cache_dir", "compile_count", "compile_functions", "find_compiler",
+    "trusted_cache_dir",
+]
 
 # -O2 with position-independent code for a shared library; no -march=native, so a cached
 # library stays valid on any machine of the same architecture that shares the cache.
@@ -44,6 +51,38 @@ def cache_dir() -> Path:
     """The directory of compiled libraries: ``$QUADLAB_CACHE``, else ``~/.cache/quadlab``."""
     env = os.environ.get("QUADLAB_CACHE")
     return Path(env) if env else Path.home() / ".cache" / "quadlab"
+
+
+def _untrusted(path: Path) -> str | None:
+    """Why ``path`` must not be trusted (another user owns it or can write to it), or None."""
+    st = path.stat()
+    if st.st_uid != os.getuid():
+        return f"{path} belongs to another user (uid {st.st_uid})"
+    if st.st_mode & 0o022:
+        return f"{path} can be written by other users (mode {oct(st.st_mode & 0o777)})"
+    return None
+
+
+_PRIVATE: list[Path] = []
+
+
+def _private_dir() -> Path:
+    """A temporary folder of this process's, for libraries the cache cannot be trusted with."""
+    if not _PRIVATE:
+        _PRIVATE.append(Path(tempfile.mkdtemp(prefix="quadlab-")))  # created with mode 0700
+    return _PRIVATE[0]
+
+
+def trusted_cache_dir() -> Path:
+    """The cache folder, created for the user alone; a private temporary folder instead when
+    the cache belongs to another user or others can write to it (the reason is logged)."""
+    path = cache_dir()
+    path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    reason = _untrusted(path)
+    if reason is None:
+        return path
+    _say_once(f"refusing the compiled-code cache: {reason}; compiling into a private folder")
+    return _private_dir()
 
 
 def find_compiler() -> str | None:
@@ -117,7 +156,10 @@ def compile_functions(
     key = hashlib.sha256(
         "\n".join([ca.__version__, " ".join(flags), source]).encode()
     ).hexdigest()[:20]
-    path = cache_dir() / f"{prefix}_{key}.so"
+    path = trusted_cache_dir() / f"{prefix}_{key}.so"
+    if path.exists() and (reason := _untrusted(path)) is not None:
+        _say_once(f"refusing the cached library: {reason}; compiling it afresh")
+        path = _private_dir() / path.name
     compiled = False
     if not path.exists():
         compiler = find_compiler()
@@ -138,7 +180,7 @@ def _compile(compiler: str, source: str, path: Path, flags: Sequence[str]) -> bo
     """Compile ``source`` to ``path``; written under a temporary name and renamed, so a
     concurrent build never loads a half-written library."""
     global _COMPILES
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
         c_file, so_file = Path(tmp) / "generated.c", Path(tmp) / path.name
         c_file.write_text(source)
@@ -149,6 +191,7 @@ def _compile(compiler: str, source: str, path: Path, flags: Sequence[str]) -> bo
         if done.returncode != 0:
             _say_once(f"compiling {path.name} failed, running interpreted: {done.stderr[:500]}")
             return False
+        os.chmod(so_file, 0o700)  # the user's alone, whatever the umask
         os.replace(so_file, path)
     _COMPILES += 1
     return True

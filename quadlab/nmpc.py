@@ -251,10 +251,11 @@ class NMPC:
     def retune(self, **changes) -> None:
         """Change the config's NLP-parameter fields (:data:`quadlab.params.TUNING_FIELDS`)
         without a rebuild; any other field raises ``ValueError``: build a new NMPC."""
+        config = self.config.with_(**changes)  # an unknown field or a bad value raises here
         structural = sorted(set(changes) - TUNING_FIELDS)
         if structural:
             raise ValueError(f"changing {structural} alters the NLP's structure; build a new NMPC")
-        self.config = self.config.with_(**changes)
+        self.config = config
 
     def parameters(self, s0, reference, d=None) -> np.ndarray:
         """The NLP parameter vector P (n_p,).

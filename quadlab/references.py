@@ -66,6 +66,7 @@ class CorrectedTarget:
         """The steady (s_ref, a_ref) under d."""
         if d is None:
             return StageReference(self.target)
+        d = _validate.vector("d", d, 3)  # a malformed estimate is an error, not a transient
         try:
             return StageReference(*steady_target(self.target, d, self.params))
         except ValueError:

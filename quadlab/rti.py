@@ -13,11 +13,17 @@ obstacle constraints, so the QP is convex. The full step is taken (no line searc
 the plan is optimal only once the iterates have settled, and its dynamics hold up to the
 linearisation error of one step.
 
-Each step is one call from Python (:func:`fused_step`): a CasADi Function in which the
+Each step is one call from Python (:func:`lean_step`): a CasADi Function in which the
 linearisation (H, the gradient, g and its Jacobian at w; compiled to C and cached on disk with
 ``compiled=True``, see :mod:`quadlab.codegen`) feeds one persistent QP solver
 (:func:`casadi.conic`) that solves for dw from dw = 0, so the matrices never pass through Python.
-Every QP's iteration count and status go to :attr:`RTIController.qp_log`.
+The call goes through ``Function.buffer()`` on preallocated arrays (:class:`BufferedCall`): the
+point, the parameters (only s0 is written in place when the reference stays) and the results
+are numpy arrays that CasADi reads and writes in place, and the warm-start shift happens inside
+the Function. A buffered call of the bare QP solver returns wrong steps from its second call on;
+wrapped in a Function, as here, it is exact (a test holds it). A buffered call keeps no solver
+statistics, so a failed QP is known by the constraints its step breaks; ``qp_stats=True`` calls
+plainly and logs the QP's iterations.
 
 Repeated until the step is small (``tolerance``), the same step is a converged SQP: a zero
 step means that w is a KKT point of the NLP, whatever the Hessian, so the Gauss-Newton
@@ -45,22 +51,30 @@ from .nmpc import NMPC, MPCSolution, WarmStart
 from .obstacles import Obstacle
 from .ocp import NLP, LayoutName
 from .params import MPCConfig, QuadParams
+from .sizes import N_STATES
 
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "LEAN_PRIMAL_TOL",
     "QP_SOLVERS",
     "SQP_TOLERANCE",
+    "BufferedCall",
     "QPRecord",
     "QPSolver",
     "RTIController",
     "SolveRecord",
-    "fused_step",
     "gauss_newton_hessian",
+    "lean_step",
     "rti_functions",
+    "shift_index",
 ]
 
 QPSolver = Literal["hpipm", "osqp", "qrqp"]
+
+LEAN_PRIMAL_TOL = 1e-6
+"""The largest violation of a QP's linearised constraints and bounds [their units] that a lean
+step accepts; a solved QP leaves round-off, some 1e-13."""
 
 SQP_TOLERANCE = 1e-4
 """The step that ends a converged SQP, max |dw| (m, rad, m/s, rad/s, N): at 1e-4 the plan moves
@@ -113,18 +127,19 @@ class QPRecord(NamedTuple):
 
 
 class _Step(NamedTuple):
-    """One Gauss-Newton step: whether it may be taken, the new point and multipliers (CasADi
-    DM, converted to numpy once per solve), the step's infinity norm, its QP's record and the
-    wall time of the step outside the QP solver's own iterations [s] (the linearisation and
-    the QP's setup)."""
+    """One Gauss-Newton step: whether it may be taken, the new point and multipliers (views
+    of the lean call's output arrays), its QP's record, the wall time of the step outside the
+    QP solver's own iterations [s] (the linearisation and the QP's setup), the step's infinity
+    norm and the cost at the new point."""
 
     ok: bool
-    W: ca.DM | np.ndarray
-    lam_x: ca.DM | np.ndarray
-    lam_g: ca.DM | np.ndarray
+    W: np.ndarray | None
+    lam_x: np.ndarray | None
+    lam_g: np.ndarray | None
     record: QPRecord
     outside_qp_time: float = 0.0
     size: float = float("inf")
+    cost: float = float("nan")
 
 
 class SolveRecord(NamedTuple):
@@ -196,10 +211,13 @@ def rti_functions(nlp: NLP) -> tuple[ca.Function, ca.Function]:
     return lin, cost
 
 
-def fused_step(nlp: NLP, linearisation: ca.Function, qp: ca.Function) -> ca.Function:
-    """One Gauss-Newton step of the RTI as one CasADi Function, so that a sample is one call
-    from Python: the linearisation's matrices go to the QP solver inside CasADi, never
-    through Python.
+def lean_step(
+    nlp: NLP, linearisation: ca.Function, qp: ca.Function, cost: ca.Function,
+    shift: np.ndarray | None = None,
+) -> ca.Function:
+    """One Gauss-Newton step of the RTI as one CasADi Function: the linearisation's matrices go
+    to the QP solver inside CasADi, never through Python, and with the warm-start shift and the
+    cost at the new point a sample is one call with no conversion in Python.
 
     Parameters
     ----------
@@ -210,30 +228,83 @@ def fused_step(nlp: NLP, linearisation: ca.Function, qp: ca.Function) -> ca.Func
         compiled twin).
     qp : casadi.Function
         A :func:`casadi.conic` solver with the sparsity of H and dg/dw.
+    cost : casadi.Function
+        ``(w, p) -> J`` (:func:`rti_functions`).
+    shift : (n_w,) int ndarray, optional
+        The receding-horizon shift as an index map, ``w0 = w_in[shift]``
+        (:func:`shift_index`): the input is then the last solution, shifted inside.
 
     Returns
     -------
     casadi.Function
-        ``(w (n_w,), p) -> (w + dw, lam_x, lam_g, max |dw|, sum dw)``: the full step, the
-        QP's multipliers (the NLP's after the step; CasADi's hpipm interface leaves those of
-        the dynamics rows at zero), the step's infinity norm and its sum
-        (finite exactly when the step is). Its ``stats()`` are the QP solver's (iterations,
-        status).
+        ``(w_in (n_w,), p) -> (w + dw, lam_x, lam_g, max |dw|, sum dw, J(w + dw), primal)``:
+        the full step, the QP's multipliers (the NLP's after the step; CasADi's hpipm
+        interface leaves those of the dynamics rows at zero), the step's infinity norm and its
+        sum (finite exactly when the step is: norm_inf's fmax drops a NaN, a sum carries it),
+        the cost, and ``primal``, the largest violation of the QP's constraints and bounds by
+        dw, since a buffered call reports no solver status. A plain call's ``stats()`` are the
+        QP solver's.
     """
-    w = ca.MX.sym("w", nlp.n_w)
+    w_in = ca.MX.sym("w", nlp.n_w)
     p = ca.MX.sym("p", linearisation.size1_in(1))
+    w = w_in if shift is None else w_in[ca.DM(shift.astype(float)).nonzeros()]
     H, grad, g, jac = linearisation(w, p)
     lbw, ubw, lbg, ubg = (ca.DM(b) for b in (nlp.lbw, nlp.ubw, nlp.lbg, nlp.ubg))
     out = qp(h=H, g=grad, a=jac, lbx=lbw - w, ubx=ubw - w, lba=lbg - g, uba=ubg - g)
-    # The step's size and sum come out as numbers, so that the stopping test and the
-    # finiteness check read two floats instead of converting the step to numpy. The sum is
-    # there because norm_inf's fmax drops a NaN, which a sum carries.
-    dw = out["x"]
+    dw, lam_x, lam_g = out["x"], out["lam_x"], out["lam_a"]
+    # A buffered call has no solver statistics, so the step reports how far dw breaks the
+    # linearised constraints and the bounds: a QP the solver failed on leaves them broken.
+    # (Stationarity cannot be checked: CasADi's hpipm interface returns no multipliers for the
+    # dynamics rows.)
+    row = g + ca.mtimes(jac, dw)
+    primal = ca.fmax(ca.norm_inf(ca.fmax(ca.fmax(lbg - row, row - ubg), 0)),
+                     ca.norm_inf(ca.fmax(ca.fmax(lbw - w - dw, w + dw - ubw), 0)))
+    w_next = w + dw
     return ca.Function(
-        "rti_step", [w, p],
-        [w + dw, out["lam_x"], out["lam_a"], ca.norm_inf(dw), ca.sum1(dw)],
-        ["w", "p"], ["w_next", "lam_x", "lam_g", "step_inf", "step_sum"],
+        "rti_lean" if shift is None else "rti_lean_shifted", [w_in, p],
+        [w_next, lam_x, lam_g, ca.norm_inf(dw), ca.sum1(dw), cost(w_next, p), primal],
+        ["w", "p"], ["w_next", "lam_x", "lam_g", "step_inf", "step_sum", "cost", "primal"],
     )
+
+
+def shift_index(layout) -> np.ndarray:
+    """The receding-horizon shift of W as an index map: ``layout.shift(W) == W[index]``."""
+    return layout.shift(np.arange(layout.size, dtype=float)).astype(int)
+
+
+class BufferedCall:
+    """A CasADi Function called through ``Function.buffer()`` on preallocated numpy arrays.
+
+    A plain call converts every argument and result between numpy and CasADi (tens to
+    hundreds of microseconds for the RTI's sizes); a buffered call reads and writes the arrays
+    in place. The arrays are overwritten by every call: copy a result to keep it.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        Dense vector inputs and outputs.
+    inputs : list of ndarray, optional
+        Arrays to read the inputs from (shared between calls, say); default: new zeros.
+
+    Attributes
+    ----------
+    inputs, outputs : list of ndarray
+        The arrays the Function reads and writes.
+    """
+
+    def __init__(self, function: ca.Function, inputs: list | None = None) -> None:
+        self.function = function
+        self._buffer, self._trigger = function.buffer()
+        self.inputs = inputs or [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self.outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        for i, array in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(array))
+        for i, array in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(array))
+
+    def __call__(self) -> None:
+        """Evaluate on the current inputs (a buffered call keeps no solver statistics)."""
+        self._trigger()
 
 
 class RTIController:
@@ -267,6 +338,12 @@ class RTIController:
     tolerance : float, optional
         Stop a solve at the first step with max |dw| <= tolerance (> 0): a zero step means
         that w is a KKT point of the NLP. None (default) always takes the planned steps.
+    qp_stats : bool
+        Call each step plainly instead of through its buffer, to keep the QP solver's own
+        statistics (iterations, status, time) in :attr:`qp_log` and the split of a step's
+        time; the conversions of a plain call make it slower. Default False: a buffered
+        call, which knows a failed QP by the constraints its step breaks
+        (:data:`LEAN_PRIMAL_TOL`).
 
     Attributes
     ----------
@@ -291,8 +368,10 @@ class RTIController:
         qp_options: dict | None = None,
         iterations: int = 1,
         tolerance: float | None = None,
+        qp_stats: bool = False,
     ) -> None:
         t0 = time.perf_counter()
+        self.qp_stats = _validate.boolean("qp_stats", qp_stats)
         qpsol = _validate.choice("qpsol", qpsol, QPSolver)
         self.first_iterations = _validate.integer("first_iterations", first_iterations, minimum=1)
         self.iterations = _validate.integer("iterations", iterations, minimum=1)
@@ -313,10 +392,18 @@ class RTIController:
             {"h": self._lin.sparsity_out("hess"), "a": self._lin.sparsity_out("jac_g")},
             qp_options,
         )
-        self._fused = fused_step(self.nlp, self._lin, self._qp)
+        # The point and the parameters live in two arrays that both lean calls read in place.
+        self._W, self._P = np.zeros(self.nlp.n_w), np.zeros(self.nlp.playout.size)
+        self._shift = shift_index(self.nlp.layout)
+        self._lean = BufferedCall(lean_step(self.nlp, self._lin, self._qp, self._cost),
+                                  [self._W, self._P])
+        self._lean_shifted = BufferedCall(
+            lean_step(self.nlp, self._lin, self._qp, self._cost, self._shift), [self._W, self._P])
         self.qp_log: list[QPRecord] = []
         self.solve_log: list[SolveRecord] = []
-        self.warm_start: WarmStart | None = None
+        self._warm: WarmStart | None = None
+        self._own: MPCSolution | None = None  # the last step's plan, whose shift starts the next
+        self._reference, self._d = None, None
         self._solves = 0
         self.build_time = time.perf_counter() - t0
 
@@ -341,6 +428,18 @@ class RTIController:
         """The iterations of the last QP solved (None before the first)."""
         return self.qp_log[-1].iterations if self.qp_log else None
 
+    @property
+    def warm_start(self) -> WarmStart | None:
+        """The point the next :meth:`step` linearises at: the last plan shifted (made only
+        when asked for: :meth:`step` shifts inside its lean call), or the one set here."""
+        if self._warm is None and self._own is not None:
+            return self.next_warm_start(self._own)
+        return self._warm
+
+    @warm_start.setter
+    def warm_start(self, warm: WarmStart | None) -> None:
+        self._warm, self._own = warm, None
+
     def solve(self, s0, reference, d=None, warm_start: WarmStart | None = None) -> MPCSolution:
         """SQP steps from the warm start: ``iterations`` of them (``first_iterations`` from a
         cold guess), fewer if a step is within ``tolerance``.
@@ -350,45 +449,80 @@ class RTIController:
         With a ``tolerance`` its status is ``"SQP_Converged"`` or, when the steps ran out
         first, ``"SQP_Step_Cap"``: a plan that is still flown, as an RTI's is.
         """
-        p = ca.DM(self.problem.parameters(s0, reference, d))
+        self._P[:] = self.problem.parameters(s0, reference, d)
+        self._reference, self._d = reference, d
         W, lam_x, lam_g = self._start(s0, warm_start)
+        self._W[:] = W
+        self._own = None
         planned = self.iterations if warm_start is not None else self.first_iterations
-        t0 = time.perf_counter()
-        taken, step, linearising, converged = 0, None, 0.0, False
-        while taken < planned and (step is None or step.ok) and not converged:
-            step = self._step(W, p, lam_x, lam_g)
-            self.qp_log.append(step.record)
-            taken += 1
-            linearising += step.outside_qp_time
-            if step.ok:
-                W, lam_x, lam_g = step.W, step.lam_x, step.lam_g
-                converged = self.tolerance is not None and step.size <= self.tolerance
-        W, lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in (W, lam_x, lam_g))
-        solve_time = time.perf_counter() - t0
-        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves))
-        self._solves += 1
-        U, X = self.nlp.layout.unpack(W)
-        if not step.ok:
-            log.info("RTI step failed: %s", step.record.status)
-        return MPCSolution(
-            U, X, float(self._cost(W, p)), self._status(step, converged), step.ok, taken,
-            solve_time, W, lam_x, lam_g, self.nlp.layout, self.nlp.glayout,
-            function_time=linearising,
-        )
+        return self._iterate(self._lean, planned, lam_x, lam_g)
 
     def step(self, s0, reference, d=None) -> MPCSolution:
-        """One sample: SQP steps from the shifted last plan; keep the next point."""
-        sol = self.solve(s0, reference, d, self.warm_start)
-        self.warm_start = self.next_warm_start(sol)
+        """One sample: SQP steps from the last plan, shifted inside the lean call; only s0 is
+        written into the parameters when the reference and d are those of the last sample."""
+        own = self._own
+        if own is None or self._warm is not None:
+            sol = self.solve(s0, reference, d, self.warm_start)
+        else:
+            if reference is self._reference and d is self._d:
+                s0 = np.asarray(s0, dtype=float)
+                if s0.shape != (N_STATES,) or not np.all(np.isfinite(s0)):
+                    _validate.state("s0", s0)  # raises, naming the bad value
+                self._P[self.nlp.playout.s0] = s0
+            else:
+                self._P[:] = self.problem.parameters(s0, reference, d)
+                self._reference, self._d = reference, d
+            # The last plan's W is still in the input array; the call shifts it.
+            self._W[:] = own.W
+            warm = (self.nlp.layout.shift, self.nlp.glayout.shift)
+            sol = self._iterate(self._lean_shifted, self.iterations, own.lam_x, own.lam_g, warm)
+        self._warm, self._own = None, sol
         return sol
 
     def reset(self) -> None:
         """Forget the warm start: the next :meth:`step` starts cold (a new flight)."""
-        self.warm_start = None
+        self._warm, self._own, self._reference, self._d = None, None, None, None
 
     def next_warm_start(self, sol: MPCSolution) -> WarmStart:
         """The point after this controller's own solution: shifted, multipliers included."""
         return sol.shifted()
+
+    def _iterate(self, first: BufferedCall, planned: int, lam_x, lam_g, shifts=None):
+        """SQP steps from the point in the input array: the first by ``first``, the rest by
+        the plain lean call; the multipliers of the start (``shifts`` shift them) stand if
+        no step succeeds."""
+        t0 = time.perf_counter()
+        taken, step, linearising, converged, cost = 0, None, 0.0, False, None
+        call = first
+        while taken < planned and (step is None or step.ok) and not converged:
+            step = self._step(call)
+            self.qp_log.append(step.record)
+            taken += 1
+            linearising += step.outside_qp_time
+            if step.ok:
+                self._W[:] = step.W
+                lam_x, lam_g, cost = step.lam_x.copy(), step.lam_g.copy(), step.cost
+                shifts = None
+                converged = self.tolerance is not None and step.size <= self.tolerance
+            call = self._lean
+        solve_time = time.perf_counter() - t0
+        if shifts is not None:  # no step taken from a shifted start: shift as Python would
+            lam_x, lam_g = shifts[0](lam_x), shifts[1](lam_g)
+            if first is self._lean_shifted:
+                self._W[:] = self._W[self._shift]
+        W = self._W.copy()
+        if cost is None:
+            cost = float(self._cost(W, self._P))
+        self.solve_log.append(SolveRecord(taken, step.size, converged, self._solves))
+        self._solves += 1
+        if not step.ok:
+            log.info("RTI step failed: %s", step.record.status)
+        return MPCSolution(
+            W[self.nlp.layout.a], W[self.nlp.layout.s], cost, self._status(step, converged),
+            step.ok, taken, solve_time, W, np.asarray(lam_x, dtype=float).ravel(),
+            np.asarray(lam_g, dtype=float).ravel(), self.nlp.layout, self.nlp.glayout,
+            function_time=linearising,
+        )
 
     def _status(self, step: _Step, converged: bool) -> str:
         """The solve's status: the failed QP's, else how the steps ended."""
@@ -411,25 +545,45 @@ class RTIController:
         return (W, _validate.vector("warm_start.lam_x", np.ravel(lam_x), nlp.n_w),
                 _validate.vector("warm_start.lam_g", np.ravel(lam_g), nlp.n_g))
 
-    def _step(self, W, p, lam_x, lam_g) -> _Step:
-        """One full Gauss-Newton step from W: one call of the fused step (linearisation and
-        QP in dw from dw = 0; the QP's multipliers are the NLP's after a full step)."""
-        t0 = time.perf_counter()
+    def _step(self, call: BufferedCall) -> _Step:
+        """One full Gauss-Newton step from the point in the input array: one lean call
+        (linearisation and QP in dw from dw = 0; the QP's multipliers are the NLP's after a
+        full step). The step's arrays are the call's own: the next call overwrites them."""
+        if self.qp_stats:
+            return self._plain_step(call)
         try:
-            W_new, lam_x_new, lam_g_new, size, total = self._fused(W, p)
-            stats = self._fused.stats()
+            call()
         except RuntimeError as exc:
             # An evaluation error (NaN, inf) inside CasADi: a failed step like any other.
             status = f"exception: {exc}".splitlines()[0]
-            return _Step(False, W, lam_x, lam_g, QPRecord(-1, status, False, self._solves),
+            return _Step(False, None, None, None, QPRecord(-1, status, False, self._solves))
+        W_new, lam_x, lam_g, size, total, cost, primal = call.outputs
+        ok = bool(np.isfinite(total[0]) and primal[0] <= LEAN_PRIMAL_TOL)
+        status = "QP_Solved" if ok else f"QP_Failed (constraints broken by {primal[0]:.2g})"
+        record = QPRecord(-1, status, False, self._solves)
+        return _Step(ok, W_new, lam_x, lam_g, record, float("nan"), float(size[0]),
+                     float(cost[0]))
+
+    def _plain_step(self, call: BufferedCall) -> _Step:
+        """The step of :meth:`_step` by a plain call, which keeps the QP solver's statistics."""
+        t0 = time.perf_counter()
+        try:
+            outputs = call.function(*call.inputs)
+            stats = call.function.stats()
+        except RuntimeError as exc:
+            status = f"exception: {exc}".splitlines()[0]
+            return _Step(False, None, None, None, QPRecord(-1, status, False, self._solves),
                          time.perf_counter() - t0)
         elapsed = time.perf_counter() - t0
+        for array, value in zip(call.outputs, outputs, strict=True):
+            array[:] = np.asarray(value).ravel()
+        W_new, lam_x, lam_g, size, total, cost, _ = call.outputs
         record = self._record(stats)
-        size = float(size)
-        ok = (bool(stats.get("success", False)) or record.capped) and np.isfinite(float(total))
+        ok = (bool(stats.get("success", False)) or record.capped) and np.isfinite(total[0])
         # All but the QP solver's own iterations: the linearisation and the QP's setup.
         outside_qp = elapsed - float(stats.get("t_wall_solver", float("nan")))
-        return _Step(ok, W_new, lam_x_new, lam_g_new, record, outside_qp, size)
+        return _Step(ok, W_new, lam_x, lam_g, record, outside_qp, float(size[0]),
+                     float(cost[0]))
 
     def _record(self, stats: dict) -> QPRecord:
         """The log entry of one QP; a QP at its iteration cap is flagged and warned about."""

@@ -48,6 +48,7 @@ TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becom
 # sideways disturbance from it; only a missing thrust (a heavier plant, d_z < 0) is visible.
 _FLOOR_D_LOWER = np.array([0.0, 0.0, -np.inf])
 _FLOOR_D_UPPER = np.zeros(3)
+_CONTROLLER = ("step", "reset", "N", "dt", "params")  # what the loop asks of a controller
 
 
 @dataclass(frozen=True)
@@ -354,8 +355,8 @@ class SimResult:
         times = self.solve_time if len(self.solve_time) else np.zeros(1)
         crashed = self.ending == "floor" or bool(np.min(self.states[:, Z]) < 0)
         return Summary(
-            reached=finite and not crashed and err < REACH_POSITION_TOL
-            and speed < REACH_SPEED_TOL,
+            reached=finite and not crashed and self.ending == "completed"
+            and err < REACH_POSITION_TOL and speed < REACH_SPEED_TOL,
             final_error=err,
             final_speed=speed,
             min_clearance=clearance,
@@ -463,7 +464,7 @@ def _estimate(estimator, y: np.ndarray, a, airborne: bool):
 def _first_control(plan, a_last: np.ndarray | None, hover: np.ndarray) -> np.ndarray:
     """The thrusts to hold until the next sample: the plan's first, or (a failed plan that is
     not finite) the last ones applied, hover thrust before any."""
-    if not plan.success:
+    if not plan.success and plan.law in NMPC_LAWS:  # a supervisor's fallback says so itself
         log.warning("solve failed (%s); flying its plan", plan.status)
     if np.all(np.isfinite(plan.U[0])):
         return plan.U[0]
@@ -508,6 +509,10 @@ def closed_loop(
         supervisor flies a fallback instead. A crash or a non-finite state ends the flight
         early, with an error in the log.
     """
+    needs = _CONTROLLER if plant is None else _CONTROLLER[:-1]  # params: for the default plant
+    missing = [name for name in needs if not hasattr(controller, name)]
+    if missing:
+        raise ValueError(f"controller must provide {missing}, got {type(controller).__name__}")
     sc = scenarios.get(scenario)
     plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
     t_end = sc.t_end if t_end is None else positive("t_end", t_end)

@@ -3,20 +3,29 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 from typing import get_args
 
+import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from quadlab import params
+from quadlab.obstacles import Box, Cylinder
+from quadlab.ocp import build_nlp
 from quadlab.params import (
     SEED_STATE_LOWER,
     SEED_STATE_UPPER,
+    TUNING_FIELDS,
     BoxForm,
     ControlCost,
     EulerRates,
     MPCConfig,
     QuadParams,
+    TerminalCost,
+    Weights,
 )
 from quadlab.sizes import N_INPUTS, N_STATES
 
@@ -90,7 +99,7 @@ def test_scaled_is_validated():
 
 def test_mpc_config_defaults_are_the_seed_structure():
     c = MPCConfig()
-    assert (c.N, c.dt, c.dt_plant, c.plant_steps) == (20, 0.1, 0.01, 10)
+    assert (c.N, c.dt) == (20, 0.1)
     assert (c.thrust_min, c.thrust_max) == (0.0, 15.0)
     assert c.state_lower == SEED_STATE_LOWER and c.state_upper == SEED_STATE_UPPER
     assert all(lo < hi for lo, hi in zip(c.state_lower, c.state_upper, strict=True))
@@ -124,23 +133,16 @@ def test_mpc_config_rejects_non_positive_dt(dt):
         MPCConfig(dt=dt)
 
 
-@pytest.mark.parametrize("dt_plant", [0.0, -0.01])
-def test_mpc_config_rejects_non_positive_dt_plant(dt_plant):
-    with pytest.raises(ValueError, match=r"MPCConfig\.dt_plant\b"):
-        MPCConfig(dt_plant=dt_plant)
-
-
-@pytest.mark.parametrize(("dt", "dt_plant"), [(0.105, 0.01), (0.1, 0.03), (0.005, 0.01)])
-def test_mpc_config_rejects_dt_not_a_multiple_of_dt_plant(dt, dt_plant):
-    with pytest.raises(ValueError, match=r"MPCConfig\.dt\b.*multiple.*dt_plant"):
-        MPCConfig(dt=dt, dt_plant=dt_plant)
-
-
-@pytest.mark.parametrize(
-    ("dt", "dt_plant", "steps"), [(0.1, 0.01, 10), (0.3, 0.1, 3), (0.05, 0.05, 1)]
-)
-def test_mpc_config_accepts_whole_multiples_despite_rounding(dt, dt_plant, steps):
-    assert MPCConfig(dt=dt, dt_plant=dt_plant).plant_steps == steps
+def test_the_plant_step_is_not_the_controllers():
+    # The plant's RK4 step belongs to simulate.Plant (which checks that dt is a whole multiple
+    # of it); the controller's config knows only its own sampling time.
+    names = {f.name for f in fields(MPCConfig)}
+    assert "dt_plant" not in names and not hasattr(MPCConfig(), "plant_steps")
+    assert MPCConfig(dt=0.105).dt == 0.105
+    with pytest.raises(TypeError):
+        MPCConfig(dt_plant=0.01)  # type: ignore[call-arg]
+    # The old all-soft flag is gone too: soft_obstacles and soft_states say what they soften.
+    assert "soft" not in names and {"soft_obstacles", "soft_states"} <= names
 
 
 @pytest.mark.parametrize(("name", "length"), [("q_diag", 12), ("r_diag", 4), ("qf_diag", 12)])
@@ -224,7 +226,9 @@ def test_mpc_config_rejects_inverted_thrust_bounds():
         ("box_form", "round"),
         ("euler_rates", "small"),
         ("bound_s0", 1),
-        ("soft", "yes"),
+        ("soft_obstacles", "yes"),
+        ("soft_states", 0),
+        ("terminal_cost", "riccati"),
     ],
 )
 def test_mpc_config_rejects_other_bad_fields(name, value):
@@ -240,16 +244,12 @@ def test_with_changes_a_copy_and_validates():
         c.with_(N=0)
 
 
-def test_structure_key_ignores_tuning_but_not_structure():
-    c = MPCConfig()
-    assert c.structure_key() == c.with_(q_diag=(1.0,) * 12, control_cost="absolute").structure_key()
-    assert c.structure_key() != c.with_(N=25).structure_key()
-    assert c.structure_key() != c.with_(euler_rates="small_angle").structure_key()
 
 
 @pytest.mark.parametrize(
     ("name", "literal"),
-    [("control_cost", ControlCost), ("box_form", BoxForm), ("euler_rates", EulerRates)],
+    [("control_cost", ControlCost), ("box_form", BoxForm), ("euler_rates", EulerRates),
+     ("terminal_cost", TerminalCost)],
 )
 def test_variant_fields_accept_exactly_the_names_of_their_literal_type(name, literal):
     allowed = get_args(literal)
@@ -261,7 +261,7 @@ def test_variant_fields_accept_exactly_the_names_of_their_literal_type(name, lit
         MPCConfig(**{name: "x"})
 
 
-@pytest.mark.parametrize("name", ["bound_s0", "soft"])
+@pytest.mark.parametrize("name", ["bound_s0", "soft_obstacles", "soft_states"])
 def test_flags_are_stored_as_python_bools(name):
     c = MPCConfig(**{name: np.True_})
     assert getattr(c, name) is True
@@ -279,3 +279,137 @@ def test_sizes_are_not_part_of_the_parameters_api():
     # The vector fields are sized by quadlab.sizes.
     c = MPCConfig()
     assert len(c.q_diag) == len(c.state_lower) == N_STATES and len(c.r_diag) == N_INPUTS
+
+
+# ---------------------------------------------------------------------------------------------
+# Weights
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_default_weights_are_the_default_configs():
+    assert MPCConfig().weights == Weights()
+    c = MPCConfig(q_diag=(5.0,) * 12, r_diag=(1.0, 2.0, 3.0, 4.0), qf_diag=(50.0,) * 12)
+    w = c.weights
+    assert (w.q_diag, w.r_diag, w.qf_diag) == (c.q_diag, c.r_diag, c.qf_diag)
+    with pytest.raises(AttributeError):
+        w.q_diag = (1.0,) * 12  # type: ignore[misc]
+
+
+def test_weights_are_stored_as_float_tuples():
+    w = Weights(q_diag=np.arange(12), r_diag=[1, 2, 3, 4], qf_diag=np.ones(12))
+    for vec in (w.q_diag, w.r_diag, w.qf_diag):
+        assert isinstance(vec, tuple) and all(isinstance(v, float) for v in vec)
+    assert w.r_diag == (1.0, 2.0, 3.0, 4.0)
+    hash(w)  # usable as a cache key (the LQR terminal weight is cached per weights)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"q_diag": (1.0,) * 11}, r"Weights\.q_diag must have shape \(12,\), got \(11,\)"),
+        ({"q_diag": (1.0,) * 11 + (-1.0,)}, r"Weights\.q_diag must be >= 0, got -1\.0"),
+        ({"qf_diag": (NAN,) * 12}, r"Weights\.qf_diag must be finite"),
+        ({"r_diag": (3.0, 0.0, 3.0, 3.0)}, r"Weights\.r_diag must be > 0, got \(3\.0, 0\.0"),
+        ({"r_diag": "heavy"}, r"Weights\.r_diag must be a sequence of numbers, got 'heavy'"),
+    ],
+)
+def test_weights_name_a_bad_diagonal(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        Weights(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# The structure/tuning split
+# ---------------------------------------------------------------------------------------------
+
+# A value of each field other than the default, to change it by.
+OTHER = {
+    "N": 7, "dt": 0.05, "q_diag": (5.0,) * 12, "r_diag": (1.0,) * 4, "qf_diag": (50.0,) * 12,
+    "control_cost": "absolute", "state_lower": (-20.0,) * 12, "state_upper": (20.0,) * 12,
+    "thrust_min": 0.5, "thrust_max": 12.0, "cyl_steepness": 50.0, "box_form": "sdf",
+    "box_beta": 5.0, "box_M": 100.0, "sdf_sharpness": 50.0, "buffer_xy": 0.1, "buffer_z": 0.1,
+    "bound_s0": True, "soft_obstacles": True, "soft_states": True, "soft_penalty": 2e4,
+    "euler_rates": "small_angle", "terminal_cost": "lqr",
+}
+
+
+def test_every_field_is_either_tuning_or_structure():
+    names = {f.name for f in fields(MPCConfig)}
+    assert set(OTHER) == names
+    assert TUNING_FIELDS < names
+    base = MPCConfig().structure_key()
+    hash(base)  # usable as a solver-cache key
+    for name, value in OTHER.items():
+        changed = MPCConfig(**{name: value}).structure_key()
+        assert (changed == base) == (name in TUNING_FIELDS), name
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sets(st.sampled_from(sorted(TUNING_FIELDS)), min_size=1))
+def test_any_retune_keeps_the_structure_key(names):
+    c = MPCConfig()
+    assert c.with_(**{n: OTHER[n] for n in names}).structure_key() == c.structure_key()
+
+
+def evaluate_nlp(config: MPCConfig, seed: int = 0):
+    """f and g of the NLP built for config at one random (W, P), and its bounds."""
+    obstacles = (Cylinder(1.0, 1.0, 0.3), Box(2.0, 3.0, 0.0, 1.0, 0.0, 2.0))
+    nlp = build_nlp(QuadParams(), config, obstacles)
+    rng = np.random.default_rng(seed)
+    W, P = rng.uniform(0.5, 1.5, nlp.n_w), rng.uniform(0.5, 1.5, nlp.playout.size)
+    fn = ca.Function("fg", [nlp.problem["x"], nlp.problem["p"]],
+                     [nlp.problem["f"], nlp.problem["g"]])
+    f, g = fn(W, P)
+    return float(f), np.asarray(g).ravel(), nlp.lbw, nlp.ubw, nlp.lbg, nlp.ubg
+
+
+def test_the_tuning_fields_never_reach_the_nlp_and_the_others_do():
+    # The weights, the control-cost mode and the penalty enter through P: the NLP built for a
+    # retuned config is the same function. A structural field changes it.
+    base = MPCConfig(N=3)
+    reference = evaluate_nlp(base)
+    for name in TUNING_FIELDS:
+        for a, b in zip(evaluate_nlp(base.with_(**{name: OTHER[name]})), reference, strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    for name in ("buffer_xy", "cyl_steepness", "euler_rates", "thrust_max", "box_form"):
+        other = evaluate_nlp(base.with_(**{name: OTHER[name]}))
+        assert any(not np.array_equal(a, b) for a, b in zip(other, reference, strict=True)), name
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input: the message names the field and the value
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("call", "pattern"),
+    [
+        (lambda: MPCConfig(N=0), r"MPCConfig\.N must be >= 1, got 0"),
+        (lambda: MPCConfig(N=2.5), r"MPCConfig\.N must be an integer, got 2\.5"),
+        (lambda: MPCConfig(dt=-0.1), r"MPCConfig\.dt must be > 0, got -0\.1"),
+        (lambda: MPCConfig(r_diag=(3.0, 0.0, 3.0, 3.0)),
+         r"MPCConfig\.r_diag must be > 0, got \(3\.0, 0\.0"),
+        (lambda: MPCConfig(r_diag=(-1.0,) * 4), r"MPCConfig\.r_diag must be >= 0, got -1\.0"),
+        (lambda: MPCConfig(q_diag=(20.0,) * 11 + (-5.0,)),
+         r"MPCConfig\.q_diag must be >= 0, got -5\.0"),
+        (lambda: MPCConfig(qf_diag=(NAN,) * 12), r"MPCConfig\.qf_diag must be finite"),
+        (lambda: MPCConfig(state_lower=(0.0,) * 12, state_upper=(0.0,) + (1.0,) * 11),
+         r"MPCConfig\.state_lower\[0\] = 0\.0 must be < state_upper\[0\] = 0\.0"),
+        (lambda: MPCConfig(thrust_min=15.0, thrust_max=0.0),
+         r"MPCConfig needs thrust_min < thrust_max, got 15\.0 >= 0\.0"),
+        (lambda: MPCConfig(buffer_xy=-0.01), r"MPCConfig\.buffer_xy must be >= 0, got -0\.01"),
+        (lambda: MPCConfig(soft_obstacles="yes"),
+         r"MPCConfig\.soft_obstacles must be a bool, got 'yes'"),
+        (lambda: MPCConfig(control_cost="hover"),
+         r"MPCConfig\.control_cost must be one of .*, got 'hover'"),
+        (lambda: MPCConfig().with_(horizon=10), r"MPCConfig has no field 'horizon'"),
+        (lambda: QuadParams(m=0.0), r"QuadParams\.m must be > 0, got 0\.0"),
+        (lambda: QuadParams(Ix=NAN), r"QuadParams\.Ix must be finite, got nan"),
+        (lambda: QuadParams(thrust_min=5.0, thrust_max=2.0),
+         r"QuadParams needs thrust_min < thrust_max, got 5\.0 >= 2\.0"),
+        (lambda: QuadParams(thrust_min=-1.0), r"QuadParams\.thrust_min must be >= 0, got -1\.0"),
+    ],
+)
+def test_bad_fields_are_named_with_their_value(call, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        call()
