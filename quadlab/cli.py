@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: figures/bench_solve_times.png)")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     _robustness_parser(sub)
+    site = sub.add_parser("site", help="build the course as a static website (the site extra)")
+    site.add_argument("--out", type=Path, default=None, metavar="DIR",
+                      help="where to write it (default: site/ at the repository root)")
     return parser
 
 
@@ -258,5 +261,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_bench(args)
     if args.command == "robustness":
         return _cmd_robustness(args)
+    if args.command == "site":
+        from . import site  # imports Sphinx only when it builds
+
+        return site.cli(args.out)
     parser.print_help()
     return 2

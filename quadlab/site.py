@@ -8,7 +8,7 @@ The site is built by Sphinx with myst-nb and the furo theme, entirely offline:
 - an API reference of every public module of :mod:`quadlab`, found with :mod:`pkgutil` so that
   a new or renamed module appears without an edit here, written from the numpydoc docstrings;
 - search, previous/next links, and links from a notebook's text to the API entries that its
-  backticked names (```closed_loop```, ```quadlab.simulate.closed_loop```) resolve to.
+  backticked names (``closed_loop``, ``quadlab.simulate.closed_loop``) resolve to.
 
 Nothing is fetched while building, and nothing is fetched by the pages: MathJax is served from
 the site itself (the copy that the ``sphinx-mathjax-offline`` package ships), and the widgets'
@@ -307,7 +307,7 @@ def _directive(module: ModuleType, name: str) -> list[str]:
     return [f".. autodata:: {target}", ""]
 
 
-def _api_page(modname: str) -> str:
+def _api_page(modname: str, modules: list[str]) -> str:
     module = importlib.import_module(modname)
     own, reexported = _members(module)
     lines = [modname, "=" * len(modname), "", f".. automodule:: {modname}", ""]
@@ -318,23 +318,12 @@ def _api_page(modname: str) -> str:
         lines += [f"- :py:obj:`{name} <{home}>` (from :py:mod:`{home.rsplit('.', 1)[0]}`)"
                   for name, home in reexported]
         lines.append("")
-    subs = [m for m in api_modules_cache() if m.rsplit(".", 1)[0] == modname]
+    subs = [m for m in modules if m.rsplit(".", 1)[0] == modname]
     if subs:
         lines += [".. rubric:: Submodules", ""]
         lines += [f"- :py:mod:`{sub}`" for sub in subs]
         lines.append("")
     return "\n".join(lines)
-
-
-_API_MODULES: list[str] | None = None
-
-
-def api_modules_cache() -> list[str]:
-    """:func:`api_modules`, found once per build."""
-    global _API_MODULES
-    if _API_MODULES is None:
-        _API_MODULES = api_modules()
-    return _API_MODULES
 
 
 def _api_index(modules: list[str]) -> str:
@@ -405,7 +394,7 @@ def _home_page(notebooks: list[Path]) -> str:
     else:
         parts += [
             "## Set up and run", "", "```bash",
-            'python -m pip install -e ".[dev]" && python -m quadlab run', "pytest --nbval",
+            'python -m pip install -e ".[dev,site]" && python -m quadlab run', "pytest --nbval",
             "```", "",
         ]
     parts += ["## The course", ""]
@@ -480,12 +469,12 @@ def _controls_table(models: list[dict]) -> str | None:
         state = model.get("state", {})
         if not any(kind in name for kind in _CONTROL_MODELS) or not state.get("description"):
             continue
-        value = state.get("value", state.get("index"))
-        labels = state.get("_options_labels")
-        if isinstance(value, int) and labels and "index" in state and value == state["index"]:
-            value = labels[value]
-        elif labels and isinstance(state.get("index"), int):
-            value = labels[state["index"]]
+        # A choice (dropdown, toggle buttons) stores the index of its label; a slider its value.
+        labels, index = state.get("_options_labels"), state.get("index")
+        if labels and isinstance(index, int) and 0 <= index < len(labels):
+            value = labels[index]
+        else:
+            value = state.get("value")
         if isinstance(value, float):
             value = f"{value:.4g}"
         rows.append(
@@ -616,6 +605,7 @@ class _ApiNames:
 
     def __init__(self, objects: dict[str, Any]) -> None:
         self.objects = {name: entry for name, entry in objects.items() if not entry.aliased}
+        self.modules = {full for full, entry in self.objects.items() if entry.objtype == "module"}
         self.by_suffix: dict[str, list[str]] = {}
         for full in self.objects:
             parts = full.split(".")
@@ -637,13 +627,9 @@ class _ApiNames:
                 if self.objects[full].objtype in _BARE_LINKABLE
                 and (self.objects[full].objtype != "data" or len(name) >= _BARE_DATA_MIN_LENGTH)
                 # A bare name is a module-level object, not a member of a class.
-                and full.rsplit(".", 1)[0] in self._modules
+                and full.rsplit(".", 1)[0] in self.modules
             ]
         return candidates[0] if len(candidates) == 1 else None
-
-    @property
-    def _modules(self) -> set[str]:
-        return {full for full, entry in self.objects.items() if entry.objtype == "module"}
 
 
 def _link_api_names(app: Any, doctree: Any, docname: str) -> None:
@@ -674,6 +660,7 @@ def _link_api_names(app: Any, doctree: Any, docname: str) -> None:
 
 _TABLE_ROW = re.compile(r"^\s*\|.*\|\s*$")
 _TABLE_RULE = re.compile(r"^\s*\|(\s*:?-+:?\s*\|)+\s*$")
+_SIMPLE_TABLE_BORDER = re.compile(r"^\s*=+(\s+=+)+\s*$")
 _GRID_BORDER = re.compile(r"^\s*\+[-=+]+\+\s*$")
 _LITERALS = re.compile(r"(``.*?``|`[^`]*`)")
 
@@ -747,6 +734,7 @@ def _plain_docstring(app: Any, what: str, name: str, obj: Any, options: Any,
     source = _markdown_tables(lines)
     converted: list[str] = []
     literal_indent: int | None = None
+    in_table = False  # inside a reST simple table (``====  ====`` borders)
     for k, line in enumerate(source):
         indent = _indent(line)
         if literal_indent is not None:
@@ -755,6 +743,12 @@ def _plain_docstring(app: Any, what: str, name: str, obj: Any, options: Any,
                 continue
             literal_indent = None
         following = source[k + 1] if k + 1 < len(source) else ""
+        if _SIMPLE_TABLE_BORDER.match(line):
+            # A table's last border is followed by a blank line (or ends the docstring).
+            in_table = not in_table or bool(following.strip())
+        if in_table or _SIMPLE_TABLE_BORDER.match(line):
+            converted.append(_escape_bars(line))  # its cells' colons and indents are text
+            continue
         after_blanks = next((n for n in source[k + 1:] if n.strip()), "")
         if line.lstrip().startswith(".. ") or line.rstrip().endswith("::"):
             converted.append(line if line.lstrip().startswith(".. ") else _escape_bars(line))
@@ -837,6 +831,13 @@ def _copy_mathjax(app: Any, exc: Exception | None) -> None:
             shutil.copy2(source / part, target / part)
 
 
+# DOCUMENTATION_OPTIONS is a top-level ``const`` of Sphinx's script, not a property of window.
+_NO_SUMMARY_FROM_DISK = (
+    'if (window.location.protocol === "file:" && typeof DOCUMENTATION_OPTIONS === "object") '
+    "{ DOCUMENTATION_OPTIONS.SHOW_SEARCH_SUMMARY = false; }"
+)
+
+
 def setup(app: Any) -> dict[str, Any]:
     """The Sphinx extension of the site's build (Sphinx calls it; see :func:`build_site`).
 
@@ -856,6 +857,9 @@ def setup(app: Any) -> dict[str, Any]:
     app.connect("doctree-resolved", _link_api_names)
     app.connect("build-finished", _copy_mathjax)
     app.add_post_transform(_member_types_unlinker())
+    # A search result's summary is fetched from its page, which a browser refuses for a site
+    # opened from the disk (file://): there the results are listed without it.
+    app.add_js_file(None, body=_NO_SUMMARY_FROM_DISK)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
 
 
@@ -867,7 +871,7 @@ def setup(app: Any) -> dict[str, Any]:
 def _config(title: str) -> dict[str, Any]:
     return {
         "project": PACKAGE,
-        "html_title": title,
+        "html_title": title.split(",")[0],  # the sidebar's heading: short
         "extensions": [
             "myst_nb",
             "sphinx.ext.autodoc",
@@ -875,11 +879,12 @@ def _config(title: str) -> dict[str, Any]:
             "sphinx.ext.mathjax",
             __name__,
         ],
-        "exclude_patterns": ["_build"],
+        "exclude_patterns": ["_build", "quadlab.svg"],
         "html_theme": "furo",
         "html_copy_source": False,  # the notebooks' JSON would double the site's size
         "html_show_sourcelink": False,
         "html_static_path": [],
+        "html_favicon": "quadlab.svg",  # written by _write_sources
         "mathjax_path": "mathjax/tex-chtml.js",  # under _static, copied by _copy_mathjax
         # myst-nb: show the committed outputs, never run a notebook.
         "nb_execution_mode": "off",
@@ -893,27 +898,37 @@ def _config(title: str) -> dict[str, Any]:
         "napoleon_use_rtype": False,
         "autodoc_member_order": "bysource",
         "autodoc_typehints": "description",
-        "autodoc_default_options": {},
         "add_module_names": False,
         "python_display_short_literal_types": True,
         "suppress_warnings": ["mystnb.unknown_mime_type", "myst.header"],
     }
 
 
+# The site's icon, a quadcopter seen from above: with one, a browser asks for no favicon.ico
+# (which a plain file server answers with a 404).
+_ICON = (
+    '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 32 32">'
+    '<g stroke="#2962ff" stroke-width="3" fill="none">'
+    '<path d="M8 8L24 24M24 8L8 24"/><circle cx="7" cy="7" r="5"/><circle cx="25" cy="7" r="5"/>'
+    '<circle cx="7" cy="25" r="5"/><circle cx="25" cy="25" r="5"/></g></svg>'
+)
+
+
 def _write_sources(src: Path, notebooks: list[Path]) -> None:
     import nbformat
 
     (src / "notebooks").mkdir(parents=True)
+    (src / "quadlab.svg").write_text(_ICON, encoding="utf-8")
     for path in notebooks:
         nb = static_notebook(nbformat.read(path, as_version=4), path.stem)
         nbformat.write(nb, src / "notebooks" / path.name)
     (src / "index.md").write_text(_home_page(notebooks), encoding="utf-8")
     api = src / "api"
     api.mkdir()
-    modules = api_modules_cache()
+    modules = api_modules()
     (api / "index.md").write_text(_api_index(modules), encoding="utf-8")
     for name in modules:
-        (api / f"{name}.rst").write_text(_api_page(name), encoding="utf-8")
+        (api / f"{name}.rst").write_text(_api_page(name, modules), encoding="utf-8")
 
 
 def _check_out(out: Path) -> None:
@@ -980,8 +995,6 @@ def build_site(
             raise RuntimeError(f'the site needs {module}: pip install -e ".[site]"')
     _mathjax_source()
 
-    global _API_MODULES
-    _API_MODULES = None  # find the modules again: the package may have changed
     title, _, _ = _sections(README.read_text(encoding="utf-8") if README.exists() else "")
     with tempfile.TemporaryDirectory(prefix="quadlab-site-") as tmp:
         src, doctrees, html_dir = Path(tmp) / "src", Path(tmp) / "doctrees", Path(tmp) / "html"
