@@ -1,4 +1,14 @@
-"""The shared verdict type of the self-checks."""
+"""The shared verdict type of the self-checks, and the rules every check follows.
+
+- A check says "Right." or gives a hint that names the slip; it never states the answer, a
+  formula, or the direction of the error ("too high").
+- Numeric answers are right within one tolerance, :data:`RTOL`.
+- A build-it check runs the learner's function while the package's own version of that piece is
+  unavailable (:func:`without`), and says so if the function calls it.
+- An error of the learner's function is named as such (:func:`raised`); a result of the wrong
+  form gets a hint (:func:`returned`), never an error raised by the check itself.
+- The test vehicles of a build-it check differ in every parameter.
+"""
 
 from __future__ import annotations
 
@@ -59,7 +69,10 @@ def as_count(answer, what: str) -> int:
 
 
 def raised(exc: Exception) -> Feedback:
-    """The hint for a learner's function that raised: its exception, named."""
+    """The hint for a learner's function that raised: its exception, named (or, if it called
+    a piece of the package the exercise asks it to build, that)."""
+    if isinstance(exc, PackageCalled):
+        return called_package(exc)
     return verdict(False, f"your function raised {type(exc).__name__}: {exc}")
 
 
@@ -76,3 +89,85 @@ def learner_function(check: str, fn, signature: str) -> bool:
     if not callable(fn):
         raise ValueError(f"{check} needs a function {signature}, got {type(fn).__name__}")
     return True
+
+
+# ---------------------------------------------------------------------------------------------
+# The rules every check shares
+# ---------------------------------------------------------------------------------------------
+
+RTOL = 5e-3
+"""The one tolerance of the numeric checks: a number within 0.5 % of the right one is right
+(three significant digits suffice), with 1e-9 absolute for a right answer of zero. A count is
+right only when it is exact. Floats and ints are both accepted wherever a number is asked."""
+
+
+def is_right(value: float, right: float) -> bool:
+    """Whether ``value`` is ``right`` by the one rule :data:`RTOL`."""
+    return close(value, right, RTOL)
+
+
+class PackageCalled(Exception):
+    """The learner's function called the package's own implementation of the piece it builds."""
+
+
+class _Tripwire:
+    """Stands in for a package object while a learner's function runs; calling it raises."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __call__(self, *args, **kwargs):
+        raise PackageCalled(self.name)
+
+    def __getattr__(self, attr: str):
+        raise PackageCalled(self.name)
+
+
+def without(fn, *pieces) -> _Unavailable:
+    """A context in which the package objects ``pieces`` are unavailable to the learner's
+    ``fn``: every global name of ``fn`` bound to one of them, and every module attribute of
+    quadlab that holds one, is a tripwire that raises :class:`PackageCalled` when used.
+
+    The check computes its own reference answers outside the context (or holds the objects
+    under private names, which are left alone).
+    """
+    return _Unavailable(fn, pieces)
+
+
+class _Unavailable:
+    def __init__(self, fn, pieces) -> None:
+        self._fn, self._pieces = fn, pieces
+        self._undo: list = []
+
+    def __enter__(self) -> _Unavailable:
+        import sys
+
+        targets = {id(p): getattr(p, "__qualname__", repr(p)) for p in self._pieces}
+        spaces = [getattr(self._fn, "__globals__", {})]
+        spaces += [vars(m) for name, m in list(sys.modules.items())
+                   if name.startswith("quadlab") and m is not None]
+        for space in spaces:
+            for key, value in list(space.items()):
+                if id(value) in targets and not key.startswith("_"):
+                    self._undo.append((space, key, value))
+                    space[key] = _Tripwire(targets[id(value)])
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for space, key, value in reversed(self._undo):
+            space[key] = value
+        self._undo.clear()
+
+
+def called_package(exc: PackageCalled) -> Feedback:
+    """The verdict on a build-it answer that called the package's own version of the piece."""
+    return verdict(False, f"your function calls quadlab's own {exc.args[0]}: the exercise is to "
+                   "write that piece yourself, with numpy or casadi.")
+
+
+def returned(out, expected: str) -> Feedback:
+    """The hint for a learner's function whose result does not have the expected form: what it
+    returned and what the check expects, never an error of the check's own."""
+    kind = type(out).__name__
+    size = f" of length {len(out)}" if isinstance(out, (tuple, list)) else ""
+    return verdict(False, f"your function returned a {kind}{size}; return {expected}.")
