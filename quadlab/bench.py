@@ -73,7 +73,7 @@ YARDSTICK = "default"
 def closed_loop_cost(result: SimResult, yardstick=None) -> float:
     """The sum of stage costs of the flown trajectory, sampled at the NMPC's instants.
 
-    ``sum_k stage_cost(s_k - s_r, a_k - a_ref, q, r)`` (:func:`quadlab.nmpc.stage_cost`) over the
+    ``sum_k stage_cost(s_k - s_r, a_k - a_ref, q, r)`` (:func:`quadlab.ocp.stage_cost`) over the
     solve times, with the plant's true state s_k and the thrust a_k applied from that sample on.
 
     Parameters

@@ -283,9 +283,10 @@ class SimResult:
         plan into a buffer [units of the constraint: m^2 for a cylinder]. None for a result
         built without it.
     law : (M,) str ndarray or None
-        The control law that flew each sample: ``"nmpc"`` (the solve), ``"shifted"`` (the
-        previous plan advanced one sample) or ``"hold"`` (no plan yet: hover thrust). None for
-        a result built without it.
+        The control law that flew each sample: ``"nmpc"`` (the solve, failed or not, in the
+        plain loop), ``"nmpc-soft"`` (a soft-obstacle twin's solve), ``"shifted"`` (the
+        previous plan advanced one sample) or ``"lqr"`` (the LQR at hover): the last three
+        come from a supervisor (:mod:`quadlab.safety`). None for a result built without it.
     estimated : (M, 12) ndarray or None
         The state the controller planned from: the estimator's estimate, or the measurement
         without one. None for a result built without it.
@@ -294,8 +295,7 @@ class SimResult:
         estimate, 0 without one. None for a result built without it.
     ending : str
         Why the flight ended: ``"completed"`` (at t_end), ``"floor"`` (the plant dropped below
-        z = 0: a crash), ``"non-finite"`` (the state blew up) or ``"gave up"``
-        (``give_up_after`` failed solves in a row).
+        z = 0: a crash) or ``"non-finite"`` (the state blew up).
     path : (P, 3) ndarray or None
         The planned path flown [m] (the latest plan; a tracked trajectory, sampled), None for a
         plain point-to-point flight.
