@@ -49,7 +49,7 @@ import numpy as np
 from . import _validate, codegen
 from .nmpc import NMPC, MPCSolution, WarmStart
 from .obstacles import Obstacle
-from .ocp import NLP, LayoutName
+from .ocp import NLP, LayoutName, StageReference
 from .params import MPCConfig, QuadParams
 from .sizes import N_STATES
 
@@ -150,7 +150,7 @@ class SolveRecord(NamedTuple):
     steps : int
         The Gauss-Newton steps taken.
     last_step : float
-        The infinity norm of the last step taken, max |dw| (inf if none was taken).
+        The infinity norm of the last step tried, max |dw| (inf if its call raised).
     converged : bool
         Whether that step was within the controller's ``tolerance`` (False without one).
     solve : int
@@ -444,16 +444,18 @@ class RTIController:
         """SQP steps from the warm start: ``iterations`` of them (``first_iterations`` from a
         cold guess), fewer if a step is within ``tolerance``.
 
-        The solution's ``success`` says that every QP was solved (or stopped at its cap,
-        logged as a warning) and the step is finite; ``iterations`` counts the SQP steps.
+        The solution's ``success`` says that every QP was solved and the step is finite
+        (through the buffer: its step keeps the linearised constraints and bounds to
+        :data:`LEAN_PRIMAL_TOL`, so a QP stopped at its iteration cap counts only if its step
+        does; with ``qp_stats=True``: the QP solver's status, a capped QP flying with a
+        warning); ``iterations`` counts the SQP steps.
         With a ``tolerance`` its status is ``"SQP_Converged"`` or, when the steps ran out
         first, ``"SQP_Step_Cap"``: a plan that is still flown, as an RTI's is.
         """
         self._P[:] = self.problem.parameters(s0, reference, d)
         self._reference, self._d = reference, d
         W, lam_x, lam_g = self._start(s0, warm_start)
-        self._W[:] = W
-        self._own = None
+        self._W[:] = W  # step() copies its own last plan back in: a solve leaves it alone
         planned = self.iterations if warm_start is not None else self.first_iterations
         return self._iterate(self._lean, planned, lam_x, lam_g)
 
@@ -464,7 +466,9 @@ class RTIController:
         if own is None or self._warm is not None:
             sol = self.solve(s0, reference, d, self.warm_start)
         else:
-            if reference is self._reference and d is self._d:
+            # A StageReference is frozen: the same object means the same references.
+            if (isinstance(reference, StageReference) and reference is self._reference
+                    and d is self._d):
                 s0 = np.asarray(s0, dtype=float)
                 if s0.shape != (N_STATES,) or not np.all(np.isfinite(s0)):
                     _validate.state("s0", s0)  # raises, naming the bad value

@@ -1,9 +1,13 @@
-"""Tests of quadlab.bench and quadlab.rti: every configuration flies, its plans obey the model,
-and the benchmark's report holds every configuration and scenario. No timing is asserted."""
+"""Tests of quadlab.bench: its configurations, its measures of a flight against independent
+computations (the closed-loop cost written out sum by sum, the dynamics defect with an RK4 map
+built here), and its rows, pooled rows, table, report and JSON. No timing is asserted, only how
+the timings add up. (What each preset builds and flies is tested in tests/test_presets.py.)
+"""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,120 +15,166 @@ import pytest
 from quadlab import bench, presets, scenarios
 from quadlab.dynamics import hover_state, make_dynamics
 from quadlab.integrators import make_rk4
-from quadlab.nmpc import NMPC, WarmStart
-from quadlab.obstacles import Cylinder
+from quadlab.nmpc import NMPC
 from quadlab.params import MPCConfig, QuadParams
-from quadlab.rti import RTIController
 from quadlab.simulate import closed_loop
 
-SHORT = 1.0  # s of flight: ten NMPC samples
-SCENARIO = "two-pillars"
-# A converged NLP meets its dynamics to the solver's tolerance; an RTI plan only up to the
-# linearisation error of one Gauss-Newton step.
-DEFECT_TOL = {"rti": 5e-2}
-CONVERGED_DEFECT_TOL = 1e-4
-
-
-def defect(params, dt, X, U) -> float:
-    """max |s_{k+1} - F_rk4(s_k, a_k)| of one plan, with an RK4 map built here."""
-    F = make_rk4(make_dynamics(params), dt)
-    return max(
-        float(np.max(np.abs(X[k + 1] - np.asarray(F(X[k], U[k])).ravel())))
-        for k in range(len(U))
-    )
-
-
-@pytest.fixture(scope="module", params=[c for c in presets.names() if not presets.get(c).needs])
-def short_flight(request):
-    name = request.param
-    sc = scenarios.get(SCENARIO)
-    controller = presets.build(name, sc.obstacles)
-    # The bench flies the nominal loop: plans start at the measurement, with d = 0.
-    return name, controller, closed_loop(controller, sc, t_end=SHORT, estimator=None)
-
-
-def test_every_configuration_flies_a_short_scenario(short_flight):
-    name, _, result = short_flight
-    assert result.states.shape == (round(SHORT / 0.01) + 1, 12)
-    assert np.all(np.isfinite(result.states)), name
-    assert len(result.solve_time) == 10
-    # Ten samples from rest cannot reach the target, but they must not hit anything.
-    assert result.summary().min_clearance > 0
-
-
-def test_plans_satisfy_the_dynamics(short_flight):
-    name, controller, result = short_flight
-    good = np.flatnonzero(result.success & ~result.fallback)
-    assert good.size > 0, f"{name}: no solve succeeded"
-    tol = DEFECT_TOL.get(name, CONVERGED_DEFECT_TOL)
-    worst = max(
-        defect(controller.params, controller.dt, result.predictions[m], result.planned_controls[m])
-        for m in good
-    )
-    assert worst < tol, name
-    assert bench.max_dynamics_defect(result, controller.params) == pytest.approx(worst, rel=1e-6)
-
-
-def test_plans_start_at_the_measured_state(short_flight):
-    _, _, result = short_flight
-    good = result.success & ~result.fallback
-    np.testing.assert_allclose(
-        result.predictions[good, 0], result.measured[good], atol=1e-6
-    )
-
-
-def test_bench_json_holds_every_configuration_and_scenario(tmp_path):
-    scenarios = ("two-pillars", "floating-pillar")
-    configs = presets.COMPARED
-    result = bench.run_bench(scenarios, configs, t_end=0.3, memory_flights=2)
-    data = json.loads(result.save_json(tmp_path / "bench.json").read_text())
-    pairs = {(r["config"], r["scenario"]) for r in data["rows"]}
-    for c in configs:
-        assert (c, "all") in pairs
-        for s in scenarios:
-            assert (c, s) in pairs
-    assert set(data["configs"]) == set(configs)
-    assert data["scenarios"] == list(scenarios)
-    assert data["machine"]["nproc"] >= 1
-    assert data["peak_rss_mb"] > 0
-    assert len(data["memory"]["rss_mb"]) == 2
-    for r in data["rows"]:
-        assert r["n_solves"] == (3 if r["scenario"] != "all" else 3 * len(scenarios))
-        assert set(r["speedup"]) >= {"solve_median", "solve_p95", "solve_max", "solve_total"}
-    assert result.speedup(bench.BASELINE) == pytest.approx(1.0)
-    assert "seed-like" in result.table() and "cpu med" in result.table()
-    assert "med ms" not in result.table(timing=False)
-    for name in configs:
-        assert data["configs"][name] == presets.describe(name)
-        assert presets.describe(name) in result.report()
-
-
-def test_pooled_row_adds_up_the_scenarios():
-    result = bench.run_bench(("two-pillars", "three-pillars"), ("default",), t_end=0.3,
-                             memory_flights=0)
-    rows = [result.row("default", s) for s in ("two-pillars", "three-pillars")]
-    pooled = result.row("default")
-    assert pooled.n_solves == sum(r.n_solves for r in rows)
-    assert pooled.solve_max == max(r.solve_max for r in rows)
-    assert pooled.min_clearance == min(r.min_clearance for r in rows)
-    assert pooled.closed_loop_cost == pytest.approx(sum(r.closed_loop_cost for r in rows))
-    assert result.memory is None
-
-
-def test_closed_loop_cost_is_zero_when_hovering_on_the_target():
-    sc = scenarios.get(SCENARIO).with_target(hover_state(0.0, 0.0, 0.0))
-    result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=0.5)
-    # zero up to the solver tolerance of the hover thrust
-    assert bench.closed_loop_cost(result) == pytest.approx(0.0, abs=1e-4)
-    # and it grows with the distance still to fly
-    far = closed_loop(NMPC(obstacles=sc.obstacles), scenarios.get(SCENARIO), t_end=0.5)
-    assert bench.closed_loop_cost(far) > 100.0
+SCENARIOS = ("two-pillars", "floating-pillar")
+CONFIGS = ("seed-like", "default", "rti")
+T_END = 0.3  # s: three samples per flight
 
 
 @pytest.fixture(scope="module")
-def seed_flight():
-    sc = scenarios.get(SCENARIO)
-    return closed_loop(presets.build("seed-like", sc.obstacles), sc, t_end=SHORT)
+def run() -> bench.BenchResult:
+    return bench.run_bench(SCENARIOS, CONFIGS, t_end=T_END, memory_flights=2,
+                           keep_results=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Configurations
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", presets.names())
+def test_a_label_is_a_preset_interpreted_or_compiled(name):
+    plain, compiled = bench.Config.parse(name), bench.Config.parse(f"{name}:compiled")
+    assert (plain.preset, plain.compiled, plain.name) == (name, False, name)
+    assert (compiled.preset, compiled.compiled, compiled.name) == (name, True, f"{name}:compiled")
+    assert bench.Config.parse(compiled.name) == compiled
+    assert plain.describe() == presets.describe(name)
+    assert compiled.describe().startswith(presets.describe(name)) and "compiled" in (
+        compiled.describe().removeprefix(presets.describe(name)))
+
+
+@pytest.mark.parametrize(("label", "match"), [
+    ("nope", r"preset must be one of .*'seed-like'"), ("rti:jit", "suffix"),
+    ("rti:compiled:x", "suffix"), (":compiled", "preset"),
+])
+def test_an_unknown_label_is_refused(label, match):
+    with pytest.raises(ValueError, match=match):
+        bench.Config.parse(label)
+
+
+def test_unknown_configurations_and_scenarios_are_refused_before_flying():
+    with pytest.raises(ValueError, match="seed-like") as info:
+        bench.run_bench(("two-pillars",), ("nope",))
+    assert "rti" in str(info.value)
+    with pytest.raises(ValueError, match="scenario"):
+        bench.run_bench(("nowhere",), ("default",))
+    with pytest.raises(ValueError, match="at least one"):
+        bench.run_bench((), ("default",))
+    with pytest.raises(ValueError, match="flights"):
+        bench.memory_check(flights=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# The rows of one run
+# ---------------------------------------------------------------------------------------------
+
+
+def test_each_row_reports_its_flight(run):
+    for config in CONFIGS:
+        for name in SCENARIOS:
+            row, result = run.row(config, name), run.results[config, name]
+            s = result.summary()
+            assert row.n_solves == len(result.solve_t) == round(T_END / MPCConfig().dt)
+            assert row.solve_times == tuple(result.solve_time)
+            assert row.success_rate == s.success_rate and row.reached == s.reached
+            assert row.min_clearance == s.min_clearance and row.final_error == s.final_error
+            assert row.solve_max == max(row.solve_times)
+            assert row.solve_max_warm == max(row.solve_times[1:])
+            assert row.solve_median == pytest.approx(np.median(row.solve_times))
+            assert row.solve_total == pytest.approx(sum(row.solve_times))
+            assert row.iterations_median == np.median(result.iterations)
+            assert row.build_time > 0 and not row.note
+            assert row.safe == (s.reached and s.min_clearance > 0)
+
+
+def test_the_pooled_row_adds_up_the_scenarios(run):
+    for config in CONFIGS:
+        rows = [run.row(config, s) for s in SCENARIOS]
+        pooled = run.row(config)
+        assert pooled.n_solves == sum(r.n_solves for r in rows)
+        assert pooled.solve_times == () or len(pooled.solve_times) == pooled.n_solves
+        assert pooled.solve_max == max(r.solve_max for r in rows)
+        assert pooled.min_clearance == min(r.min_clearance for r in rows)
+        assert pooled.final_error == max(r.final_error for r in rows)
+        assert pooled.reached == all(r.reached for r in rows)
+        assert pooled.closed_loop_cost == pytest.approx(sum(r.closed_loop_cost for r in rows))
+        assert pooled.max_defect == max(r.max_defect for r in rows)
+        assert pooled.success_rate == pytest.approx(
+            sum(r.success_rate * r.n_solves for r in rows) / pooled.n_solves)
+        times = np.concatenate([r.solve_times for r in rows])
+        assert pooled.solve_median == pytest.approx(np.median(times))
+
+
+def test_the_parts_of_each_sample_add_up(run):
+    # Per sample: the solver's function evaluations within its call, the call within the
+    # controller's whole step; each median taken on its own.
+    for config in CONFIGS:
+        row = run.row(config, SCENARIOS[0])
+        functions, solve, wall = np.asarray(row.parts).T
+        assert len(row.parts) == row.n_solves
+        np.testing.assert_allclose(solve, row.solve_times)
+        assert np.all(solve < wall)
+        timed = np.isfinite(functions)
+        assert np.all(functions[timed] > 0) and np.all(functions[timed] < solve[timed])
+        assert row.solver_median == pytest.approx(np.median(solve - np.nan_to_num(functions)))
+        assert row.python_median == pytest.approx(np.median(wall - solve))
+        assert row.sample_median == pytest.approx(np.median(wall))
+        assert row.python_share == pytest.approx(np.median((wall - solve) / wall))
+        assert 0 < row.python_share < 1
+    # IPOPT times its function evaluations.
+    assert np.all(np.isfinite(np.asarray(run.row("default", SCENARIOS[0]).parts)[:, 0]))
+
+
+def test_the_speedup_is_the_baselines_statistic_over_the_configurations(run):
+    base = run.row(bench.BASELINE)
+    for config in CONFIGS:
+        row = run.row(config)
+        for statistic in bench.TIMING_FIELDS:
+            assert run.speedup(config, statistic=statistic) == pytest.approx(
+                getattr(base, statistic) / getattr(row, statistic))
+    assert run.speedup(bench.BASELINE) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="statistic"):
+        run.speedup("default", statistic="iterations_median")
+    without = bench.BenchResult(run.rows, ("default",), SCENARIOS, None, 1.0, 1, 1.0)
+    assert np.isnan(without.speedup("default"))
+    with pytest.raises(ValueError, match="no row"):
+        run.row("fatrop")
+
+
+def test_the_memory_check_flies_the_second_configuration(run):
+    m = run.memory
+    assert (m.config, m.scenario) == (CONFIGS[1], SCENARIOS[0])
+    assert len(m.rss_mb) == 2 and m.growth_mb == pytest.approx(m.rss_mb[-1] - m.rss_mb[0])
+    assert min(m.rss_mb) > 0 and run.peak_rss_mb > 0
+
+
+def test_a_configuration_that_cannot_be_built_is_a_row_with_a_note(monkeypatch):
+    real = presets.build
+
+    def build(name, *args, **kwargs):
+        if name == "fatrop":
+            raise ValueError("solver 'fatrop' rejected its options: none today\nsecond line")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(presets, "build", build)
+    result = bench.run_bench(("two-pillars",), ("default", "fatrop"), t_end=0.2,
+                             memory_flights=0)
+    row = result.row("fatrop", "two-pillars")
+    assert row.n_solves == 0 and not row.reached and not row.safe
+    assert row.note == "build failed: solver 'fatrop' rejected its options: none today"
+    assert result.row("fatrop").note == row.note and result.row("default").n_solves == 2
+    assert row.note in result.table() and "fatrop" in result.breakdown()
+    data = result.to_dict()
+    (flat,) = [r for r in data["rows"] if r["config"] == "fatrop" and r["scenario"] != "all"]
+    assert flat["solve_median"] is None and flat["speedup"] == {}
+
+
+# ---------------------------------------------------------------------------------------------
+# Measures of a flight
+# ---------------------------------------------------------------------------------------------
 
 
 def by_hand(result, q, r, a_ref) -> float:
@@ -139,163 +189,100 @@ def by_hand(result, q, r, a_ref) -> float:
     return total
 
 
-def test_closed_loop_cost_measures_every_flight_with_the_default_weights(seed_flight):
+def test_the_closed_loop_cost_measures_every_flight_with_the_default_weights(run):
     # The seed-like controller weighs a'Ra with its own weights; the yardstick does not care.
     config, params = MPCConfig(), QuadParams()
     a_hover = params.m * params.g / 4
-    expected = by_hand(seed_flight, config.q_diag, config.r_diag, a_hover)
-    assert len(seed_flight.solve_t) == round(SHORT / config.dt)
-    assert bench.closed_loop_cost(seed_flight) == pytest.approx(expected, rel=1e-12)
+    for key, result in run.results.items():
+        expected = by_hand(result, config.q_diag, config.r_diag, a_hover)
+        assert bench.closed_loop_cost(result) == pytest.approx(expected, rel=1e-12)
+        assert run.row(*key).closed_loop_cost == pytest.approx(expected, rel=1e-12)
 
 
-def test_closed_loop_cost_follows_its_yardstick(seed_flight):
+def test_the_closed_loop_cost_follows_its_yardstick(run):
     seed = presets.build("seed-like")
-    config = seed.config
-    expected = by_hand(seed_flight, config.q_diag, config.r_diag, 0.0)  # a'Ra: a_ref = 0
-    assert bench.closed_loop_cost(seed_flight, seed) == pytest.approx(expected, rel=1e-12)
-    assert expected != pytest.approx(bench.closed_loop_cost(seed_flight), rel=1e-3)
+    flight = run.results["seed-like", SCENARIOS[0]]
+    expected = by_hand(flight, seed.config.q_diag, seed.config.r_diag, 0.0)  # a'Ra: a_ref = 0
+    assert bench.closed_loop_cost(flight, seed) == pytest.approx(expected, rel=1e-12)
+    assert expected != pytest.approx(bench.closed_loop_cost(flight), rel=1e-3)
 
 
-def test_unknown_configuration_lists_the_valid_ones():
-    with pytest.raises(ValueError, match="seed-like") as info:
-        bench.run_bench(("two-pillars",), ("nope",))
-    assert "rti" in str(info.value)
-    with pytest.raises(ValueError, match="scenario"):
-        bench.run_bench(("nowhere",), ("default",))
+def test_the_closed_loop_cost_is_zero_when_hovering_on_the_target():
+    sc = scenarios.get("two-pillars").with_target(hover_state(0.0, 0.0, 0.0))
+    result = closed_loop(NMPC(obstacles=sc.obstacles), sc, t_end=0.5)
+    # zero up to the solver tolerance of the hover thrust
+    assert bench.closed_loop_cost(result) == pytest.approx(0.0, abs=1e-4)
 
 
-def test_a_configuration_without_its_compiler_is_skipped_with_a_note(monkeypatch):
-    monkeypatch.setattr(bench.shutil, "which", lambda name: None)
-    result = bench.run_bench(("two-pillars",), ("ipopt-jit",), memory_flights=0)
-    row = result.row("ipopt-jit", "two-pillars")
-    assert row.n_solves == 0 and "gcc" in row.note and not row.reached
-    assert "gcc" in result.table()
+def defect(params, dt, X, U) -> float:
+    """max |s_{k+1} - F_rk4(s_k, a_k)| of one plan, with an RK4 map built here."""
+    F = make_rk4(make_dynamics(params), dt)
+    return max(
+        float(np.max(np.abs(X[k + 1] - np.asarray(F(X[k], U[k])).ravel())))
+        for k in range(len(U))
+    )
 
 
-def test_memory_check_needs_two_flights():
-    with pytest.raises(ValueError, match="flights"):
-        bench.memory_check(flights=1)
+def test_the_defect_is_how_far_the_plans_break_the_model(run):
+    for key, result in run.results.items():
+        good = np.flatnonzero(result.success & ~result.fallback)
+        assert good.size > 0, key
+        worst = max(defect(QuadParams(), result.dt, result.predictions[m],
+                           result.planned_controls[m]) for m in good)
+        assert bench.max_dynamics_defect(result) == pytest.approx(worst, rel=1e-6)
+        assert run.row(*key).max_defect == pytest.approx(worst, rel=1e-6)
+    # A converged NLP meets its dynamics to the solver's tolerance; one Gauss-Newton step only
+    # up to its linearisation error.
+    assert run.row("default").max_defect < 1e-4 < run.row("rti").max_defect < 5e-2
+    # No successful plan, no defect.
+    flight = run.results["default", SCENARIOS[0]]
+    failed = replace(flight, success=np.zeros_like(flight.success))
+    assert bench.max_dynamics_defect(failed) == 0.0
 
 
-def test_fatrop_accepts_the_stagewise_structure_and_agrees_with_ipopt():
-    obstacles = [Cylinder(2.0, 0.2, 0.3)]
-    start, target = hover_state(0.0, 0.0, 1.0), hover_state(3.0, 0.5, 1.5)
-    config = MPCConfig(soft_states=False)  # fatrop's stage-wise layout has no slacks
-    ip = NMPC(QuadParams(), config, obstacles, solver_options={"ipopt.tol": 1e-8})
-    fa = NMPC(QuadParams(), config, obstacles, solver="fatrop",
-              solver_options={"fatrop.tol": 1e-6})
-    a, b = ip.solve(start, target), fa.solve(start, target)
-    assert a.success and b.success, b.status
-    assert b.cost == pytest.approx(a.cost, rel=1e-5)
-    np.testing.assert_allclose(b.U, a.U, atol=1e-2)
+# ---------------------------------------------------------------------------------------------
+# Table, report and JSON
+# ---------------------------------------------------------------------------------------------
 
 
-START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(1.0, 0.5, 1.5)
+def test_the_json_holds_every_configuration_and_scenario(run, tmp_path):
+    data = json.loads(run.save_json(tmp_path / "sub" / "bench.json").read_text())
+    pairs = [(r["config"], r["scenario"]) for r in data["rows"]]
+    assert pairs == [(c, s) for c in CONFIGS for s in SCENARIOS] + [(c, "all") for c in CONFIGS]
+    assert data["configs"] == {c: presets.describe(c) for c in CONFIGS}
+    assert data["scenarios"] == list(SCENARIOS) and data["baseline"] == bench.BASELINE
+    assert data["budget_s"] == MPCConfig().dt
+    assert data["machine"]["nproc"] >= 1 and data["peak_rss_mb"] > 0
+    assert data["memory"]["rss_mb"] == list(run.memory.rss_mb)
+    for r in data["rows"]:
+        row = run.row(r["config"], r["scenario"])
+        assert r["n_solves"] == row.n_solves
+        assert r["speedup"] == {f: pytest.approx(run.speedup(row.config, row.scenario, f))
+                                for f in bench.TIMING_FIELDS}
+        # The samples only in the per-scenario rows, rounded to the microsecond.
+        assert ("solve_times" in r) == (r["scenario"] != "all")
+        if r["scenario"] != "all":
+            np.testing.assert_allclose(r["solve_times"], row.solve_times, atol=5e-7)
+    # NaN becomes null: the default NMPC logs no QPs.
+    assert data["rows"][len(SCENARIOS)]["qp_iterations_median"] is None
 
 
-def test_rti_converges_to_the_nlp_solution_when_iterated():
-    exact = NMPC(config=MPCConfig(soft_states=False), solver_options={"ipopt.tol": 1e-10})
-    exact = exact.solve(START, TARGET)
-    rti = RTIController(first_iterations=15).solve(START, TARGET)
-    assert rti.success
-    assert rti.cost == pytest.approx(exact.cost, rel=1e-6)
+def test_the_table_has_a_line_per_row_and_drops_timing_on_request(run):
+    lines = run.table().splitlines()
+    assert len(lines) == 2 + len(run.rows)
+    assert [line.split()[:2] for line in lines[2:]] == [[r.config, r.scenario] for r in run.rows]
+    assert "cpu med" in lines[0] and "x max" in lines[0]
+    plain = run.table(timing=False)
+    assert "med ms" not in plain and "cpu" not in plain
+    assert len(run.table(scenarios=["all"]).splitlines()) == 2 + len(CONFIGS)
 
 
-class CountedSteps:
-    """Wraps an RTI controller's Gauss-Newton step: counts the steps taken, and can fail one."""
-
-    def __init__(self, rti: RTIController, fail_at: int | None = None) -> None:
-        self.step, self.calls, self.fail_at = rti._step, 0, fail_at
-        rti._step = self
-
-    def __call__(self, *args):
-        self.calls += 1
-        step = self.step(*args)
-        if self.calls == self.fail_at:
-            record = step.record._replace(status="Infeasible_Problem_Detected")
-            step = step._replace(ok=False, record=record)
-        return step
-
-
-def test_rti_reports_the_sqp_steps_it_took():
-    rti = RTIController(first_iterations=3)
-    steps = CountedSteps(rti)
-    cold = rti.solve(START, TARGET)
-    assert steps.calls == cold.iterations == 3
-    # Three single steps chained by hand land on the same plan as the three of the cold solve.
-    one = RTIController(first_iterations=1)
-    chained = one.solve(START, TARGET)
-    for _ in range(2):
-        chained = one.solve(START, TARGET, WarmStart(chained.W, chained.lam_x, chained.lam_g))
-        assert chained.iterations == 1
-    np.testing.assert_allclose(cold.W, chained.W, rtol=0, atol=1e-8)
-    warm = rti.solve(START, TARGET, rti.next_warm_start(cold))
-    assert steps.calls == 4 and warm.iterations == 1
-
-
-def test_a_failed_rti_step_ends_the_solve_and_is_counted():
-    rti = RTIController(first_iterations=4)
-    steps = CountedSteps(rti, fail_at=2)
-    sol = rti.solve(START, TARGET)
-    assert steps.calls == sol.iterations == 2
-    assert not sol.success and sol.status == "Infeasible_Problem_Detected"
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [({"qpsol": "nope"}, "qpsol"), ({"first_iterations": 0}, "first_iterations"),
-     ({"first_iterations": 2.5}, "first_iterations")],
-)
-def test_rti_rejects_bad_arguments(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        RTIController(**kwargs)
-
-
-def test_jit_options_need_a_compiler(monkeypatch):
-    from quadlab import nmpc
-
-    monkeypatch.setattr(nmpc.shutil, "which", lambda name: None)
-    with pytest.raises(ValueError, match="gcc"):
-        nmpc.jit_options()
-    monkeypatch.setattr(nmpc.shutil, "which", lambda name: "/usr/bin/gcc")
-    options = nmpc.jit_options(("-O0",))
-    assert options["jit"] is True and options["jit_options"]["flags"] == ["-O0"]
-
-
-def test_rti_rows_count_the_qp_iterations_and_pool_them():
-    result = bench.run_bench(("two-pillars", "three-pillars"), ("rti", "default"), t_end=0.3,
-                             memory_flights=0)
-    rows = [result.row("rti", s) for s in ("two-pillars", "three-pillars")]
-    pooled = result.row("rti")
-    # Three QPs for the cold first solve, one for each of the two later samples.
-    assert [len(r.qp_iterations) for r in rows] == [5, 5]
-    assert pooled.qp_iterations == rows[0].qp_iterations + rows[1].qp_iterations
-    assert pooled.qp_iterations_max == max(pooled.qp_iterations) < 50
-    assert pooled.qp_iterations_median == float(np.median(pooled.qp_iterations))
-    assert pooled.qp_capped == 0
-    # A controller without a QP log has none.
-    assert np.isnan(result.row("default").qp_iterations_median)
-    assert "rti: 10 QPs, iterations median" in result.report()
-    assert not any(line.startswith("default: ") and "QPs" in line
-                   for line in result.report().splitlines())
-
-
-def test_the_breakdown_splits_each_solve_into_its_parts():
-    result = bench.run_bench(("two-pillars",), ("default", "rti", "fatrop"), t_end=1.0,
-                             memory_flights=0)
-    for name in ("default", "rti", "fatrop"):
-        row = result.row(name, "two-pillars")
-        functions, solve, wall = np.asarray(row.parts).T
-        assert len(row.parts) == row.n_solves
-        np.testing.assert_allclose(solve, row.solve_times)
-        # Each part is a piece of the one before: functions within the solver call, the
-        # solver call within the wall time of solve().
-        assert np.all(functions > 0) and np.all(functions < solve) and np.all(solve < wall)
-        assert row.functions_median == pytest.approx(np.median(functions))
-        assert row.solver_median == pytest.approx(np.median(solve - functions))
-        assert row.python_median == pytest.approx(np.median(wall - solve))
-        assert result.row(name).functions_median > 0
-    lines = result.breakdown().splitlines()
-    assert lines[0].split() == ["config", "med", "ms", "functions", "solver", "python", "iters"]
-    assert [line.split()[0] for line in lines[2:]] == ["default", "rti", "fatrop"]
-    assert "functions" in result.report()
+def test_the_report_has_the_table_breakdown_legend_and_memory(run):
+    report = run.report()
+    assert run.table() in report and run.breakdown() in report
+    for name in CONFIGS:
+        assert f"  {name}: {bench.Config.parse(name).describe()}" in report
+    assert f"memory: RSS after 2 flights of {CONFIGS[1]} on {SCENARIOS[0]}" in report
+    assert "peak RSS" in report
+    lines = run.breakdown().splitlines()
+    assert [line.split()[0] for line in lines[2:]] == list(CONFIGS)

@@ -2,26 +2,89 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
+import typing
 
+import numpy as np
 import pytest
 
 from quadlab import presets
 from quadlab.cli import main
+from quadlab.dynamics import POS, Z
+from quadlab.nmpc import ControlLaw
 from quadlab.scenarios import names
 
+SUMMARY_KEYS = {
+    "scenario", "reached", "final_error_m", "mean_error_last_2s_m", "min_clearance_obstacles_m",
+    "min_clearance_floor_m", "solve_median_s", "solve_p95_s", "solve_max_s", "laws",
+}
 
-def test_short_flight_writes_three_pngs_and_reports_the_missed_target(tmp_path, capsys):
-    code = main(["run", "--scenario", "two-pillars", "--t-end", "1", "--out", str(tmp_path),
-                 "--no-progress"])
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """``run`` of a 1 s flight of two-pillars, its exit code, output and folder."""
+    out, printed = tmp_path_factory.mktemp("run"), io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["run", "--scenario", "two-pillars", "--t-end", "1", "--out", str(out),
+                     "--no-progress"])
+    return code, out, printed.getvalue()
+
+
+def test_short_flight_writes_four_pngs_and_reports_the_missed_target(short_run):
+    code, out, printed = short_run
     assert code == 1  # a 1 s flight cannot reach the target
     for suffix in ("3d", "top", "states", "controls"):
-        png = tmp_path / f"two-pillars_{suffix}.png"
+        png = out / f"two-pillars_{suffix}.png"
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    out = capsys.readouterr().out
-    assert "two-pillars" in out and "FAILED" in out
+    assert "two-pillars" in printed and "FAILED" in printed
+    assert str(out / "run.json") in printed
+
+
+def test_run_writes_one_summary_of_the_full_stacks_flight(short_run):
+    _, out, _ = short_run
+    (summary,) = json.loads((out / "run.json").read_text())
+    assert set(summary) == SUMMARY_KEYS and summary["scenario"] == "two-pillars"
+    # The same flight again, measured here: run flies presets.fly.
+    result = presets.fly("two-pillars", t_end=1.0)
+    pos, target = result.states[:, POS], result.target[POS]
+    error = np.linalg.norm(pos - target, axis=1)
+    assert summary["reached"] is False
+    assert summary["final_error_m"] == pytest.approx(error[-1], rel=1e-9)
+    tail = result.t >= result.t[-1] - 2.0  # the whole of a 1 s flight
+    assert tail.all() and summary["mean_error_last_2s_m"] == pytest.approx(np.mean(error[tail]))
+    assert summary["min_clearance_obstacles_m"] == pytest.approx(np.min(result.clearance()))
+    airborne = np.flatnonzero(result.states[:, Z] > 0.05)
+    assert summary["min_clearance_floor_m"] == pytest.approx(
+        np.min(result.states[airborne[0]:, Z]))
+    times = (summary["solve_median_s"], summary["solve_p95_s"], summary["solve_max_s"])
+    assert 0 < times[0] <= times[1] <= times[2]
+    laws = summary["laws"]
+    assert set(laws) <= set(typing.get_args(ControlLaw))
+    assert sum(laws.values()) == len(result.solve_t)
+    assert laws == {law: int(np.sum(result.law == law)) for law in laws}
+
+
+def test_json_goes_where_it_is_told_with_one_summary_per_scenario(tmp_path, monkeypatch):
+    # Every scenario, briefly; the figures are stubbed out (test above draws them).
+    import matplotlib.pyplot as plt
+
+    from quadlab import plotting
+
+    for name in ("plot_flight_3d", "plot_top_view", "plot_states", "plot_controls"):
+        monkeypatch.setattr(plotting, name, lambda *a, **k: plt.figure())
+    path = tmp_path / "deep" / "summaries.json"
+    code = main(["run", "--all", "--t-end", "0.2", "--out", str(tmp_path / "figs"), "--json",
+                 str(path), "--no-progress"])
+    assert code == 1
+    rows = json.loads(path.read_text())
+    assert [r["scenario"] for r in rows] == list(names())
+    assert all(set(r) == SUMMARY_KEYS for r in rows)
+    assert all(sum(r["laws"].values()) == 2 for r in rows)  # two samples of 0.1 s each
+    assert not (tmp_path / "figs" / "run.json").exists()
 
 
 def test_full_flight_reaches_its_target_and_exits_0(tmp_path, capsys):
@@ -29,6 +92,10 @@ def test_full_flight_reaches_its_target_and_exits_0(tmp_path, capsys):
     assert code == 0
     assert len(list(tmp_path.glob("*.png"))) == 4  # 3d, top, states, controls
     assert "True" in capsys.readouterr().out
+    (summary,) = json.loads((tmp_path / "run.json").read_text())
+    assert summary["reached"] is True and summary["final_error_m"] < 0.05
+    assert summary["min_clearance_obstacles_m"] > 0 and summary["min_clearance_floor_m"] > 0
+    assert summary["mean_error_last_2s_m"] < 0.05
 
 
 def test_scenarios_lists_every_name(capsys):

@@ -15,8 +15,9 @@ import pytest
 
 from quadlab import codegen
 from quadlab.dynamics import hover_state, hover_thrust
-from quadlab.nmpc import NMPC, build_nlp
+from quadlab.nmpc import NMPC
 from quadlab.obstacles import Cylinder
+from quadlab.ocp import build_nlp
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.rti import RTIController, rti_functions
 
@@ -176,3 +177,67 @@ def test_the_nmpc_without_a_compiler_runs_interpreted(cache, monkeypatch, caplog
 def test_nmpc_rejects_a_non_boolean_compiled():
     with pytest.raises(ValueError, match="compiled"):
         NMPC(PARAMS, SMALL, compiled=1)
+
+
+def _square() -> ca.Function:
+    x = ca.SX.sym("x")
+    return ca.Function("square_for_cache_test", [x], [x**2])
+
+
+@pytest.fixture(autouse=True)
+def _fresh_process_state(monkeypatch):
+    # Each test as a fresh process: no private folder yet, no warning said yet.
+    monkeypatch.setattr(codegen, "_PRIVATE", [])
+    monkeypatch.setattr(codegen, "_SAID", set())
+
+
+def test_the_cache_folder_is_created_for_the_user_alone(cache):
+    folder = cache / "fresh"
+    import os
+
+    os.environ["QUADLAB_CACHE"] = str(folder)
+    library = codegen.compile_functions("t", [_square()])
+    if library is None:
+        pytest.skip("no C compiler")
+    assert library.path.parent == folder
+    assert folder.stat().st_mode & 0o077 == 0
+    assert library.path.stat().st_mode & 0o022 == 0
+
+
+def test_a_cache_folder_others_can_write_to_is_refused(cache, caplog):
+    cache.chmod(0o777)
+    with caplog.at_level(logging.WARNING, logger="quadlab.codegen"):
+        library = codegen.compile_functions("t", [_square()])
+    if library is None:
+        pytest.skip("no C compiler")
+    assert library.path.parent != cache
+    assert not list(cache.glob("*.so"))
+    assert "can be written by other users" in caplog.text
+    assert float(library["square_for_cache_test"](3.0)) == 9.0
+
+
+def test_a_cached_library_others_can_write_to_is_refused_and_compiled_afresh(cache, caplog):
+    first = codegen.compile_functions("t", [_square()])
+    if first is None:
+        pytest.skip("no C compiler")
+    first.path.chmod(0o666)
+    with caplog.at_level(logging.WARNING, logger="quadlab.codegen"):
+        second = codegen.compile_functions("t", [_square()])
+    assert second.path != first.path and second.compiled
+    assert "refusing the cached library" in caplog.text
+
+
+def test_a_cached_library_of_another_user_is_refused(cache, caplog, monkeypatch):
+    first = codegen.compile_functions("t", [_square()])
+    if first is None:
+        pytest.skip("no C compiler")
+    import os
+
+    real = os.getuid()
+    # The cache folder stays ours; the library looks as if another user had put it there.
+    monkeypatch.setattr(codegen, "_untrusted", lambda path: (
+        None if path.is_dir() else f"{path} belongs to another user (uid {real + 1})"))
+    with caplog.at_level(logging.WARNING, logger="quadlab.codegen"):
+        second = codegen.compile_functions("t", [_square()])
+    assert second.path != first.path
+    assert "belongs to another user" in caplog.text

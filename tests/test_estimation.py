@@ -20,22 +20,21 @@ from quadlab.params import QuadParams
 from quadlab.simulate import Plant, Wind, make_plant_step
 
 DT = 0.1
-PLANT_STEPS = 10
 
 
 def fly_open_loop(plant: Plant, seconds: float, noise_std=0.0, seed=0):
     """Hover thrust held on the plant: the measurements (K, 12) and the controls (K, 4)."""
-    step = make_plant_step(plant, DT / PLANT_STEPS)
+    step, plant_steps = make_plant_step(plant), plant.steps_per_sample(DT)
     rng = np.random.default_rng(seed)
     a = np.full(4, hover_thrust(QuadParams()))
     s = hover_state(0.0, 0.0, 2.0)
     ys, t = [], 0.0
     for _ in range(round(seconds / DT)):
         ys.append(s + noise_std * rng.standard_normal(12))
-        for _ in range(PLANT_STEPS):
+        for _ in range(plant_steps):
             force = plant.disturbance(np.array([t]))[0]
             s = np.asarray(step(s, np.concatenate([a, force]))).ravel()
-            t += DT / PLANT_STEPS
+            t += plant.dt_plant
     return np.array(ys), np.tile(a, (len(ys), 1))
 
 
@@ -112,6 +111,23 @@ def test_mhe_converges_to_the_same_force_as_the_ekf():
     mhe, _ = run(MHE(QuadParams(), DT, horizon=8), ys, controls)
     np.testing.assert_allclose(mhe.d, force, atol=0.08)
     np.testing.assert_allclose(mhe.d, ekf.d, atol=0.08)
+
+
+@pytest.mark.parametrize("kind", ["ekf", "mhe"])
+def test_reset_forgets_the_estimate_and_project_clips_it(kind):
+    force = (0.8, 0.0, -0.5)
+    ys, controls = fly_open_loop(Plant(wind=Wind(mean=force)), 1.5)
+    estimator = make_estimator(kind, QuadParams(), DT, EstimatorTuning())
+    est, _ = run(estimator, ys, controls)
+    assert est.d[0] > 0.5 and est.d[2] < -0.3
+    # The floor's projection: only a downward d_z survives, and the next update starts there.
+    d = estimator.project([0.0, 0.0, -np.inf], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(d, [0.0, 0.0, est.d[2]], atol=1e-3)
+    # A new flight: even with a control given, the first update is the measurement and d = 0.
+    estimator.reset()
+    fresh = estimator.update(ys[3], controls[2])
+    np.testing.assert_array_equal(fresh.s, ys[3])
+    np.testing.assert_array_equal(fresh.d, 0.0)
 
 
 def test_make_estimator_by_name():

@@ -16,7 +16,8 @@ from quadlab.exercises import (
     check_problem_size,
 )
 from quadlab.integrators import make_rk4
-from quadlab.nmpc import NMPC, build_nlp
+from quadlab.nmpc import NMPC
+from quadlab.ocp import build_nlp
 from quadlab.params import MPCConfig, QuadParams
 
 CONFIG = MPCConfig()

@@ -130,7 +130,7 @@ TIMES = {  # s, per scenario
     "fatrop": ((0.02, 0.03, 0.04), (0.03, 0.05, 0.9)),
     "rti": ((0.002, 0.003, 0.08), (0.002, 0.004, 0.03)),
 }
-CONFIGS = (*TIMES, "ipopt-jit")
+CONFIGS = (*TIMES, "default:compiled")
 # Worked out from TIMES: the smallest pooled worst case is default's 0.06 s; rti has the
 # smallest median; fatrop has the smallest worst case on two-pillars alone, but not pooled.
 
@@ -142,7 +142,7 @@ def row(config: str, scenario: str, times: tuple) -> BenchRow:
     )
 
 
-def make_run(times: dict, skipped: tuple = ("ipopt-jit",)) -> BenchResult:
+def make_run(times: dict, skipped: tuple = ("default:compiled",)) -> BenchResult:
     rows = [row(c, s, t) for c, per in times.items() for s, t in zip(SCENARIOS, per, strict=True)]
     rows += [BenchRow(c, s, note="skipped: no gcc on the PATH") for c in skipped for s in SCENARIOS]
     rows += [row(c, "all", sum(per, ())) for c, per in times.items()]
@@ -173,7 +173,7 @@ def test_which_is_fastest_accepts_the_smallest_pooled_worst_case():
         ("rti", "median"),  # fastest in the median, not in the worst case
         ("fatrop", "two-pillars alone"),  # fastest on one scenario, not pooled
         ("seed-like", "pooled ('all') rows"),  # the slowest
-        ("ipopt-jit", "did not fly"),  # skipped in this run
+        ("default:compiled", "did not fly"),  # skipped in this run
         ("ipopt", "configurations are"),  # not a name of this run
     ],
 )

@@ -54,7 +54,7 @@ SEED_NLP = MPCConfig(soft_states=False, bound_s0=True)  # notebook 08's seed for
 
 @pytest.fixture(scope="module")
 def seed_nmpc() -> NMPC:
-    return NMPC(config=SEED_NLP, retry_soft=False)
+    return NMPC(config=SEED_NLP)
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from quadlab.exercises import (
 from quadlab.integrators import make_rk4
 from quadlab.nmpc import NMPC
 from quadlab.scenarios import Scenario
-from quadlab.simulate import closed_loop
+from quadlab.simulate import Plant, closed_loop
 
 CHECKS = (
     check_plant_steps_per_solve,
@@ -130,11 +130,22 @@ def test_plant_steps_wrong_answers(answer, keyword):
     assert keyword in fb.message
 
 
-def test_plant_steps_follows_the_config():
-    assert_right(check_plant_steps_per_solve(5, MPCConfig(dt_plant=0.02)))
-    assert not check_plant_steps_per_solve(10, MPCConfig(dt_plant=0.02)).ok
+def test_plant_steps_follow_the_plant_and_the_config():
+    # Re-derived from a real loop on a coarser plant: 0.1 s samples of 0.02 s steps.
+    coarse = Plant(dt_plant=0.02)
+    scenario = Scenario("hop", (), hover_state(0, 0, 1), hover_state(0.5, 0, 1), 0.5)
+    flight = closed_loop(NMPC(QuadParams(), MPCConfig(N=5)), scenario, coarse)
+    steps = np.unique(np.diff(np.searchsorted(flight.t, flight.solve_t)))
+    assert len(steps) == 1
+    assert_right(check_plant_steps_per_solve(int(steps[0]), plant=coarse))
+    assert not check_plant_steps_per_solve(int(steps[0])).ok
+    assert_right(check_plant_steps_per_solve(2 * int(steps[0]), MPCConfig(dt=0.2), coarse))
     with pytest.raises(ValueError, match="MPCConfig"):
         check_plant_steps_per_solve(10, config="default")
+    with pytest.raises(ValueError, match="Plant"):
+        check_plant_steps_per_solve(10, plant=0.01)
+    with pytest.raises(ValueError, match="whole multiple"):
+        check_plant_steps_per_solve(3, plant=Plant(dt_plant=0.03))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -302,70 +313,75 @@ def test_warm_start_shift_placeholders_and_broken_functions():
 # ---------------------------------------------------------------------------------------------
 
 
-def my_sample(controller, s, target, previous, warm):
-    plan = controller.solve(s, target, warm)
-    if not plan.success:
-        plan = controller.fallback(previous, s)
+def my_sample(controller, s, target, warm):
+    plan = controller.solve(s, target, warm_start=warm)
     return plan.U[0], plan, controller.next_warm_start(plan)
 
 
-def test_closed_loop_sample_accepts_the_loops_sample():
+def test_closed_loop_sample_accepts_the_controllers_step():
     fb = exercises.check_closed_loop_sample(my_sample)
     assert fb.ok and fb.message == "Right."
 
 
+def test_the_right_sample_is_what_the_controller_steps():
+    # Independent of the check: the learner's samples, chained, fly what NMPC.step flies.
+    controller = NMPC(QuadParams(), MPCConfig(N=6))
+    s, target, warm = hover_state(z=1.0), hover_state(0.5, -0.2, 1.2), None
+    controller.reset()
+    for _ in range(3):
+        a, plan, warm = my_sample(controller, s, target, warm)
+        stepped = controller.step(s, target)
+        np.testing.assert_allclose(a, stepped.U[0], atol=1e-9)
+        np.testing.assert_allclose(warm.W, controller.warm_start.W, atol=1e-9)
+        s = plan.X[1]
+
+
 def applies_row(row):
-    def sample(controller, s, target, previous, warm):
-        _, plan, warm_next = my_sample(controller, s, target, previous, warm)
+    def sample(controller, s, target, warm):
+        _, plan, warm_next = my_sample(controller, s, target, warm)
         return plan.U[row], plan, warm_next
 
     return sample
 
 
-def never_falls_back(controller, s, target, previous, warm):
+def reuses_the_warm_start(controller, s, target, warm):
+    a, plan, _ = my_sample(controller, s, target, warm)
+    return a, plan, warm
+
+
+def cold_solve(controller, s, target, warm):
+    plan = controller.solve(s, target)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def warm_start_as_the_third_argument(controller, s, target, warm):
+    # The old signature solve(s0, s_ref, warm_start): the third argument is now d.
     plan = controller.solve(s, target, warm)
     return plan.U[0], plan, controller.next_warm_start(plan)
 
 
-def reuses_the_warm_start(controller, s, target, previous, warm):
-    a, plan, _ = my_sample(controller, s, target, previous, warm)
-    return a, plan, warm
-
-
-def warm_from_the_failed_solve(controller, s, target, previous, warm):
-    sol = controller.solve(s, target, warm)
-    warm_next = controller.next_warm_start(sol)
-    plan = sol if sol.success else controller.fallback(previous, s)
-    return plan.U[0], plan, warm_next
-
-
-def falls_back_on_the_failed_solve(controller, s, target, previous, warm):
-    sol = controller.solve(s, target, warm)
-    plan = sol if sol.success else controller.fallback(sol, s)
+def swapped_arguments(controller, s, target, warm):
+    plan = controller.solve(target, s, warm_start=warm)
     return plan.U[0], plan, controller.next_warm_start(plan)
 
 
-def cold_solve(controller, s, target, previous, warm):
-    plan = controller.solve(s, target)
-    if not plan.success:
-        plan = controller.fallback(previous, s)
-    return plan.U[0], plan, controller.next_warm_start(plan)
+def hovers_when_the_solve_fails(controller, s, target, warm):
+    a, plan, warm_next = my_sample(controller, s, target, warm)
+    return (a if plan.success else np.full(4, hover_thrust())), plan, warm_next
 
 
-def always_falls_back(controller, s, target, previous, warm):
-    sol = controller.solve(s, target, warm)
-    backup = controller.fallback(previous, s)
-    plan = sol if sol.success else backup
-    return plan.U[0], plan, controller.next_warm_start(plan)
+def no_warm_start_after_a_failure(controller, s, target, warm):
+    a, plan, warm_next = my_sample(controller, s, target, warm)
+    return a, plan, warm_next if plan.success else None
 
 
-def solves_twice(controller, s, target, previous, warm):
-    controller.solve(s, target, warm)
-    return my_sample(controller, s, target, previous, warm)
+def solves_twice(controller, s, target, warm):
+    controller.solve(s, target, warm_start=warm)
+    return my_sample(controller, s, target, warm)
 
 
-def flies_the_whole_plan(controller, s, target, previous, warm):
-    _, plan, warm_next = my_sample(controller, s, target, previous, warm)
+def flies_the_whole_plan(controller, s, target, warm):
+    _, plan, warm_next = my_sample(controller, s, target, warm)
     return plan.U, plan, warm_next
 
 
@@ -374,15 +390,15 @@ def flies_the_whole_plan(controller, s, target, previous, warm):
     [
         (applies_row(-1), "last control"),
         (applies_row(1), "U[1]"),
-        (never_falls_back, "not falling back on failure"),
         (reuses_the_warm_start, "warm start you were given"),
-        (warm_from_the_failed_solve, "not from the failed solve"),
-        (falls_back_on_the_failed_solve, "previous"),
         (cold_solve, "hand solve the warm start"),
-        (always_falls_back, "only when the solve failed"),
+        (warm_start_as_the_third_argument, "hand solve the warm start"),
+        (swapped_arguments, "measured state first"),
+        (hovers_when_the_solve_fails, "first control of the plan"),
+        (no_warm_start_after_a_failure, "next_warm_start(plan)"),
         (solves_twice, "solve once"),
         (flies_the_whole_plan, "not the whole plan"),
-        (lambda c, s, t, p, w: my_sample(c, s, t, p, w)[::2], "triple"),
+        (lambda c, s, t, w: my_sample(c, s, t, w)[::2], "triple"),
     ],
 )
 def test_closed_loop_sample_rejects_plausible_slips_with_a_hint(fn, keyword):
@@ -392,22 +408,24 @@ def test_closed_loop_sample_rejects_plausible_slips_with_a_hint(fn, keyword):
 
 
 def test_closed_loop_sample_also_runs_a_real_nmpc():
-    from quadlab.exercises.simulation import _real_hint
     from quadlab.nmpc import WarmStart
 
-    assert _real_hint(my_sample) == ""
+    def unshifted_guess_on_a_real_nmpc(controller, s, target, warm):
+        a, plan, warm_next = my_sample(controller, s, target, warm)
+        if isinstance(controller, NMPC):  # the seed's 'previous' guess, not the controller's
+            warm_next = WarmStart(plan.W)
+        return a, plan, warm_next
 
-    def unshifted_guess(controller, s, target, previous, warm):
-        a, plan, _ = my_sample(controller, s, target, previous, warm)
-        return a, plan, WarmStart(plan.W)  # the seed's 'previous' guess, not the controller's
-
-    assert "next warm start differs" in _real_hint(unshifted_guess)
+    fb = exercises.check_closed_loop_sample(unshifted_guess_on_a_real_nmpc)
+    assert not fb.ok and "next warm start differs" in fb.message
 
 
 def test_closed_loop_sample_placeholders_and_broken_functions():
     check = exercises.check_closed_loop_sample
     assert "Replace None" in check(None).message
-    assert "Replace None" in check(lambda c, s, t, p, w: None).message
-    assert "AttributeError" in check(lambda c, s, t, p, w: c.plan()).message
+    assert "Replace None" in check(lambda c, s, t, w: None).message
+    assert "AttributeError" in check(lambda c, s, t, w: c.plan()).message
+    # The old signature, with the plan flown at the last sample: one argument too many.
+    assert "TypeError" in check(lambda c, s, t, p, w: my_sample(c, s, t, w)).message
     with pytest.raises(ValueError, match="fn"):
         check("plan.U[0]")

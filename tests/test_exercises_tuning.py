@@ -6,17 +6,17 @@ import pytest
 
 from quadlab import exercises
 from quadlab.exercises import FOREST_MARGIN, FOREST_T_LIMIT, Feedback, check_forest_weights
-from quadlab.tuning import ControllerCache, Structure, Weights, flight_metrics, fly_tuned
+from quadlab.tuning import ControllerCache, Structure, WeightGroups, flight_metrics, fly_tuned
 
 # Fast and clear of the pillars: a lighter velocity weight, and a buffer above the margin so
 # that the corners cut between the nodes stay outside it.
-GOOD = Weights(q_vel=5.0)
+GOOD = WeightGroups(q_vel=5.0)
 GOOD_BUFFER = 0.1
 
 
 @pytest.fixture(scope="module")
 def default_verdict():
-    return check_forest_weights(Weights())
+    return check_forest_weights(WeightGroups())
 
 
 def test_the_check_is_re_exported():
@@ -31,23 +31,23 @@ def test_none_asks_for_an_answer():
 
 @pytest.mark.parametrize("answer", [{"q_vel": 5.0}, (20, 20, 20, 20, 3, 1), "fast"])
 def test_answers_of_the_wrong_kind_raise(answer):
-    with pytest.raises(ValueError, match="Weights"):
+    with pytest.raises(ValueError, match="WeightGroups"):
         check_forest_weights(answer)
 
 
 @pytest.mark.parametrize("t_limit", [0.0, -1.0, float("nan"), True, "5"])
 def test_a_bad_time_limit_raises(t_limit):
     with pytest.raises(ValueError, match="t_limit"):
-        check_forest_weights(Weights(), t_limit=t_limit)
+        check_forest_weights(WeightGroups(), t_limit=t_limit)
 
 
 def test_a_bad_buffer_raises():
     with pytest.raises(ValueError, match="buffer_xy"):
-        check_forest_weights(Weights(), buffer_xy=-0.1)
+        check_forest_weights(WeightGroups(), buffer_xy=-0.1)
 
 
 def test_the_default_weights_are_too_slow_and_too_close(default_verdict):
-    flight = flight_metrics(fly_tuned(ControllerCache(), Weights(), Structure("forest")))
+    flight = flight_metrics(fly_tuned(ControllerCache(), WeightGroups(), Structure("forest")))
     assert flight.reached and flight.t_reach > FOREST_T_LIMIT
     assert 0 < flight.min_clearance < FOREST_MARGIN
     assert not default_verdict.ok and default_verdict.message.startswith("Not yet. Hint:")
@@ -81,11 +81,11 @@ def test_no_buffer_hits_a_pillar_and_says_why():
 
 def test_a_flight_that_never_settles_says_so():
     # The seed's absolute control cost with a heavy R: the thrust stays short of hover.
-    fb = check_forest_weights(Weights(r=100.0, control_cost="absolute"))
+    fb = check_forest_weights(WeightGroups(r=100.0, control_cost="absolute"))
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert "did not settle" in fb.message
 
 
 def test_hints_never_name_a_weight_value(default_verdict):
-    for value in ("q_vel=", "q_pos=", "Weights("):
+    for value in ("q_vel=", "q_pos=", "WeightGroups("):
         assert value not in default_verdict.message

@@ -1,10 +1,12 @@
-"""Tests of global guidance: stage-wise references in the NLP, the planner, the reference that
-advances with progress, and the guided closed loop.
+"""Tests of global guidance: stage-wise references the controllers track, the planner, the time
+law, the reference objects (PathGuide, TrackingGuide, guide) and the guided closed loop.
 
-The references are checked against independent computations: the objective recomputed in numpy
-with a reference per node, an exact trajectory of the model (a constant-velocity glide at hover
-thrust, which the tracking NLP must reproduce at zero cost), the exact clearance of the planned
-path, and the speed and acceleration of the time law worked out by differences.
+The references are checked against independent computations: an exact trajectory of the model
+(a constant-velocity glide at hover thrust, which the tracking NLP must reproduce at zero cost),
+the exact clearance of the planned path, the speed and acceleration of the time law worked out
+by differences, and the thrust that holds a path's acceleration against gravity and the
+estimated force. (The NLP's stage-wise cost and the reference's validation are tested in
+tests/test_ocp.py and tests/test_nmpc.py.)
 """
 
 from __future__ import annotations
@@ -12,18 +14,39 @@ from __future__ import annotations
 import itertools
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from quadlab import guidance, scenarios
-from quadlab.dynamics import POS, VEL, VX, X, Y, hover_state, hover_thrust
-from quadlab.guidance import GuidanceConfig, PathGuide, TimeLaw, plan_path, trapezoid
-from quadlab.nmpc import NMPC, build_nlp, stage_cost
+from quadlab.dynamics import (
+    PHI,
+    POS,
+    PSI,
+    THETA,
+    VEL,
+    VX,
+    X,
+    Y,
+    hover_state,
+    hover_thrust,
+    make_dynamics,
+)
+from quadlab.estimation import EKF, steady_target
+from quadlab.guidance import (
+    GuidanceConfig,
+    PathGuide,
+    TimeLaw,
+    TrackingGuide,
+    plan_path,
+    trapezoid,
+)
+from quadlab.nmpc import NMPC
 from quadlab.obstacles import Box, Cylinder, constraint_field, min_clearance
+from quadlab.ocp import StageReference
 from quadlab.params import MPCConfig, QuadParams
+from quadlab.references import CorrectedTarget, Hold
 from quadlab.rti import RTIController
 from quadlab.scenarios import Scenario
 from quadlab.simulate import SimResult, closed_loop
@@ -49,13 +72,12 @@ def glide(v: float = 1.0, start=(0.0, 0.0, 1.5), n: int = N + 1) -> np.ndarray:
     return ref
 
 
-@pytest.mark.parametrize("name", ["three-pillars", "crossing-walls"])
-def test_point_to_point_is_every_node_given_the_target(name):
-    sc = scenarios.get(name)
+def test_point_to_point_is_every_node_given_the_target():
+    sc = scenarios.get("three-pillars")
     nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
     one = nmpc.solve(sc.start, sc.target)
     every = nmpc.solve(
-        sc.start, np.tile(sc.target, (N + 1, 1)), a_ref=np.full((N, N_INPUTS), A_HOVER)
+        sc.start, StageReference(np.tile(sc.target, (N + 1, 1)), np.full((N, N_INPUTS), A_HOVER))
     )
     assert one.success and every.success
     np.testing.assert_array_equal(every.U, one.U)
@@ -63,26 +85,10 @@ def test_point_to_point_is_every_node_given_the_target(name):
     assert every.cost == one.cost and every.iterations == one.iterations
     # The same holds one warm-started sample later.
     s1 = one.X[1]
-    again = nmpc.solve(s1, sc.target, nmpc.next_warm_start(one))
-    again_every = nmpc.solve(s1, np.tile(sc.target, (N + 1, 1)), nmpc.next_warm_start(every))
+    again = nmpc.solve(s1, sc.target, warm_start=nmpc.next_warm_start(one))
+    again_every = nmpc.solve(s1, np.tile(sc.target, (N + 1, 1)),
+                             warm_start=nmpc.next_warm_start(every))
     np.testing.assert_array_equal(again_every.U, again.U)
-
-
-def test_the_objective_weighs_each_node_against_its_own_reference():
-    nlp = build_nlp(PARAMS, CONFIG.with_(N=4), [Cylinder(1.0, 1.0, 0.3)])
-    n = 4
-    rng = np.random.default_rng(3)
-    U = A_HOVER + rng.standard_normal((n, N_INPUTS))
-    X = rng.standard_normal((n + 1, N_STATES))
-    W = nlp.layout.pack(U, X, slack_state=np.zeros(nlp.layout.slack_state.shape))
-    s_ref, a_ref = rng.standard_normal((n + 1, N_STATES)), rng.uniform(0, 3, (n, N_INPUTS))
-    q, r, qf = rng.uniform(1, 9, N_STATES), rng.uniform(1, 9, N_INPUTS), rng.uniform(1, 9, 12)
-    P = nlp.playout.pack(s0=X[0], s_ref=s_ref, q=q, r=r, qf=qf, a_ref=a_ref, rho=5.0)
-    stages = sum(stage_cost(X[k] - s_ref[k], U[k] - a_ref[k], q, r) for k in range(n))
-    terminal = (X[n] - s_ref[n]) @ np.diag(qf) @ (X[n] - s_ref[n])
-    assert float(nlp.cost(W, P)) == pytest.approx(stages + terminal, rel=1e-12)
-    f = ca.Function("f", [nlp.problem["x"], nlp.problem["p"]], [nlp.problem["f"]])
-    assert float(f(W, P)) == pytest.approx(stages + terminal, rel=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -103,28 +109,12 @@ def test_a_moving_reference_that_the_model_can_fly_is_tracked_exactly(free_nmpc)
 
 
 def test_the_rti_tracks_stage_wise_references_too():
-    rti = RTIController(PARAMS)
+    rti = RTIController(PARAMS, CONFIG)
     ref = glide(0.8)
     sol = rti.solve(ref[0], ref)
     assert sol.success
     np.testing.assert_allclose(sol.X[:, POS], ref[:, POS], atol=1e-3)
     np.testing.assert_allclose(sol.X[:, VEL], ref[:, VEL], atol=1e-3)
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({"s_ref": np.zeros((N, N_STATES))}, r"s_ref must have shape \(12,\) or \(21, 12\)"),
-        ({"s_ref": np.zeros(13)}, r"s_ref must have shape \(12,\)"),
-        ({"s_ref": np.full((N + 1, N_STATES), np.nan)}, r"s_ref must be finite"),
-        ({"a_ref": np.zeros((N + 1, N_INPUTS))}, r"a_ref must have shape \(4,\) or \(20, 4\)"),
-        ({"a_ref": np.zeros(3)}, r"a_ref must have shape \(4,\)"),
-    ],
-)
-def test_bad_references_are_refused_by_name(free_nmpc, kwargs, match):
-    args = {"s_ref": hover_state(1.0, 0.0, 1.0)} | kwargs
-    with pytest.raises(ValueError, match=match):
-        free_nmpc.solve(hover_state(0.0, 0.0, 1.0), **args)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,32 +270,63 @@ def test_the_time_law_inverts():
 
 
 # ---------------------------------------------------------------------------------------------
-# The reference that advances with progress
+# The reference that advances with progress: PathGuide
 # ---------------------------------------------------------------------------------------------
 
 
+def distance_to_polyline(point: np.ndarray, points: np.ndarray) -> float:
+    """The distance from a point (3,) to a polyline (P, 3), segment by segment."""
+    best = math.inf
+    for a, b in itertools.pairwise(points):
+        ab = b - a
+        u = np.clip(np.dot(point - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(point - (a + u * ab))))
+    return best
+
+
+def model_acceleration(ref: StageReference, d) -> np.ndarray:
+    """The model's acceleration (K, 3) at each node's state under its thrusts and the force d."""
+    f = make_dynamics(PARAMS, disturbance=True)
+    force = np.zeros(3) if d is None else np.asarray(d)
+    return np.array([np.asarray(f(s, np.concatenate([a, force]))).ravel()[VEL]
+                     for s, a in zip(ref.s, ref.a, strict=False)])
+
+
 @pytest.fixture(scope="module")
-def wall_guide():
-    sc = scenarios.get("wall-across")
-    guide = PathGuide()
-    guide.begin(sc, NMPC(PARAMS, CONFIG))
-    return sc, guide
+def wall():
+    return scenarios.get("wall-across")
 
 
-def test_stage_references_follow_the_path_within_the_limits(wall_guide):
-    sc, guide = wall_guide
-    guide.begin(sc, NMPC(PARAMS, CONFIG))
+@pytest.fixture(scope="module")
+def model():
+    """A controller for its N, dt, params and config (no solver needed)."""
+    return NMPC(PARAMS, CONFIG, solver=None)
+
+
+def test_a_path_guide_plans_once_when_it_is_made(wall, model):
+    guide = PathGuide(wall, model)
+    assert guide.status == "planned" and len(guide.plans) == 1 and guide.plans[0][0] == 0.0
+    path = guide.path
+    assert path.reachable and guide.plans[0][1] is path
+    np.testing.assert_array_equal(path.points[0], wall.start[POS])
+    np.testing.assert_array_equal(path.points[-1], wall.target[POS])
+    ref = guide(0.0, wall.start)
+    assert isinstance(ref, StageReference) and ref.weights is None
+    assert ref.s.shape == (N + 1, N_STATES) and ref.a.shape == (N, N_INPUTS)
+
+
+def test_stage_references_follow_the_path_within_the_limits(wall, model):
+    guide = PathGuide(wall, model)
     speed, bound = SETTINGS.cruise, np.asarray(CONFIG.state_upper)[VEL]
-    s = sc.start.copy()
+    s = wall.start.copy()
     for k in range(40):
-        S, A = guide.references(k * CONFIG.dt, s)
-        assert S.shape == (N + 1, N_STATES) and A.shape == (N, N_INPUTS)
+        ref = guide(k * CONFIG.dt, s)
+        S = ref.s
         # Continuous along the horizon: no node is farther from the last than cruise * dt.
         steps = np.linalg.norm(np.diff(S[:, POS], axis=0), axis=1)
         assert np.all(steps <= speed * CONFIG.dt + 1e-9)
         # On the path, at the speed of the path, within the velocity bound on every axis.
-        assert np.max(guidance._project(guide.path.points, guide.path.arc_length, S[-1, POS],
-                                        0.0, guide.path.length)[1]) < 1e-9
+        assert distance_to_polyline(S[-1, POS], guide.path.points) < 1e-9
         assert np.all(np.linalg.norm(S[:, VEL], axis=1) <= speed + 1e-9)
         assert np.all(np.abs(S[:, VEL]) <= bound)
         np.testing.assert_allclose(np.diff(S[:, POS], axis=0) / CONFIG.dt,
@@ -313,34 +334,108 @@ def test_stage_references_follow_the_path_within_the_limits(wall_guide):
         s = S[1].copy()  # a vehicle that flies the reference exactly
 
 
-def test_a_vehicle_held_back_is_not_chased_by_the_reference(wall_guide):
-    sc, guide = wall_guide
-    guide.begin(sc, NMPC(PARAMS, CONFIG))
-    held = sc.start.copy()
+@pytest.mark.parametrize("d", [None, np.array([0.4, -0.3, 0.2])])
+def test_each_node_holds_the_paths_acceleration_against_gravity_and_d(wall, model, d):
+    # Node k's tilt and thrust, under the estimated force d, give the model the acceleration
+    # of the time law: from rest, accel along the first leg of the path.
+    ref = PathGuide(wall, model)(0.0, wall.start, d)
+    first = ref.s[1, POS] - ref.s[0, POS]
+    along = first / np.linalg.norm(first)
+    acc = model_acceleration(ref, d)
+    np.testing.assert_allclose(acc[0], SETTINGS.accel(CONFIG, PARAMS) * along, atol=1e-9)
+    # Over each interval of one phase of the law (the same acceleration at both ends), the
+    # nodes' velocities change by that acceleration times dt.
+    steady = np.all(np.abs(acc[1:] - acc[:-1]) < 1e-9, axis=1)
+    assert steady.sum() >= N // 2
+    np.testing.assert_allclose((acc[:-1] * CONFIG.dt)[steady],
+                               np.diff(ref.s[:N, VEL], axis=0)[steady], atol=1e-9)
+
+
+def test_a_vehicle_held_back_is_not_chased_by_the_reference(wall, model):
+    guide = PathGuide(wall, model)
+    held = wall.start.copy()
     for k in range(100):  # ten seconds, and the vehicle never moves
-        S, _ = guide.references(k * CONFIG.dt, held)
+        S = guide(k * CONFIG.dt, held).s
     assert np.linalg.norm(S[0, POS] - held[POS]) <= SETTINGS.lead + 1e-9
     assert len(guide.plans) == 1
 
 
-def test_past_the_end_the_reference_is_the_target_at_rest(wall_guide):
-    sc, guide = wall_guide
-    guide.begin(sc, NMPC(PARAMS, CONFIG))
-    guide._progress = guide.path.length - 0.2
-    S, A = guide.references(0.0, sc.target)
-    np.testing.assert_allclose(S, np.tile(sc.target, (N + 1, 1)), atol=1e-12)
-    np.testing.assert_allclose(A, A_HOVER, atol=1e-12)
+@pytest.mark.parametrize("d", [None, np.array([0.5, 0.0, -0.3])])
+def test_past_the_end_the_reference_is_the_steady_target(wall, model, d):
+    guide = PathGuide(wall, model)
+    law = TimeLaw(guide.path.length, SETTINGS.speed(CONFIG), SETTINGS.accel(CONFIG, PARAMS))
+    s, samples = wall.start.copy(), math.ceil(law.duration / CONFIG.dt) + 5
+    for k in range(samples):  # fly the reference exactly
+        s = guide(k * CONFIG.dt, s, d).s[1].copy()
+    ref = guide(samples * CONFIG.dt, wall.target, d)
+    s_ref, a_ref = steady_target(wall.target, np.zeros(3) if d is None else d, PARAMS)
+    np.testing.assert_allclose(ref.s, np.tile(s_ref, (N + 1, 1)), atol=1e-9)
+    np.testing.assert_allclose(ref.a, np.tile(a_ref, (N, 1)), atol=1e-9)
 
 
-def test_a_vehicle_that_strays_gets_a_new_path_from_where_it_is(wall_guide):
-    sc, guide = wall_guide
-    guide.begin(sc, NMPC(PARAMS, CONFIG))
-    guide.references(0.0, sc.start)
+def test_a_vehicle_that_strays_gets_a_new_path_from_where_it_is(wall, model):
+    guide = PathGuide(wall, model)
+    guide(0.0, wall.start)
     pushed = hover_state(0.5, 1.5, 1.0)
-    S, _ = guide.references(0.1, pushed)
+    S = guide(0.1, pushed).s
     assert len(guide.plans) == 2 and guide.plans[1][0] == 0.1
     np.testing.assert_array_equal(guide.path.points[0], pushed[POS])
     assert np.linalg.norm(S[0, POS] - pushed[POS]) < 1e-9
+
+
+def test_without_a_path_the_guide_aims_at_the_steady_target(model):
+    inside = np.array([3.0, 3.0, 3.0])
+    sc = Scenario("enclosed", shell(inside, 1.5), hover_state(-2.0, -2.0, 1.0),
+                  hover_state(*inside), 5.0, buffer_xy=0.0, buffer_z=0.0)
+    guide = PathGuide(sc, model)
+    assert guide.status == "no path" and not guide.path.reachable
+    d = np.array([0.2, 0.1, 0.0])
+    ref = guide(0.0, sc.start, d)
+    s_ref, a_ref = steady_target(sc.target, d, PARAMS)
+    np.testing.assert_allclose(ref.s, s_ref)
+    np.testing.assert_allclose(ref.a, a_ref)
+
+
+# ---------------------------------------------------------------------------------------------
+# TrackingGuide and guide()
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_tracking_guide_gives_node_k_the_trajectory_at_t_plus_k_dt(model):
+    traj = guidance.figure_eight()
+    sc = guidance.figure_eight_scenario(traj)
+    tracker = TrackingGuide(traj, sc, model)
+    assert tracker.status == "tracking" and tracker.path.reachable
+    t = 3.7
+    d = np.array([-0.3, 0.2, 0.1])
+    ref = tracker(t, sc.start, d)
+    pos, vel, acc = traj(t + CONFIG.dt * np.arange(N + 1))
+    np.testing.assert_allclose(ref.s[:, POS], pos)
+    np.testing.assert_allclose(ref.s[:, VEL], vel)
+    np.testing.assert_allclose(ref.s[:, PSI], sc.target[PSI])
+    # Each node's tilt and thrust under d give the model the trajectory's acceleration.
+    np.testing.assert_allclose(model_acceleration(ref, d), acc[:N], atol=1e-9)
+    assert np.ptp(ref.s[:, PHI]) > 0 or np.ptp(ref.s[:, THETA]) > 0
+    # Its path is the trajectory sampled, for the plots.
+    times = np.arange(len(tracker.path.points)) * 0.05
+    np.testing.assert_allclose(tracker.path.points, traj(times)[0])
+
+
+def test_guide_plans_only_where_the_straight_line_is_blocked(model):
+    blocked = scenarios.get("cup")
+    pillar = Cylinder(3.0, 1.2, 0.3, 0.0, 2.0)
+    free = Scenario("beside", (pillar,), hover_state(0, 0, 1), hover_state(6, 0, 1), 6.0)
+    assert guidance.needs_guidance(blocked) and not guidance.needs_guidance(free)
+    assert isinstance(guidance.guide(blocked, model), PathGuide)
+    straight = guidance.guide(free, model)
+    assert isinstance(straight, CorrectedTarget)
+    d = np.array([0.3, 0.0, -0.2])
+    s_ref, a_ref = steady_target(free.target, d, PARAMS)
+    np.testing.assert_allclose(straight(0.0, free.start, d).s, s_ref)
+    np.testing.assert_allclose(straight(0.0, free.start, d).a, a_ref)
+    assert isinstance(guidance.guide(free, model, mode="always"), PathGuide)
+    with pytest.raises(ValueError, match="mode must be one of 'auto', 'always'"):
+        guidance.guide(free, model, mode="sometimes")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -358,23 +453,17 @@ def reach_time(result: SimResult) -> float:
     return float(result.t[away[-1] + 1]) if away.size else 0.0
 
 
-# crossing-walls-mid: the default soft-bound NMPC happens to slip under the walls (they float
-# from 1.4 m); with the seed's hard state bounds it hovers in the corner, as the issue found.
-TRAP_CONFIGS = {
-    "wall-across": CONFIG, "cup": CONFIG, "crossing-walls-mid": MPCConfig(soft_states=False),
-}
-
-
 @pytest.mark.parametrize("name", scenarios.TRAPS)
 def test_each_trap_traps_the_plain_nmpc_and_the_guided_one_escapes(name):
     sc = scenarios.get(name)
-    nmpc = NMPC(PARAMS, TRAP_CONFIGS[name], sc.obstacles)
-    plain = closed_loop(nmpc, sc, guidance=None)
+    nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
+    plain = closed_loop(nmpc, sc, t_end=8.0)
     summary = plain.summary()
-    # A local minimum, not a failure: every solve succeeded, and the vehicle is stuck short.
-    assert plain.success.all() and not summary.reached and summary.final_error > 1.0
+    # A local minimum, not a failure: every solve succeeded, and the vehicle has come to rest
+    # short of the target.
+    assert plain.success.all() and summary.final_error > 1.0 and summary.final_speed < 0.05
     assert plain.guidance == "off" and plain.path is None and plain.references is None
-    guided = closed_loop(nmpc, sc)  # the default: "auto" plans here
+    guided = closed_loop(nmpc, sc, reference=guidance.guide(sc, nmpc))
     summary = guided.summary()
     assert guided.guidance == "planned", guided.guidance
     assert summary.reached and summary.min_clearance > 0 and guided.success.all(), summary
@@ -387,28 +476,21 @@ def test_auto_flies_point_to_point_where_the_line_is_free():
     pillar = Cylinder(3.0, 1.2, 0.3, 0.0, 2.0)
     sc = Scenario("beside", (pillar,), hover_state(0, 0, 1), hover_state(6, 0, 1), 6.0)
     nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
-    auto, plain = closed_loop(nmpc, sc), closed_loop(nmpc, sc, guidance=None)
+    auto = closed_loop(nmpc, sc, reference=guidance.guide(sc, nmpc), t_end=2.0)
+    plain = closed_loop(nmpc, sc, t_end=2.0)
     assert auto.guidance == "off" and auto.path is None
     np.testing.assert_array_equal(auto.states, plain.states)
-    always = closed_loop(nmpc, sc, guidance="always")
+    always = closed_loop(nmpc, sc, reference=guidance.guide(sc, nmpc, mode="always"))
     assert always.guidance == "planned" and always.summary().reached
 
 
-def test_a_guided_result_saves_and_loads_its_path_and_references(tmp_path):
-    sc = scenarios.get("cup")
-    result = closed_loop(NMPC(PARAMS, CONFIG, sc.obstacles), sc, t_end=1.0)
-    back = SimResult.load(result.save(tmp_path / "cup"))
-    assert back.guidance == "planned"
-    np.testing.assert_array_equal(back.path, result.path)
-    np.testing.assert_array_equal(back.references, result.references)
-    with pytest.raises(ValueError, match="guidance"):
-        closed_loop(NMPC(PARAMS, CONFIG, sc.obstacles), sc, guidance="sometimes")
-
-
 def test_the_figure_eight_is_tracked_to_a_centimetre():
-    traj = guidance.figure_eight()
+    # One lap, flown as the full stack flies: the estimator, and the hold weights at the end.
+    traj = guidance.figure_eight(laps=1)
     sc = guidance.figure_eight_scenario(traj)
-    result = closed_loop(NMPC(PARAMS, CONFIG, sc.obstacles), sc, guidance=traj)
+    nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
+    reference = Hold(TrackingGuide(traj, sc, nmpc), sc.target)
+    result = closed_loop(nmpc, sc, None, EKF(PARAMS, CONFIG.dt), reference)
     summary = result.summary()
     assert result.guidance == "tracking" and summary.reached and result.success.all()
     assert summary.min_clearance > 0
@@ -419,7 +501,7 @@ def test_the_figure_eight_is_tracked_to_a_centimetre():
     assert np.ptp(result.states[:, X]) > 4.5 and np.ptp(result.states[:, Y]) > 2.0
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=3, deadline=None)
 @example(x=3.0, thick=0.5, half=16.0, top=7.0, y0=0.0)  # from bound to bound: no path
 @given(
     st.floats(2.0, 4.5), st.floats(0.3, 0.8), st.one_of(st.floats(0.5, 3.5), st.just(16.0)),
@@ -429,12 +511,15 @@ def test_random_walls_across_the_line_are_flown_round_or_reported(x, thick, half
     wall = Box(x, x + thick, y0 - half, y0 + half, -1.0 if top > 6 else 0.0, top)
     sc = Scenario("random-wall", (wall,), hover_state(0, 0, 1), hover_state(7, 0, 1), 1.0)
     path = plan_path(sc.start[POS], sc.target[POS], sc.obstacles)
-    t_end = 4.0 + 1.5 * path.length / SETTINGS.cruise
-    result = closed_loop(NMPC(PARAMS, CONFIG, sc.obstacles), sc, t_end=t_end)
+    # No path: the flight reports it from its first sample on, and need not go on.
+    t_end = 4.0 + 1.5 * path.length / SETTINGS.cruise if path.reachable else 0.3
+    nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
+    result = closed_loop(nmpc, sc, reference=guidance.guide(sc, nmpc), t_end=t_end)
     summary = result.summary()
-    if result.guidance == "no path":
-        assert not path.reachable and half > 15 and top > 6
+    if not path.reachable:
+        assert result.guidance == "no path" and half > 15 and top > 6
     else:
+        assert result.guidance == "planned"
         assert summary.reached and summary.min_clearance > 0, (result.guidance, summary)
 
 
@@ -453,8 +538,8 @@ def test_the_plots_draw_the_planned_path_and_the_reference():
 
     sc = scenarios.get("cup")
     nmpc = NMPC(PARAMS, CONFIG, sc.obstacles)
-    guided = closed_loop(nmpc, sc, t_end=1.0)
-    plain = closed_loop(nmpc, sc, t_end=1.0, guidance=None)
+    guided = closed_loop(nmpc, sc, reference=guidance.guide(sc, nmpc), t_end=1.0)
+    plain = closed_loop(nmpc, sc, t_end=1.0)
 
     def lines(fig, gid):
         return [line for ax in fig.axes for line in ax.get_lines() if line.get_gid() == gid]

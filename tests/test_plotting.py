@@ -27,9 +27,7 @@ from quadlab.simulate import closed_loop
 def fly(name: str, t_end: float):
     """A plain point-to-point flight (no planned path; test_guidance checks the guided plots)."""
     scenario = scenarios.get(name)
-    return closed_loop(
-        NMPC(QuadParams(), MPCConfig(), scenario.obstacles), scenario, t_end=t_end, guidance=None
-    )
+    return closed_loop(NMPC(QuadParams(), MPCConfig(), scenario.obstacles), scenario, t_end=t_end)
 
 
 @pytest.fixture(scope="module")
@@ -278,10 +276,10 @@ def bench_run():
         BenchRow(name, "all", n_solves=len(times), solve_times=times)
         for name, times in TIMES.items()
     ]
-    rows.append(BenchRow("ipopt-jit", "all", note="skipped: no gcc on the PATH"))
+    rows.append(BenchRow("default:compiled", "all", note="skipped: no gcc on the PATH"))
     return BenchResult(
-        rows=tuple(rows), configs=("seed-like", "ipopt-jit", "rti"), scenarios=("two-pillars",),
-        memory=None, peak_rss_mb=100.0, nproc=2, wall_time=1.0,
+        rows=tuple(rows), configs=("seed-like", "default:compiled", "rti"),
+        scenarios=("two-pillars",), memory=None, peak_rss_mb=100.0, nproc=2, wall_time=1.0,
     )
 
 
@@ -313,8 +311,8 @@ def test_time_breakdown_stacks_each_part_per_flown_configuration():
     parts = {"default": (0.002, 0.004, 0.0005), "fatrop": (float("nan"), 0.003, 0.0004)}
     rows = [BenchRow(name, "all", n_solves=3, functions_median=f, solver_median=q,
                      python_median=p) for name, (f, q, p) in parts.items()]
-    rows.append(BenchRow("ipopt-jit", "all", note="skipped: no gcc on the PATH"))
-    run = BenchResult(rows=tuple(rows), configs=("default", "ipopt-jit", "fatrop"),
+    rows.append(BenchRow("default:compiled", "all", note="skipped: no gcc on the PATH"))
+    run = BenchResult(rows=tuple(rows), configs=("default", "default:compiled", "fatrop"),
                       scenarios=("two-pillars",), memory=None, peak_rss_mb=1.0, nproc=2,
                       wall_time=1.0)
     (ax,) = plotting.plot_time_breakdown(run).axes

@@ -28,7 +28,7 @@ def flight():
     """One second of the floating-pillar scenario: two standing cylinders, one floating."""
     scenario = scenarios.get("floating-pillar")
     controller = NMPC(QuadParams(), MPCConfig(), scenario.obstacles)
-    return closed_loop(controller, scenario, t_end=1.0, estimator=None, guidance=None)
+    return closed_loop(controller, scenario, t_end=1.0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,7 +10,8 @@ import pytest
 from quadlab import presets
 from quadlab.dynamics import POS, hover_state
 from quadlab.nmpc import build_count
-from quadlab.params import MPCConfig
+from quadlab.params import MPCConfig, Weights
+from quadlab.safety import ShiftThenLQR, SoftTwins, Supervisor
 from quadlab.scenarios import names
 from quadlab.tuning import (
     BASE_QF,
@@ -19,7 +20,7 @@ from quadlab.tuning import (
     ControllerCache,
     FlightMetrics,
     Structure,
-    Weights,
+    WeightGroups,
     flight_metrics,
     fly_tuned,
     metrics_table,
@@ -35,28 +36,36 @@ def cache():
 
 @pytest.fixture(scope="module")
 def default_flight(cache):
-    return fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
+    return fly_tuned(cache, WeightGroups(), Structure(), t_end=T_SHORT)
 
 
 # ---------------------------------------------------------------------------------------------
-# Weights and Structure
+# WeightGroups and Structure
 # ---------------------------------------------------------------------------------------------
 
 
 def test_default_weights_reproduce_the_default_config():
     config = MPCConfig()
-    fields = Weights().config_fields()
+    fields = WeightGroups().config_fields()
     assert fields == {
         "q_diag": config.q_diag,
         "r_diag": config.r_diag,
         "qf_diag": config.qf_diag,
         "control_cost": config.control_cost,
     }
-    assert Weights().apply(config) == config
+    assert WeightGroups().apply(config) == config
+    assert WeightGroups().weights == config.weights
+
+
+def test_the_groups_give_the_cost_weights_of_the_config_they_set():
+    w = WeightGroups(q_pos=7.0, q_att=0.5, r=3.0, qf_scale=0.25, control_cost="absolute")
+    assert isinstance(w.weights, Weights)
+    assert w.weights == w.apply(MPCConfig()).weights
+    assert w.weights == Weights(w.q_diag, w.r_diag, w.qf_diag)
 
 
 def test_weight_groups_land_on_their_states():
-    w = Weights(q_pos=1.0, q_att=2.0, q_vel=3.0, q_rate=4.0, r=5.0, qf_scale=2.0)
+    w = WeightGroups(q_pos=1.0, q_att=2.0, q_vel=3.0, q_rate=4.0, r=5.0, qf_scale=2.0)
     assert w.q_diag == (1.0,) * 3 + (2.0,) * 3 + (3.0,) * 3 + (4.0,) * 3
     assert w.r_diag == (5.0,) * 4
     assert w.qf_diag == tuple(2.0 * v for v in BASE_QF)
@@ -67,24 +76,24 @@ def test_weight_groups_land_on_their_states():
 @pytest.mark.parametrize(
     ("changes", "field"),
     [
-        ({"r": 0.0}, "Weights.r"),
-        ({"r": -1.0}, "Weights.r"),
-        ({"q_pos": -1.0}, "Weights.q_pos"),
-        ({"q_att": float("nan")}, "Weights.q_att"),
-        ({"q_vel": float("inf")}, "Weights.q_vel"),
-        ({"q_rate": "1"}, "Weights.q_rate"),
-        ({"qf_scale": -0.5}, "Weights.qf_scale"),
-        ({"qf_scale": True}, "Weights.qf_scale"),
-        ({"control_cost": "quadratic"}, "Weights.control_cost"),
+        ({"r": 0.0}, "WeightGroups.r"),
+        ({"r": -1.0}, "WeightGroups.r"),
+        ({"q_pos": -1.0}, "WeightGroups.q_pos"),
+        ({"q_att": float("nan")}, "WeightGroups.q_att"),
+        ({"q_vel": float("inf")}, "WeightGroups.q_vel"),
+        ({"q_rate": "1"}, "WeightGroups.q_rate"),
+        ({"qf_scale": -0.5}, "WeightGroups.qf_scale"),
+        ({"qf_scale": True}, "WeightGroups.qf_scale"),
+        ({"control_cost": "quadratic"}, "WeightGroups.control_cost"),
     ],
 )
 def test_bad_weights_name_their_field(changes, field):
     with pytest.raises(ValueError, match=field):
-        Weights(**changes)
+        WeightGroups(**changes)
 
 
 def test_zero_state_weights_are_allowed():
-    w = Weights(q_att=0.0, q_rate=0.0, qf_scale=0.0)
+    w = WeightGroups(q_att=0.0, q_rate=0.0, qf_scale=0.0)
     assert min(w.q_diag) == 0.0 and max(w.qf_diag) == 0.0
 
 
@@ -130,7 +139,7 @@ def test_structure_sets_the_structural_fields():
 
 def test_new_weights_do_not_build(cache, default_flight):
     builds, global_builds = cache.builds, build_count()
-    w = Weights(q_pos=80.0, r=0.5, qf_scale=3.0, control_cost="absolute")
+    w = WeightGroups(q_pos=80.0, r=0.5, qf_scale=3.0, control_cost="absolute")
     result = fly_tuned(cache, w, Structure(), t_end=T_SHORT)
     assert cache.builds == builds and build_count() == global_builds
     assert not cache.last_built
@@ -143,15 +152,15 @@ def test_new_weights_do_not_build(cache, default_flight):
 def test_a_new_horizon_builds_once_and_is_reused(cache, default_flight):
     builds, global_builds = cache.builds, build_count()
     short = Structure(N=10)
-    result = fly_tuned(cache, Weights(), short, t_end=T_SHORT)
+    result = fly_tuned(cache, WeightGroups(), short, t_end=T_SHORT)
     assert cache.last_built and cache.builds == builds + 1
     # The controller and its soft twins, built together.
-    made = 1 + len(cache.controller(short, Weights()).retries)
+    made = 1 + len(cache.controller(short, WeightGroups()).retries.twins)
     assert made == 3 and build_count() == global_builds + made
     assert result.predictions.shape[1] == 10 + 1
-    fly_tuned(cache, Weights(r=10.0), short, t_end=T_SHORT)
-    fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
-    fly_tuned(cache, Weights(), Structure(N=10), t_end=T_SHORT)
+    fly_tuned(cache, WeightGroups(r=10.0), short, t_end=T_SHORT)
+    fly_tuned(cache, WeightGroups(), Structure(), t_end=T_SHORT)
+    fly_tuned(cache, WeightGroups(), Structure(N=10), t_end=T_SHORT)
     assert cache.builds == builds + 1 and build_count() == global_builds + made
     assert Structure(N=10) in cache
 
@@ -176,12 +185,12 @@ def test_every_structural_field_is_part_of_the_key():
 def test_the_least_recently_used_solver_is_dropped():
     cache = ControllerCache(max_size=1)
     a, b = Structure(N=N_MIN), Structure(N=N_MIN + 1)
-    cache.controller(a, Weights())
-    cache.controller(a, Weights(r=1.0))
-    cache.controller(b, Weights())
+    cache.controller(a, WeightGroups())
+    cache.controller(a, WeightGroups(r=1.0))
+    cache.controller(b, WeightGroups())
     assert cache.builds == 2 and len(cache) == 1 and a not in cache and b in cache
     assert cache.last_build_time > 0
-    cache.controller(a, Weights())
+    cache.controller(a, WeightGroups())
     assert cache.builds == 3
 
 
@@ -195,8 +204,12 @@ def test_bad_cache_arguments(kwargs):
 
 def test_the_cache_builds_the_default_preset():
     cache = ControllerCache(config=MPCConfig(buffer_z=0.1))
-    weights, structure = Weights(r=4.0), Structure("forest", N=10)
+    weights, structure = WeightGroups(r=4.0), Structure("forest", N=10)
     built = cache.controller(structure, weights)
+    # Supervised: its soft twins (both built already) and the shift-then-LQR fallback.
+    assert isinstance(built, Supervisor) and isinstance(built.retries, SoftTwins)
+    assert set(built.retries.twins) == {"states", "obstacles"}
+    assert isinstance(built.fallback, ShiftThenLQR)
     recipe = presets.build(
         "default", structure.get_scenario().obstacles, cache.params,
         weights.apply(structure.apply(cache.config)),
@@ -210,9 +223,9 @@ def test_the_cache_builds_the_default_preset():
 
 def test_controller_rejects_swapped_arguments(cache):
     with pytest.raises(ValueError, match="structure"):
-        cache.controller(Weights(), Structure())
+        cache.controller(WeightGroups(), Structure())
     with pytest.raises(ValueError, match="cache"):
-        fly_tuned(None, Weights(), Structure())
+        fly_tuned(None, WeightGroups(), Structure())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -221,8 +234,8 @@ def test_controller_rejects_swapped_arguments(cache):
 
 
 def test_flights_start_cold_so_they_repeat(cache, default_flight):
-    fly_tuned(cache, Weights(r=20.0), Structure(), t_end=T_SHORT)
-    again = fly_tuned(cache, Weights(), Structure(), t_end=T_SHORT)
+    fly_tuned(cache, WeightGroups(r=20.0), Structure(), t_end=T_SHORT)
+    again = fly_tuned(cache, WeightGroups(), Structure(), t_end=T_SHORT)
     np.testing.assert_allclose(again.states, default_flight.states, rtol=0, atol=1e-9)
 
 
@@ -235,7 +248,7 @@ def test_a_short_flight_heads_for_the_target(default_flight):
 
 
 def test_a_larger_r_flies_gentler_thrusts(cache, default_flight):
-    gentle = fly_tuned(cache, Weights(r=30.0), Structure(), t_end=T_SHORT)
+    gentle = fly_tuned(cache, WeightGroups(r=30.0), Structure(), t_end=T_SHORT)
     assert flight_metrics(gentle).max_thrust_rate < flight_metrics(default_flight).max_thrust_rate
 
 
@@ -310,10 +323,10 @@ def test_weights_and_structure_from_a_config():
         N=15,
         buffer_z=0.2,
     )
-    w = Weights.from_config(config)
+    w = WeightGroups.from_config(config)
     assert (w.q_pos, w.q_att, w.q_vel, w.q_rate, w.r) == (2.0, 4.0, 5.0, 6.0, 2.0)
     assert w.qf_scale == pytest.approx(0.5) and w.control_cost == "absolute"
     s = Structure.from_config(config, "forest")
     assert (s.scenario, s.N, s.buffer_z) == ("forest", 15, 0.2)
     with pytest.raises(ValueError, match="MPCConfig"):
-        Weights.from_config(Weights())
+        WeightGroups.from_config(WeightGroups())

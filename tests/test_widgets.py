@@ -12,7 +12,7 @@ from quadlab import widgets
 from quadlab.nmpc import build_count
 from quadlab.params import MPCConfig
 from quadlab.scenarios import names
-from quadlab.tuning import N_MAX, N_MIN, Weights
+from quadlab.tuning import N_MAX, N_MIN, WeightGroups
 from quadlab.widgets import REBUILDING, REUSING, TuningPanel, summary_line, tuning_panel
 
 matplotlib.use("Agg")
@@ -46,7 +46,8 @@ def test_the_panel_is_a_widget_container_with_every_control(box, panel):
 
 
 def test_the_controls_start_at_the_config(panel):
-    assert Weights(**{k: panel.values()[k] for k in Weights.__dataclass_fields__}) == Weights()
+    fields = WeightGroups.__dataclass_fields__
+    assert WeightGroups(**{k: panel.values()[k] for k in fields}) == WeightGroups()
     config = MPCConfig()
     values = panel.values()
     assert (values["N"], values["cyl_steepness"]) == (config.N, config.cyl_steepness)
@@ -87,7 +88,7 @@ def test_a_new_horizon_rebuilds_once_and_comes_back_free(panel):
     panel.controls["N"].value = 12
     assert panel.flights == flights + 1 and panel.cache.builds == builds + 1
     # One controller and its soft twins (one per softer form it may retry with).
-    twins = len(panel.cache.controller(*reversed(panel._settings({}))).retries)
+    twins = len(panel.cache.controller(*reversed(panel._settings({}))).retries.twins)
     assert build_count() == global_builds + 1 + twins
     assert REBUILDING in panel.statuses[-2:] and "rebuilt the NLP" in panel.status.value
     assert panel.last_result.predictions.shape[1] == 13
@@ -105,8 +106,8 @@ def test_same_value_does_not_fly(panel):
 
 @pytest.mark.parametrize(
     ("override", "field"),
-    [({"N": N_MAX + 60}, "Structure.N"), ({"r": 0.0}, "Weights.r"),
-     ({"q_vel": -1.0}, "Weights.q_vel"), ({"scenario": "moon-base"}, "Structure.scenario"),
+    [({"N": N_MAX + 60}, "Structure.N"), ({"r": 0.0}, "WeightGroups.r"),
+     ({"q_vel": -1.0}, "WeightGroups.q_vel"), ({"scenario": "moon-base"}, "Structure.scenario"),
      ({"buffer_xy": 3.0}, "Structure.buffer_xy"), ({"buffer_z": -0.1}, "Structure.buffer_z")],
 )
 def test_bad_values_show_a_message_and_do_not_fly(panel, override, field):

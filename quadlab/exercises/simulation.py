@@ -342,7 +342,7 @@ def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feed
     Returns
     -------
     Feedback
-        "Right." when ``fn`` agrees with :func:`quadlab.layout.shift_rows` on U and X;
+        "Right." when ``fn`` agrees with :func:`quadlab.ocp.shift_rows` on U and X;
         otherwise a hint.
 
     Raises
