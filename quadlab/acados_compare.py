@@ -229,22 +229,77 @@ def build_ocp(
     if config.terminal_cost != "diagonal" or config.control_cost != "hover_deviation":
         raise ValueError("build_ocp maps the diagonal terminal cost and the hover_deviation "
                          "control cost only")
-    N, dt = config.N, config.dt
+    obstacles = tuple(obstacles)
+    model = _ocp_model(at, obstacles, params, config, name)
+    ocp = at.AcadosOcp()
+    ocp.model = model
+    ocp.dims.N = config.N
+    ocp.code_export_directory = str(export_dir)
+    _set_cost(ocp.cost, params, config)
+    _set_constraints(ocp.constraints, config, len(obstacles))
+    _set_solver_options(ocp.solver_options, config, qp_tol, qp_warm_start)
+    return ocp
+
+
+def _ocp_model(
+    at: ModuleType,
+    obstacles: tuple[Obstacle, ...],
+    params: QuadParams,
+    config: MPCConfig,
+    name: str,
+) -> acados_template.AcadosModel:
+    """The prediction model in acados' terms: the state, the input, the explicit dynamics and
+    the obstacle rows.
+
+    Parameters
+    ----------
+    at : module
+        ``acados_template``.
+    obstacles : tuple of Cylinder or Box
+    params : QuadParams
+    config : MPCConfig
+        Its Euler-rate form and obstacle smoothing are used.
+    name : str
+        The model's name, a C identifier.
+
+    Returns
+    -------
+    acados_template.AcadosModel
+        ``x`` = s (12,) in the units of :mod:`quadlab.dynamics`, ``u`` = a (4,) [N],
+        ``f_expl_expr`` = ds/dt (12,), and, with obstacles, ``con_h_expr`` =
+        ``con_h_expr_e`` = h(s) (n_obstacles,) [m^2].
+    """
     s, a = ca.SX.sym("s", N_STATES), ca.SX.sym("a", N_INPUTS)
     model = at.AcadosModel()
     model.name = name
     model.x, model.u, model.xdot = s, a, ca.SX.sym("sdot", N_STATES)
+    # No disturbance input: the course's d is 0 in this comparison.
     model.f_expl_expr = make_dynamics(params, config.euler_rates, disturbance=False)(s, a)
-    obstacles = tuple(obstacles)
     if obstacles:
         h = ca.vertcat(*(constraint(obs, s[X], s[Y], s[Z], config) for obs in obstacles))
+        # The same rows on the terminal node: the course constrains s_N too.
         model.con_h_expr = model.con_h_expr_e = h
+    return model
 
-    ocp = at.AcadosOcp()
-    ocp.model = model
-    ocp.dims.N = N
-    ocp.code_export_directory = str(export_dir)
-    cost = ocp.cost
+
+def _set_cost(
+    cost: acados_template.AcadosOcpCost, params: QuadParams, config: MPCConfig
+) -> None:
+    """The course's ``hover_deviation`` stage cost and diagonal terminal cost as acados'
+    ``LINEAR_LS`` in ``y = [s; a]`` (16,) and ``y_e = s_N`` (12,).
+
+    Parameters
+    ----------
+    cost : acados_template.AcadosOcpCost
+        Filled in place: weights ``W`` (16, 16) and ``W_e`` (12, 12), selections ``Vx``
+        (16, 12), ``Vu`` (16, 4) and ``Vx_e`` (12, 12), references ``yref`` (16,) (the origin
+        at hover thrust [N]) and ``yref_e`` (12,).
+    params : QuadParams
+        For the hover thrust [N].
+    config : MPCConfig
+        The weights ``q_diag`` (12,), ``r_diag`` (4,), ``qf_diag`` (12,) and ``dt`` [s].
+    """
+    dt = config.dt
     cost.cost_type = cost.cost_type_e = "LINEAR_LS"
     # acados' stage cost is dt * 1/2 |y - y_ref|_W^2 (it scales stage k by its time step).
     q, r, qf = (np.asarray(v, dtype=float) for v in (config.q_diag, config.r_diag, config.qf_diag))
@@ -256,22 +311,60 @@ def build_ocp(
     cost.yref = np.concatenate([np.zeros(N_STATES), np.full(N_INPUTS, hover_thrust(params))])
     cost.yref_e = np.zeros(N_STATES)
 
-    con = ocp.constraints
+
+def _set_constraints(
+    con: acados_template.AcadosOcpConstraints, config: MPCConfig, n_obstacles: int
+) -> None:
+    """The course's bounds: thrusts on every stage, states on s_1..s_N, h(s) >= 0.
+
+    Parameters
+    ----------
+    con : acados_template.AcadosOcpConstraints
+        Filled in place: ``x0`` (12,), thrust bounds (4,) [N], state bounds (12,) on the
+        intermediate and terminal nodes, and with obstacles h's bounds (n_obstacles,) [m^2].
+    config : MPCConfig
+        ``thrust_min``, ``thrust_max`` [N], ``state_lower``, ``state_upper`` (12,).
+    n_obstacles : int
+        Rows of h.
+    """
     con.x0 = np.zeros(N_STATES)  # the measurement, set every sample
     con.idxbu = np.arange(N_INPUTS)
     con.lbu, con.ubu = np.full(N_INPUTS, config.thrust_min), np.full(N_INPUTS, config.thrust_max)
     lower, upper = np.array(config.state_lower), np.array(config.state_upper)
+    # acados replaces node 0's state bounds by x0, so these hold on s_1..s_N: s_0 stays the
+    # measurement, as the course's bound_s0=False leaves it.
     con.idxbx = con.idxbx_e = np.arange(N_STATES)
     con.lbx, con.ubx, con.lbx_e, con.ubx_e = lower, upper, lower.copy(), upper.copy()
-    if obstacles:
-        con.lh = con.lh_e = np.zeros(len(obstacles))
-        con.uh = con.uh_e = np.full(len(obstacles), H_UPPER)
+    if n_obstacles:
+        # Node 0's lower bound is lowered to NODE0_H_LOWER once the solver exists (AcadosRTI).
+        con.lh = con.lh_e = np.zeros(n_obstacles)
+        con.uh = con.uh_e = np.full(n_obstacles, H_UPPER)
 
-    opts = ocp.solver_options
-    opts.tf = N * dt
+
+def _set_solver_options(
+    opts: acados_template.AcadosOcpOptions,
+    config: MPCConfig,
+    qp_tol: float | None,
+    qp_warm_start: int,
+) -> None:
+    """The course RTI's algorithm: one Gauss-Newton SQP step per sample on an RK4 step per
+    interval, its QP by hpipm.
+
+    Parameters
+    ----------
+    opts : acados_template.AcadosOcpOptions
+        Filled in place.
+    config : MPCConfig
+        ``N`` and ``dt`` [s]: the horizon ``tf = N dt`` [s].
+    qp_tol : float or None
+        hpipm's four tolerances; None keeps acados' defaults.
+    qp_warm_start : {0, 1, 2}
+        acados' QP warm start: none, warm, hot.
+    """
+    opts.tf = config.N * config.dt
     opts.integrator_type = "ERK"
     opts.sim_method_num_stages = 4  # the classical RK4 tableau
-    opts.sim_method_num_steps = 1
+    opts.sim_method_num_steps = 1  # one step per interval, as the course's integrator
     opts.nlp_solver_type = "SQP_RTI"
     opts.hessian_approx = "GAUSS_NEWTON"
     opts.qp_solver = "PARTIAL_CONDENSING_HPIPM"
@@ -281,7 +374,6 @@ def build_ocp(
     if qp_tol is not None:
         opts.qp_solver_tol_stat = opts.qp_solver_tol_eq = qp_tol
         opts.qp_solver_tol_ineq = opts.qp_solver_tol_comp = qp_tol
-    return ocp
 
 
 @contextlib.contextmanager
@@ -574,89 +666,137 @@ RATIOS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _fly_lockstep(
-    scenario: Scenario,
-    rti: RTIController,
-    rti_compiled: RTIController,
-    acados: AcadosRTI,
-    t_end: float,
+_CONTROLLERS: tuple[str, ...] = ("rti", "rti_compiled", "acados")
+"""The three controllers of a lockstep flight, in the order of the first sample's calls."""
+
+_INTERNAL: tuple[str, ...] = ("time_tot", "time_lin", "time_qp", "qp_iter", "status")
+"""The fields of :class:`AcadosStats` kept per sample from acados' own diagnostics."""
+
+
+@dataclass
+class _Records:
+    """What one lockstep flight keeps, sample by sample.
+
+    Attributes
+    ----------
+    timers : dict of str to _Timer
+        Wall and CPU times [s] under the keys of :data:`TIMERS`.
+    internal : dict of str to list
+        acados' own timers [s], QP iterations and statuses under the keys of :data:`_INTERNAL`.
+    first : dict of str to list of (4,) ndarray
+        Each controller's first planned thrusts [N], the ones its plant flies.
+    statuses : dict of str to list
+        The course RTIs' solver statuses.
+    points : list of (W (n_w,), s0 (12,), U (N, 4), X (N+1, 12))
+        The course RTI's warm linearisation points, each with the measured state and the new
+        plan: the input of :func:`equivalence`.
+    cold : list of (s0 (12,), U (N, 4), X (N+1, 12))
+        The course RTI's samples without a warm start (the first one) and their plans.
+    """
+
+    timers: dict[str, _Timer] = field(default_factory=lambda: {k: _Timer() for k, _ in TIMERS})
+    internal: dict[str, list] = field(default_factory=lambda: {k: [] for k in _INTERNAL})
+    first: dict[str, list] = field(default_factory=lambda: {n: [] for n in _CONTROLLERS})
+    statuses: dict[str, list] = field(default_factory=lambda: {"rti": [], "rti_compiled": []})
+    points: list = field(default_factory=list)
+    cold: list = field(default_factory=list)
+
+
+def _course_sample(
+    name: str,
+    controller: RTIController,
+    s: np.ndarray,
+    reference: StageReference,
+    records: _Records,
     record_points: bool,
-) -> dict:
-    """One flight of the three controllers, each on its own plant, in lockstep: every sample
-    calls all three (in an order that rotates, so that none always runs first on a warm cache)
-    before any plant moves."""
-    plant = Plant(params=rti.params)
-    every = plant.steps_per_sample(rti.dt)
-    n_samples = len(range(0, round(t_end / plant.dt_plant), every))
-    hover = np.full(N_INPUTS, hover_thrust(rti.params))
-    names = ("rti", "rti_compiled", "acados")
-    plants = {n: _Plant(scenario, plant, every) for n in names}
-    timers = {key: _Timer() for key, _ in TIMERS}
-    internal = {k: [] for k in ("time_tot", "time_lin", "time_qp", "qp_iter", "status")}
-    reference = StageReference(scenario.target)  # one object: the RTI's fast path writes s0 only
-    first = {n: [] for n in names}
-    statuses: dict[str, list] = {"rti": [], "rti_compiled": []}
-    points: list = []
-    cold: list = []  # the course's cold first sample: s0, its plan
-    rti.reset()
-    rti_compiled.reset()
-    acados.reset()
-    acados.set_target(scenario.target)
+) -> np.ndarray:
+    """One timed sample of a course RTI.
 
-    def course(name: str, controller: RTIController) -> Callable[[], np.ndarray]:
-        def call() -> np.ndarray:
-            s = plants[name].s
-            warm = controller.warm_start if (record_points and name == "rti") else None
-            t0, c0 = time.perf_counter(), time.process_time()
-            plan = controller.step(s, reference, None)
-            timers[f"{name}_step"].add(time.perf_counter() - t0, time.process_time() - c0)
-            statuses[name].append(plan.status)
-            if warm is not None:
-                points.append((warm.W.copy(), s.copy(), plan.U.copy(), plan.X.copy()))
-            elif record_points and name == "rti":
-                cold.append((s.copy(), plan.U.copy(), plan.X.copy()))
-            return plan.U[0]
-        return call
+    Parameters
+    ----------
+    name : {"rti", "rti_compiled"}
+        Which one: its timer is ``f"{name}_step"``.
+    controller : RTIController
+    s : (12,) ndarray
+        Its plant's state.
+    reference : StageReference
+        The flight's reference.
+    records : _Records
+        Gets the step's time and status; with ``record_points``, the ``"rti"`` sample's
+        linearisation point (or cold sample) too.
+    record_points : bool
+        Keep the course RTI's linearisation points (the first flight only).
 
-    def sample_acados() -> np.ndarray:
-        s = plants["acados"].s
-        t0, c0 = time.perf_counter(), time.process_time()
-        U, _ = acados.step(s)
-        timers["acados_sample"].add(time.perf_counter() - t0, time.process_time() - c0)
-        stats = acados.read_timers()
-        timers["acados_solve"].add(stats.solve_wall, stats.solve_cpu)
-        timers["acados_set_get"].add(stats.set_wall + stats.get_wall, stats.set_cpu + stats.get_cpu)
-        for key in internal:
-            internal[key].append(getattr(stats, key))
-        return U[0]
+    Returns
+    -------
+    (4,) ndarray
+        The first planned thrusts [N].
+    """
+    keep = record_points and name == "rti"
+    # Read before the step, which moves it on: the point this step linearises at (untimed).
+    warm = controller.warm_start if keep else None
+    t0, c0 = time.perf_counter(), time.process_time()
+    plan = controller.step(s, reference, None)
+    records.timers[f"{name}_step"].add(time.perf_counter() - t0, time.process_time() - c0)
+    records.statuses[name].append(plan.status)
+    if warm is not None:
+        records.points.append((warm.W.copy(), s.copy(), plan.U.copy(), plan.X.copy()))
+    elif keep:  # no warm start: a cold sample, compared with acados' cold sample
+        records.cold.append((s.copy(), plan.U.copy(), plan.X.copy()))
+    return plan.U[0]
 
-    calls = {"rti": course("rti", rti), "rti_compiled": course("rti_compiled", rti_compiled),
-             "acados": sample_acados}
-    for k in range(n_samples):
-        if any(p.ending != "completed" for p in plants.values()):
-            break
-        order = names[k % 3:] + names[: k % 3]
-        for name in order:
-            first[name].append(np.array(calls[name](), dtype=float))
-        for name in names:
-            plants[name].fly(first[name][-1], hover)
+
+def _acados_sample(acados: AcadosRTI, s: np.ndarray, records: _Records) -> np.ndarray:
+    """One timed sample of acados from its plant's state s (12,); returns the first planned
+    thrusts (4,) [N], and adds the sample's times [s] and acados' diagnostics to ``records``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    U, _ = acados.step(s)
+    records.timers["acados_sample"].add(time.perf_counter() - t0, time.process_time() - c0)
+    # acados' own timers are read after the sample's clock stopped: diagnostics, not its work.
+    stats = acados.read_timers()
+    records.timers["acados_solve"].add(stats.solve_wall, stats.solve_cpu)
+    records.timers["acados_set_get"].add(stats.set_wall + stats.get_wall,
+                                         stats.set_cpu + stats.get_cpu)
+    for key in records.internal:
+        records.internal[key].append(getattr(stats, key))
+    return U[0]
+
+
+def _flight_endings(scenario: Scenario, plants: dict[str, _Plant]) -> dict:
+    """How each controller's flight ended: ``ending``, ``final_error`` (the distance of the
+    last position from the target's) [m] and ``min_clearance`` from the obstacles [m]."""
     flights = {}
-    for name in names:
+    for name in _CONTROLLERS:
         path = np.array(plants[name].path)
         flights[name] = {
             "ending": plants[name].ending,
             "final_error": float(np.linalg.norm(path[-1, :3] - scenario.target[:3])),
             "min_clearance": float(np.min(min_clearance(path[:, :3], scenario.obstacles))),
         }
-    paths = {n: np.array(plants[n].path)[:, :3] for n in names}
+    return flights
+
+
+def _flight_differences(plants: dict[str, _Plant], first: dict[str, list]) -> dict:
+    """acados' and the compiled RTI's flights against the course RTI's.
+
+    Parameters
+    ----------
+    plants : dict of str to _Plant
+        The three plants after the flight; their paths are compared over the shortest one.
+    first : dict of str to list of (4,) ndarray
+        The first thrusts [N] flown at each sample.
+
+    Returns
+    -------
+    dict
+        ``acados_vs_rti``: the largest and the median (over samples, of the max over rotors)
+        first-thrust difference [N] and the largest distance of the flown positions [m];
+        ``rti_compiled_vs_rti_path_max``: the largest distance of the flown positions [m].
+    """
+    paths = {n: np.array(plants[n].path)[:, :3] for n in _CONTROLLERS}
     n = min(len(p) for p in paths.values())
     a_diff = np.abs(np.array(first["acados"]) - np.array(first["rti"]))
     return {
-        "samples": len(first["acados"]),
-        "timers": timers,
-        "internal": internal,
-        "flights": flights,
-        "statuses": {k: sorted(set(v)) for k, v in statuses.items()},
         "acados_vs_rti": {
             "first_thrust_max": float(np.max(a_diff)),
             "first_thrust_median": float(np.median(np.max(a_diff, axis=1))),
@@ -665,8 +805,102 @@ def _fly_lockstep(
         },
         "rti_compiled_vs_rti_path_max": float(np.max(np.linalg.norm(
             paths["rti_compiled"][:n] - paths["rti"][:n], axis=1))),
-        "points": points,
-        "cold": cold[0] if cold else None,
+    }
+
+
+def _fly_samples(
+    plants: dict[str, _Plant],
+    n_samples: int,
+    hover: np.ndarray,
+    plan: Callable[[str, np.ndarray], np.ndarray],
+    first: dict[str, list],
+) -> None:
+    """Fly the three plants in lockstep for up to ``n_samples`` samples.
+
+    Parameters
+    ----------
+    plants : dict of str to _Plant
+        Each controller's plant, moved in place; the flight stops when one of them ends.
+    n_samples : int
+        Samples of the flight time.
+    hover : (4,) ndarray
+        The hover thrusts [N], held when the first sample's plan is not finite.
+    plan : callable
+        ``plan(name, s)``: the named controller's first thrusts (4,) [N] from its plant's state
+        s (12,).
+    first : dict of str to list
+        Gets each sample's first thrusts (4,) [N], per controller.
+    """
+    names = _CONTROLLERS
+    for k in range(n_samples):
+        if any(p.ending != "completed" for p in plants.values()):
+            break
+        # The order rotates, so that none always runs first on a warm cache.
+        for name in names[k % 3:] + names[: k % 3]:
+            first[name].append(np.array(plan(name, plants[name].s), dtype=float))
+        # No plant moves before all three have planned from the same sample's states.
+        for name in names:
+            plants[name].fly(first[name][-1], hover)
+
+
+def _fly_lockstep(
+    scenario: Scenario,
+    rti: RTIController,
+    rti_compiled: RTIController,
+    acados: AcadosRTI,
+    t_end: float,
+    record_points: bool,
+) -> dict:
+    """One flight of the three controllers, each on its own plant, in lockstep.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Start, target and obstacles.
+    rti, rti_compiled : RTIController
+        The course's RTI, interpreted and compiled.
+    acados : AcadosRTI
+    t_end : float
+        Flight time [s]; the flight stops early when a plant's flight ends.
+    record_points : bool
+        Keep the course RTI's linearisation points for :func:`equivalence`.
+
+    Returns
+    -------
+    dict
+        ``samples``; ``timers`` (:class:`_Timer` per :data:`TIMERS` key, [s]) and ``internal``
+        (:data:`_INTERNAL` lists); ``flights`` (:func:`_flight_endings`); the course RTIs'
+        ``statuses``; the differences of :func:`_flight_differences`; ``points`` and ``cold``
+        (the first cold sample or None), as :func:`equivalence` takes them.
+    """
+    plant = Plant(params=rti.params)
+    every = plant.steps_per_sample(rti.dt)
+    n_samples = len(range(0, round(t_end / plant.dt_plant), every))
+    hover = np.full(N_INPUTS, hover_thrust(rti.params))
+    plants = {n: _Plant(scenario, plant, every) for n in _CONTROLLERS}
+    course = {"rti": rti, "rti_compiled": rti_compiled}
+    records = _Records()
+    reference = StageReference(scenario.target)  # one object: the RTI's fast path writes s0 only
+    rti.reset()
+    rti_compiled.reset()
+    acados.reset()
+    acados.set_target(scenario.target)
+
+    def plan(name: str, s: np.ndarray) -> np.ndarray:
+        if name == "acados":
+            return _acados_sample(acados, s, records)
+        return _course_sample(name, course[name], s, reference, records, record_points)
+
+    _fly_samples(plants, n_samples, hover, plan, records.first)
+    return {
+        "samples": len(records.first["acados"]),
+        "timers": records.timers,
+        "internal": records.internal,
+        "flights": _flight_endings(scenario, plants),
+        "statuses": {k: sorted(set(v)) for k, v in records.statuses.items()},
+        **_flight_differences(plants, records.first),
+        "points": records.points,
+        "cold": records.cold[0] if records.cold else None,
     }
 
 
@@ -743,6 +977,236 @@ def _loadavg() -> list[float] | None:
         return None
 
 
+def _build_controllers(
+    sc: Scenario,
+    build_dir: str | os.PathLike | None,
+    qp_tol: float | None,
+    acados_dir: str | os.PathLike | None,
+    say: Callable[[str], None],
+) -> tuple[RTIController, RTIController, AcadosRTI]:
+    """The course's RTI, its compiled twin, and acados' solver on the same OCP.
+
+    Parameters
+    ----------
+    sc : Scenario
+        Its obstacles go into all three OCPs.
+    build_dir : path or None
+        acados' build folder (:class:`AcadosRTI`).
+    qp_tol : float or None
+        hpipm's tolerances in acados (:data:`QP_TOL`).
+    acados_dir : path or None
+        See :func:`import_acados`.
+    say : callable
+        Gets a line of progress.
+
+    Returns
+    -------
+    rti, rti_compiled : RTIController
+        ``presets.build("rti", ...)``, interpreted and compiled.
+    acados : AcadosRTI
+        On the course RTI's own params and config, so that both solve the same OCP.
+    """
+    say("building the course's RTI and its compiled twin")
+    rti = presets.build("rti", sc.obstacles)
+    rti_compiled = presets.build("rti", sc.obstacles, compiled=True)
+    if not rti_compiled.compiled:
+        say("warning: no C compiler: the 'compiled' RTI runs interpreted")
+    say("generating and compiling acados' solver")
+    acados = AcadosRTI(sc.obstacles, rti.params, rti.config, build_dir, qp_tol=qp_tol,
+                       acados_dir=acados_dir)
+    say(f"built in {acados.build_time:.1f} s")
+    return rti, rti_compiled, acados
+
+
+def _timer_stats(timer: _Timer) -> dict:
+    """The :func:`_stats` of a timer's wall times and the median, p95 and max of its CPU
+    times (``cpu_median``, ...) [ms]."""
+    cpu = _stats(timer.cpu)
+    return {**_stats(timer.wall),
+            **{f"cpu_{k}": v for k, v in cpu.items() if k in ("median", "p95", "max")}}
+
+
+def _run_record(flight: dict) -> dict:
+    """One lockstep flight's timing record.
+
+    Parameters
+    ----------
+    flight : dict
+        A :func:`_fly_lockstep` result.
+
+    Returns
+    -------
+    dict
+        ``timing``: :func:`_timer_stats` per :data:`TIMERS` key [ms]; acados' own timers'
+        medians [ms], QP iterations and statuses (the median skips the cold first sample);
+        ``ratios``: the :data:`RATIOS` of wall and of CPU medians of this flight.
+    """
+    internal = flight["internal"]
+    run = {
+        "timing": {key: _timer_stats(flight["timers"][key]) for key, _ in TIMERS},
+        "acados_internal_ms": {
+            key: float(1e3 * np.median(internal[key][1:]))
+            for key in ("time_tot", "time_lin", "time_qp")},
+        "acados_qp_iter_median": float(np.median(internal["qp_iter"][1:])),
+        "acados_qp_iter_max": int(np.max(internal["qp_iter"])),
+        "acados_statuses": sorted({int(s) for s in internal["status"]}),
+    }
+    # Ratios within one flight: both sides met the same load, which a ratio of medians over
+    # separate flights would not.
+    timing = run["timing"]
+    run["ratios"] = {
+        f"{a}/{b}": {"wall": timing[a]["median"] / timing[b]["median"],
+                     "cpu": timing[a]["cpu_median"] / timing[b]["cpu_median"]}
+        for a, b in RATIOS
+    }
+    return run
+
+
+_FLIGHT_KEYS = ("samples", "flights", "statuses", "acados_vs_rti", "rti_compiled_vs_rti_path_max")
+"""The parts of a :func:`_fly_lockstep` result that go into the JSON's ``closed_loop``."""
+
+
+def _fly_runs(
+    sc: Scenario,
+    controllers: tuple[RTIController, RTIController, AcadosRTI],
+    t_end: float,
+    repeats: int,
+    say: Callable[[str], None],
+) -> tuple[list[dict], list[dict], list[tuple], tuple | None]:
+    """``repeats`` lockstep flights (:func:`_fly_lockstep`).
+
+    Parameters
+    ----------
+    sc : Scenario
+    controllers : (rti, rti_compiled, acados)
+        As :func:`_build_controllers` returns them.
+    t_end : float
+        Flight time [s].
+    repeats : int
+        Flights, >= 1.
+    say : callable
+        Gets a line of progress.
+
+    Returns
+    -------
+    runs : list of dict
+        :func:`_run_record` per flight.
+    flights : list of dict
+        The :data:`_FLIGHT_KEYS` of each flight.
+    points, cold
+        The first flight's linearisation points and cold sample, for :func:`equivalence`.
+    """
+    runs, flights = [], []
+    points: list[tuple] = []
+    cold: tuple | None = None
+    for i in range(repeats):
+        # The last flight's garbage is collected now, not inside this flight's timed samples.
+        gc.collect()
+        say(f"flight {i + 1}/{repeats}")
+        flight = _fly_lockstep(sc, *controllers, t_end, record_points=i == 0)
+        if i == 0:
+            points, cold = flight["points"], flight["cold"]
+        runs.append(_run_record(flight))
+        flights.append({k: flight[k] for k in _FLIGHT_KEYS})
+    return runs, flights, points, cold
+
+
+def _equivalences(
+    sc: Scenario,
+    rti: RTIController,
+    acados: AcadosRTI,
+    points: Sequence[tuple],
+    cold: tuple | None,
+    check_default_tol: bool,
+    build_dir: str | os.PathLike | None,
+    acados_dir: str | os.PathLike | None,
+    say: Callable[[str], None],
+) -> dict:
+    """:func:`equivalence` of acados' solver, and of one with acados' default QP tolerances.
+
+    Parameters
+    ----------
+    sc : Scenario
+        Its target is the state reference (12,).
+    rti : RTIController
+        The course RTI whose points these are (its layout unpacks W).
+    acados : AcadosRTI
+    points, cold
+        As :func:`_fly_runs` returns them.
+    check_default_tol : bool
+        Also build and check a solver with acados' default QP tolerances (``qp_tol=None``).
+    build_dir : path or None
+        acados' build folder (:class:`AcadosRTI`).
+    acados_dir : path or None
+        See :func:`import_acados`.
+    say : callable
+        Gets a line of progress.
+
+    Returns
+    -------
+    dict
+        ``acados`` and, with ``check_default_tol``, ``acados_default_tol``: an
+        :func:`equivalence` result each [N, state units].
+    """
+    say(f"equivalence on {len(points)} linearisation points")
+    equiv = {"acados": equivalence(acados, sc.target, rti.nlp.layout, points, cold)}
+    if check_default_tol:
+        # Its own model name: two acados solvers in one process need two libraries.
+        default = AcadosRTI(sc.obstacles, rti.params, rti.config, build_dir,
+                            name=f"{MODEL_NAME}_default_tol", qp_tol=None,
+                            acados_dir=acados_dir)
+        equiv["acados_default_tol"] = equivalence(
+            default, sc.target, rti.nlp.layout, points, cold)
+    return equiv
+
+
+def _timing_summary(runs: Sequence[dict]) -> dict:
+    """Per :data:`TIMERS` key, the median over the flights of each flight's median, p95, max,
+    CPU median, CPU p95 and cold first sample [ms]."""
+    return {
+        key: {stat: float(np.median([r["timing"][key][stat] for r in runs]))
+              for stat in ("median", "p95", "max", "cpu_median", "cpu_p95", "cold_first")}
+        for key, _ in TIMERS
+    }
+
+
+def _median_ratios(runs: Sequence[dict]) -> dict:
+    """Per :data:`RATIOS` pair, the median over the flights of each flight's wall and CPU
+    ratio of medians."""
+    return {
+        name: {kind: float(np.median([r["ratios"][name][kind] for r in runs]))
+               for kind in ("wall", "cpu")}
+        for name in runs[0]["ratios"]
+    }
+
+
+def _settings(
+    rti: RTIController, rti_compiled: RTIController, acados: AcadosRTI, qp_tol: float | None
+) -> dict:
+    """The OCP's and the solvers' settings, for the JSON (N, dt [s], tf [s], acados' options,
+    the bounds of h [m^2])."""
+    return {
+        "N": rti.N, "dt": rti.dt, "tf": rti.N * rti.dt, "integrator": "ERK, 4 stages, 1 step",
+        "nlp_solver": "SQP_RTI", "hessian": "GAUSS_NEWTON",
+        "qp_solver": "PARTIAL_CONDENSING_HPIPM", "qp_cond_N": rti.N,
+        "hpipm_mode": "SPEED_ABS", "qp_warm_start": 1, "qp_iter_max": 50,
+        "qp_tol": qp_tol, "node0_h_lower": NODE0_H_LOWER, "h_upper": H_UPPER,
+        "first_iterations": acados.first_iterations,
+        "course_rti": "presets.build('rti', obstacles), compiled=False and True",
+        "rti_compiled_is_compiled": bool(rti_compiled.compiled),
+    }
+
+
+def _machine(load_start: list[float] | None) -> dict:
+    """The machine and the versions, with the load average at the start and now: timings are
+    only read against the load they ran under."""
+    return {
+        "python": platform.python_version(), "platform": platform.platform(),
+        "cpus": os.cpu_count(), "loadavg_start": load_start, "loadavg_end": _loadavg(),
+        "casadi": ca.__version__, "numpy": np.__version__,
+    }
+
+
 def compare(
     scenario: str | Scenario = "three-pillars",
     repeats: int = 5,
@@ -784,88 +1248,23 @@ def compare(
     t_end = sc.t_end if t_end is None else float(t_end)
     repeats = max(int(repeats), 1)
     load_start = _loadavg()
-    import_acados(acados_dir)
-    say("building the course's RTI and its compiled twin")
-    rti = presets.build("rti", sc.obstacles)
-    rti_compiled = presets.build("rti", sc.obstacles, compiled=True)
-    if not rti_compiled.compiled:
-        say("warning: no C compiler: the 'compiled' RTI runs interpreted")
-    say("generating and compiling acados' solver")
-    acados = AcadosRTI(sc.obstacles, rti.params, rti.config, build_dir, qp_tol=qp_tol,
-                       acados_dir=acados_dir)
-    say(f"built in {acados.build_time:.1f} s")
-    runs, flights = [], []
-    for i in range(repeats):
-        gc.collect()
-        say(f"flight {i + 1}/{repeats}")
-        flight = _fly_lockstep(sc, rti, rti_compiled, acados, t_end, record_points=i == 0)
-        if i == 0:
-            points, cold = flight["points"], flight["cold"]
-        run = {
-            "timing": {key: {**_stats(flight["timers"][key].wall),
-                             **{f"cpu_{k}": v for k, v in _stats(flight["timers"][key].cpu).items()
-                                if k in ("median", "p95", "max")}}
-                       for key, _ in TIMERS},
-            "acados_internal_ms": {
-                key: float(1e3 * np.median(flight["internal"][key][1:]))
-                for key in ("time_tot", "time_lin", "time_qp")},
-            "acados_qp_iter_median": float(np.median(flight["internal"]["qp_iter"][1:])),
-            "acados_qp_iter_max": int(np.max(flight["internal"]["qp_iter"])),
-            "acados_statuses": sorted({int(s) for s in flight["internal"]["status"]}),
-        }
-        run["ratios"] = {
-            f"{a}/{b}": {"wall": run["timing"][a]["median"] / run["timing"][b]["median"],
-                         "cpu": run["timing"][a]["cpu_median"] / run["timing"][b]["cpu_median"]}
-            for a, b in RATIOS
-        }
-        runs.append(run)
-        flights.append({k: flight[k] for k in ("samples", "flights", "statuses", "acados_vs_rti",
-                                               "rti_compiled_vs_rti_path_max")})
-    say(f"equivalence on {len(points)} linearisation points")
-    equiv = {"acados": equivalence(acados, sc.target, rti.nlp.layout, points, cold)}
-    if check_default_tol:
-        default = AcadosRTI(sc.obstacles, rti.params, rti.config, build_dir,
-                            name=f"{MODEL_NAME}_default_tol", qp_tol=None,
-                            acados_dir=acados_dir)
-        equiv["acados_default_tol"] = equivalence(
-            default, sc.target, rti.nlp.layout, points, cold)
-    summary = {
-        key: {stat: float(np.median([r["timing"][key][stat] for r in runs]))
-              for stat in ("median", "p95", "max", "cpu_median", "cpu_p95", "cold_first")}
-        for key, _ in TIMERS
-    }
-    ratios = {
-        name: {kind: float(np.median([r["ratios"][name][kind] for r in runs]))
-               for kind in ("wall", "cpu")}
-        for name in runs[0]["ratios"]
-    }
+    import_acados(acados_dir)  # fails early, before the course's builds, when acados is missing
+    rti, rti_compiled, acados = controllers = _build_controllers(
+        sc, build_dir, qp_tol, acados_dir, say)
+    runs, flights, points, cold = _fly_runs(sc, controllers, t_end, repeats, say)
+    equiv = _equivalences(sc, rti, acados, points, cold, check_default_tol, build_dir,
+                          acados_dir, say)
     return {
-        "scenario": sc.name,
-        "t_end": t_end,
-        "repeats": repeats,
-        "one_process": True,
-        "settings": {
-            "N": rti.N, "dt": rti.dt, "tf": rti.N * rti.dt, "integrator": "ERK, 4 stages, 1 step",
-            "nlp_solver": "SQP_RTI", "hessian": "GAUSS_NEWTON",
-            "qp_solver": "PARTIAL_CONDENSING_HPIPM", "qp_cond_N": rti.N,
-            "hpipm_mode": "SPEED_ABS", "qp_warm_start": 1, "qp_iter_max": 50,
-            "qp_tol": qp_tol, "node0_h_lower": NODE0_H_LOWER, "h_upper": H_UPPER,
-            "first_iterations": acados.first_iterations,
-            "course_rti": "presets.build('rti', obstacles), compiled=False and True",
-            "rti_compiled_is_compiled": bool(rti_compiled.compiled),
-        },
-        "machine": {
-            "python": platform.python_version(), "platform": platform.platform(),
-            "cpus": os.cpu_count(), "loadavg_start": load_start, "loadavg_end": _loadavg(),
-            "casadi": ca.__version__, "numpy": np.__version__,
-        },
+        "scenario": sc.name, "t_end": t_end, "repeats": repeats, "one_process": True,
+        "settings": _settings(rti, rti_compiled, acados, qp_tol),
+        "machine": _machine(load_start),
         "libraries": _loaded_libraries(),
         "build_time_s": {"acados": acados.build_time, "rti": rti.build_time,
                          "rti_compiled": rti_compiled.build_time},
         "equivalence": equiv,
         "closed_loop": flights,
-        "timing": {"units": "ms", "summary": summary, "runs": runs},
-        "ratios": ratios,
+        "timing": {"units": "ms", "summary": _timing_summary(runs), "runs": runs},
+        "ratios": _median_ratios(runs),
     }
 
 

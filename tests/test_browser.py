@@ -21,7 +21,6 @@ import json
 import os
 import re
 import secrets
-import shutil
 import signal
 import socket
 import subprocess
@@ -35,6 +34,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from _browser import launch_chromium, skip_without_chromium
 
 from quadlab.widgets import REUSING
 
@@ -43,25 +43,9 @@ sync_api = pytest.importorskip(
     reason="the playwright package is not installed (pip install -e '.[dev]')",
 )
 
-CHROMIUM = os.environ.get("QUADLAB_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-if not os.access(CHROMIUM, os.X_OK):
-    pytest.skip(
-        f"no Chromium binary at {CHROMIUM} (apt-get install chromium, or set QUADLAB_CHROMIUM)",
-        allow_module_level=True,
-    )
+skip_without_chromium(allow_module_level=True)
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "06_tuning_with_widgets.ipynb"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",  # CI runs as root, where Chromium's sandbox refuses to start
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    # No traffic other than to the local server: the machine has no network.
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 SLIDER = "Q velocity"  # a weight: the change reuses the built solver, one flight to wait for
 STATUS_DONE = "reused the built solver;"
 STATUS_BUSY = REUSING  # shown while the flight is flown
@@ -320,21 +304,17 @@ class PanelView:
 def test_notebook_06_panel_redraws_in_a_browser_when_a_slider_moves(lab):
     server, notebook = lab
     console: list[str] = []
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.set_default_timeout(30e3)
-            page.on("console", lambda m: console.append(m.text) if m.type == "error" else None)
-            _open_and_run_all(page, server, notebook)
-            view = PanelView.find(page)
-            before = view.seen()
-            statuses = view.move_slider(page)
-            after = view.seen()
-            if shot := os.environ.get("QUADLAB_BROWSER_SCREENSHOT"):
-                view.output.locator("xpath=..").screenshot(path=shot)
-        finally:
-            browser.close()
+    with launch_chromium() as browser:
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page.set_default_timeout(30e3)
+        page.on("console", lambda m: console.append(m.text) if m.type == "error" else None)
+        _open_and_run_all(page, server, notebook)
+        view = PanelView.find(page)
+        before = view.seen()
+        statuses = view.move_slider(page)
+        after = view.seen()
+        if shot := os.environ.get("QUADLAB_BROWSER_SCREENSHOT"):
+            view.output.locator("xpath=..").screenshot(path=shot)
 
     assert before["status"].startswith("rebuilt the NLP"), before["status"]
     assert len(before["figures"]) == 2, "the flight and the thrusts"

@@ -16,9 +16,7 @@ from __future__ import annotations
 import functools
 import html.parser
 import importlib.metadata
-import os
 import re
-import shutil
 import subprocess
 import sys
 import threading
@@ -29,24 +27,13 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
+from _browser import launch_chromium, skip_without_chromium
 
 from quadlab import site as quadlab_site
 
-CHROMIUM = os.environ.get("QUADLAB_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",  # CI runs as root, where Chromium's sandbox refuses to start
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    # No traffic of the browser's own: the pages are the only source of requests.
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    # Any host but this machine's fails at once, in the browser itself: a request to one is
-    # noted (Reader._request) and cannot hang on a network that is not there.
-    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
-]
+# Any host but this machine's fails at once, in the browser itself: a request to one is noted
+# (Reader._request) and cannot hang on a network that is not there.
+SITE_CHROMIUM_ARGS = ("--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",)
 # Sphinx's own napoleon uses an interface that Sphinx has deprecated: nothing for the site to do.
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The mapping interface for autodoc options:PendingDeprecationWarning"
@@ -102,18 +89,10 @@ def server(built: Path) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def browser():
     """Headless Chromium through Playwright, closed after the module's tests."""
-    sync_api = pytest.importorskip(
-        "playwright.sync_api", reason="the playwright package is not installed"
-    )
-    if not os.access(CHROMIUM, os.X_OK):
-        pytest.skip(f"no Chromium binary at {CHROMIUM} (apt-get install chromium, or set "
-                    "QUADLAB_CHROMIUM)")
-    with sync_api.sync_playwright() as pw:
-        chromium = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            yield chromium
-        finally:
-            chromium.close()
+    pytest.importorskip("playwright.sync_api", reason="the playwright package is not installed")
+    skip_without_chromium()
+    with launch_chromium(SITE_CHROMIUM_ARGS) as chromium:
+        yield chromium
 
 
 # ---------------------------------------------------------------------------------------------
