@@ -1,12 +1,21 @@
-"""Tests of quadlab.exercises.model: right answers pass; wrong ones get a hint, not the answer."""
+"""Tests of quadlab.exercises.model: right answers pass; wrong ones get a hint, not the answer.
+
+The shared rules are held here too: one tolerance (RTOL, 0.5 %, floats and ints alike); hints
+that name the slip, never the formula or the direction of the answer; a build-it check that
+runs the learner's function without the package's own right-hand side, on two vehicles that
+differ in every parameter.
+"""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+import quadlab.dynamics
 from quadlab import exercises
-from quadlab.dynamics import force_moments, hover_thrust
+from quadlab.dynamics import euler_rates_full, force_moments, hover_thrust, make_dynamics, rhs
 from quadlab.exercises import (
     FORCE_MOMENT_THRUSTS,
     Feedback,
@@ -59,9 +68,11 @@ def test_hover_thrust_right_answers_pass(answer):
         (2 * HOVER, "rotors"),
         (PARAMS.m / 4, "force"),
         (-HOVER, "positive"),
-        (round(HOVER, 1), "significant"),
-        (9.81, "weight"),
-        (0, "weight"),
+        (round(HOVER, 1), "Close"),
+        (1.22, "Close"),
+        (9.81, "acceleration"),
+        (0, "accelerates"),
+        (1, "accelerates"),
     ],
 )
 def test_hover_thrust_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
@@ -70,6 +81,24 @@ def test_hover_thrust_wrong_answers_get_a_hint_without_the_answer(answer, keywor
     assert fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, HOVER)
+    # The hint names the slip: never the formula, never the direction of the error.
+    for giveaway in ("m g", "mg", "/ 4", "/4", "too ", "higher", "lower", "larger", "smaller"):
+        assert giveaway not in fb.message
+
+
+def test_hover_thrust_follows_the_one_tolerance_rule():
+    assert exercises._feedback.RTOL == 5e-3
+    assert check_hover_thrust(HOVER * (1 + 0.0049)).ok and check_hover_thrust(HOVER * 0.9951).ok
+    assert not check_hover_thrust(HOVER * 1.0051).ok and not check_hover_thrust(HOVER * 0.9949)
+    # 1.22 has three significant digits: the hint must not ask for more of them.
+    assert "significant" not in check_hover_thrust(1.22).message
+
+
+def test_hover_thrust_takes_ints_and_floats_alike():
+    even = QuadParams(m=0.8, g=10.0)  # hover thrust 2 N exactly
+    assert check_hover_thrust(2, even).ok and check_hover_thrust(2.0, even).ok
+    assert check_hover_thrust(np.int64(2), even).ok
+    assert not check_hover_thrust(1, even).ok
 
 
 def test_hover_thrust_follows_the_given_parameters():
@@ -124,10 +153,17 @@ f1, roll, pitch, yaw = MOMENTS
 L, C = PARAMS.arm, PARAMS.c_yaw
 
 
+def test_force_moments_follow_the_one_tolerance_rule():
+    assert check_force_moments([v * 1.004 for v in MOMENTS]).ok
+    assert not check_force_moments([v * (1.006 if i == 3 else 1) for i, v in enumerate(MOMENTS)])
+    assert check_force_moments(FORCE_MOMENT_THRUSTS, thrusts=(1, 1, 1, 1), params=QuadParams(
+        arm=0.25, c_yaw=0.01)) == check_force_moments(FORCE_MOMENT_THRUSTS, thrusts=(1, 1, 1, 1))
+
+
 @pytest.mark.parametrize(
     ("answer", "keyword"),
     [
-        (_with(0, f1 / 4), "sum"),
+        (_with(0, f1 / 4), "mean"),
         (_with(1, -roll), "Roll has the wrong sign"),
         (_with(2, -pitch), "Pitch has the wrong sign"),
         (_with(1, roll / L), "lever arm"),
@@ -137,7 +173,7 @@ L, C = PARAMS.arm, PARAMS.c_yaw
         (_with(3, yaw * 0.008 / C), "Kd"),
         (_with(3, yaw / C), "c_yaw"),
         (_with(3, 0.0), "term by term"),
-        ([0.0, 0.0, 0.0, 0.0], "sum"),
+        ([0.0, 0.0, 0.0, 0.0], "total thrust"),
     ],
 )
 def test_force_moments_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
@@ -145,6 +181,7 @@ def test_force_moments_wrong_answers_get_a_hint_without_the_answer(answer, keywo
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, *MOMENTS)
+    assert "a1" not in fb.message and "a2 +" not in fb.message  # no formula of the map
 
 
 def test_force_moments_hints_each_wrong_entry_only():
@@ -193,6 +230,9 @@ def test_rk4_order_wrong_answers_get_a_hint_without_the_answer(answer, keyword):
     assert keyword in fb.message
     text = fb.message.lower()
     assert "4" not in text and "four" not in text and "fourth" not in text
+    # No direction: nothing says the answer is above or below the one given.
+    for direction in ("better", "more terms", "loses", "one power", "higher", "lower"):
+        assert direction not in text
 
 
 @pytest.mark.parametrize("answer", ["4", True, [4], float("inf")])
@@ -207,8 +247,9 @@ def test_rk4_order_rejects_answers_of_the_wrong_kind(answer):
 
 
 def my_rhs(s, a, p, yaw=1.0, g_sign=-1.0, mass=True, small_angle=False, xyz=False,
-           plus_frame=False, gyro=True, body_velocity=False, swap_inertia=False):
-    """The 12-state model written from notebook 01's equations, with optional slips."""
+           plus_frame=False, gyro=True, body_velocity=False, swap_inertia=False, g=None):
+    """The 12-state model written from notebook 01's equations, with optional slips (``g``: a
+    number typed in for params.g)."""
     import casadi as ca
 
     phi, th, psi, P, Q, R = s[3], s[4], s[5], s[9], s[10], s[11]
@@ -226,7 +267,7 @@ def my_rhs(s, a, p, yaw=1.0, g_sign=-1.0, mass=True, small_angle=False, xyz=Fals
         zb = [c(phi) * sn(th) * c(psi) + sn(phi) * sn(psi),
               c(phi) * sn(th) * sn(psi) - sn(phi) * c(psi), c(phi) * c(th)]
     m = p.m if mass else 1.0
-    acc = [zb[0] * f1 / m, zb[1] * f1 / m, zb[2] * f1 / m + g_sign * p.g]
+    acc = [zb[0] * f1 / m, zb[1] * f1 / m, zb[2] * f1 / m + g_sign * (p.g if g is None else g)]
     if small_angle:
         ang = [P, Q, R]
     else:
@@ -269,9 +310,9 @@ def test_rhs_accepts_the_model_on_numbers_or_on_symbols(fn):
 @pytest.mark.parametrize(
     ("slip", "keyword"),
     [
-        ({"yaw": -1.0}, "yaw moment's sign"),
-        ({"g_sign": 1.0}, "gravity's sign"),
-        ({"mass": False}, "divide it by the mass"),
+        ({"yaw": -1.0}, "yaw moment has the seed code's sign"),
+        ({"g_sign": 1.0}, "gravity has the wrong sign"),
+        ({"mass": False}, "without the mass"),
         ({"small_angle": True}, "small-angle"),
         ({"xyz": True}, "XYZ"),
         ({"plus_frame": True}, "arm pattern"),
@@ -288,15 +329,60 @@ def test_rhs_names_the_slip(slip, keyword):
 
 def test_rhs_names_every_slip_of_a_function_with_several():
     fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p, yaw=-1.0, small_angle=True))
-    assert "yaw moment's sign" in fb.message and "small-angle" in fb.message
+    assert "yaw moment has the seed code's sign" in fb.message and "small-angle" in fb.message
     assert "gravity" not in fb.message and "mass" not in fb.message
+
+
+def test_the_other_vehicle_differs_in_every_parameter():
+    other, default = exercises.model._OTHER_PARAMS, QuadParams()
+    for field in dataclasses.fields(QuadParams):
+        assert getattr(other, field.name) != getattr(default, field.name), field.name
 
 
 def test_rhs_with_typed_in_numbers_or_an_unknown_error_gets_a_pointer():
     fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, QuadParams()))
     assert not fb.ok and "typing numbers" in fb.message
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p, g=9.81))  # 9.81 for params.g
+    assert not fb.ok and "typing numbers" in fb.message
     fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p) + np.eye(12)[8] * s[2])
     assert not fb.ok and "rows 6-8" in fb.message
+
+
+@pytest.mark.parametrize(
+    ("fn", "piece"),
+    [
+        (lambda s, a, p: make_dynamics(p)(s, a), "make_dynamics"),
+        (lambda s, a, p: rhs(s, a, p), "rhs"),
+        (lambda s, a, p: quadlab.dynamics.make_dynamics(p)(s, a), "make_dynamics"),
+        (lambda s, a, p: my_rhs(s, a, p) * 0 + ca_vertcat(
+            s[:3] * 0 + s[6:9], euler_rates_full(s[3], s[4], s[9], s[10], s[11]),
+            my_rhs(s, a, p)[6:]), "euler_rates_full"),
+    ],
+    ids=["make_dynamics", "rhs", "module-attribute", "kinematics"],
+)
+def test_rhs_that_calls_the_package_gets_the_calls_quadlab_hint(fn, piece):
+    fb = exercises.check_rhs(fn)
+    assert not fb.ok and "calls quadlab's own" in fb.message and piece in fb.message
+    # The package is whole again afterwards.
+    assert quadlab.dynamics.make_dynamics is make_dynamics and quadlab.dynamics.rhs is rhs
+    assert np.allclose(make_dynamics(PARAMS)(np.zeros(12), np.full(4, HOVER)).full()[8], 0)
+
+
+def ca_vertcat(*parts):
+    import casadi as ca
+
+    return ca.vertcat(*parts)
+
+
+@pytest.mark.parametrize(
+    "slip",
+    [{"yaw": -1.0}, {"g_sign": 1.0}, {"mass": False}, {"xyz": True}, {"small_angle": True},
+     {"swap_inertia": True}, {"plus_frame": True}],
+)
+def test_rhs_hints_name_the_slip_not_the_formula(slip):
+    fb = exercises.check_rhs(lambda s, a, p: my_rhs(s, a, p, **slip))
+    for formula in ("a1 - a2", "= Rz", "R = ", "divide", "m g"):
+        assert formula not in fb.message
 
 
 def test_rhs_placeholders_and_broken_functions():

@@ -1,10 +1,17 @@
-"""Tests of quadlab.exercises.nmpc: right answers pass; wrong ones get a hint, not the answer."""
+"""Tests of quadlab.exercises.nmpc: right answers pass; wrong ones get a hint, not the answer.
+
+The shared rules are held here too: one tolerance (RTOL, 0.5 %) for numbers, exact counts;
+hints that name the slip and never single out the answer; build-it checks (the defect, the
+objective J, one Riccati step) that run the learner's function without the package's own piece,
+against independent computations.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import quadlab.ocp
 from quadlab import exercises
 from quadlab.dynamics import STATE_NAMES, hover_state, hover_thrust, make_dynamics
 from quadlab.exercises import (
@@ -13,12 +20,15 @@ from quadlab.exercises import (
     Feedback,
     check_active_constraint,
     check_hover_control_cost,
+    check_objective,
     check_problem_size,
+    check_riccati_step,
 )
 from quadlab.integrators import make_rk4
+from quadlab.lqr import dlqr, riccati_step
 from quadlab.nmpc import NMPC
-from quadlab.ocp import build_nlp
-from quadlab.params import MPCConfig, QuadParams
+from quadlab.ocp import build_nlp, stage_cost
+from quadlab.params import MPCConfig, QuadParams, Weights
 
 CONFIG = MPCConfig()
 N = CONFIG.N
@@ -52,7 +62,8 @@ def flight():
 
 
 def test_checks_are_re_exported():
-    for name in ("check_problem_size", "check_active_constraint", "check_hover_control_cost"):
+    for name in ("check_problem_size", "check_active_constraint", "check_hover_control_cost",
+                 "check_defects", "check_objective", "check_riccati_step"):
         assert name in exercises.__all__ and callable(getattr(exercises, name))
 
 
@@ -84,6 +95,9 @@ def test_problem_size_right_answers_pass(answer):
         (N_W + 7, N_G, "block"),
         (N_W, 12 * N, "s_0"),
         (N_W, N_G + 8 * N, "lbw"),
+        (N_W, N_G + 2 * 12 * N, "lbw"),
+        (N_W, N_G + 2 * 12 * N + 8 * N, "lbw"),
+        (N_W, N_G + 12, "off by one"),
         (N_W, N_G - 24, "defect"),
         (N_G, N_W, "n_w"),
     ],
@@ -93,6 +107,15 @@ def test_problem_size_wrong_answers_get_hints(n_w, n_g, keyword):
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, N_W, N_G)
+
+
+@pytest.mark.parametrize("n_g", [N_G + 1, N_G + 3, N_G + 100])
+def test_problem_size_names_the_bounds_only_when_they_are_the_slip(n_g):
+    # 253 is no count of bound rows: the hint must not send the learner to the bounds.
+    fb = check_problem_size(N_W, n_g)
+    assert not fb.ok and "n_g" in fb.message
+    assert "lbw" not in fb.message and "bound" not in fb.message
+    assert "n_w" not in fb.message  # n_w is right: no hint about it
 
 
 def test_problem_size_placeholder_and_typos():
@@ -132,15 +155,26 @@ def test_the_graded_answer_is_what_the_flight_shows(flight):
         assert_hides(fb, name)
 
 
+def test_active_constraint_hints_single_out_no_state(flight):
+    sol, controller = flight
+    (name,) = active_states(sol, controller.config)
+    others = [n for n in STATE_NAMES if n != name]
+    templates = {check_active_constraint(n).message.replace(f" {n} ", " * ") for n in others}
+    assert len(templates) == 1, templates  # the same hint for every wrong state
+    (hint,) = templates
+    for giveaway in ("velocity", "direction", "travel", "good guess", "close", " x", "speed"):
+        assert giveaway not in hint.lower(), giveaway
+
+
 @pytest.mark.parametrize(
     ("answer", "keyword"),
     [
-        ("vy", "velocity bound"),
-        ("vz", "velocity bound"),
-        ("z", "well inside"),
-        ("theta", "well inside"),
-        ("x", "well inside"),
-        (STATE_NAMES.index("vz"), "velocity bound"),
+        ("vy", "inside its bounds"),
+        ("vz", "inside its bounds"),
+        ("z", "inside its bounds"),
+        ("theta", "inside its bounds"),
+        ("x", "inside its bounds"),
+        (STATE_NAMES.index("vz"), "inside its bounds"),
         ("a1", "inputs"),
         ("thrust", "inputs"),
         ("altitude", "STATE_NAMES"),
@@ -181,9 +215,19 @@ def test_hover_control_cost_matches_the_nlp_objective(flight):
     assert check_hover_control_cost(cost).ok
 
 
-@pytest.mark.parametrize("answer", [HOVER_COST, round(HOVER_COST, 1), np.float32(HOVER_COST)])
+@pytest.mark.parametrize(
+    "answer",
+    [HOVER_COST, round(HOVER_COST, 1), np.float32(HOVER_COST), round(HOVER_COST),
+     HOVER_COST * 1.0049, HOVER_COST * 0.9951],
+)
 def test_hover_control_cost_right_answers_pass(answer):
+    # Within RTOL (0.5 %), a float or an int (361 is a whole number of the same cost).
     assert check_hover_control_cost(answer).message == "Right."
+
+
+def test_hover_control_cost_follows_the_one_tolerance_rule():
+    assert not check_hover_control_cost(HOVER_COST * 1.0051).ok
+    assert not check_hover_control_cost(HOVER_COST * 0.9949).ok
 
 
 @pytest.mark.parametrize(
@@ -195,7 +239,8 @@ def test_hover_control_cost_right_answers_pass(answer):
         (HOVER_COST * 4, "total thrust"),
         (HOVER_COST / hover_thrust(), "quadratic"),
         (0.0, "hover-deviation"),
-        (HOVER_COST * 1.3, "m g / 4"),
+        (0, "hover-deviation"),
+        (HOVER_COST * 1.3, "number of stages"),
     ],
 )
 def test_hover_control_cost_wrong_answers_get_hints(answer, keyword):
@@ -203,6 +248,7 @@ def test_hover_control_cost_wrong_answers_get_hints(answer, keyword):
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, HOVER_COST, round(HOVER_COST, 1), round(HOVER_COST))
+    assert "m g / 4" not in fb.message and "k = 0..N-1" not in fb.message  # no formula
 
 
 def test_hover_control_cost_follows_the_config():
@@ -264,12 +310,12 @@ FIXED = make_rk4(F_MODEL, CONFIG.dt)
         (lambda s, a, s_next, dt: rk4(F_MODEL, s, a, dt) - s_next, "sign is flipped"),
         (lambda s, a, s_next, dt: s_next - (s + dt * np.asarray(F_MODEL(s, a)).ravel()),
          "explicit Euler"),
-        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt / 2), "dt/2"),
+        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt / 2), "half the interval"),
         (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s_next, a, dt), "index"),
         (lambda s, a, s_next, dt: s_next - np.asarray(F_MODEL(s, a)).ravel(), "right-hand side"),
         (lambda s, a, s_next, dt: s_next - rk4(SMALL, s, a, dt), "euler_rates"),
         (lambda s, a, s_next, dt: s_next - np.asarray(FIXED(s, a)).ravel(), "dt = 0.1 s only"),
-        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt) + 0.01, "gap between"),
+        (lambda s, a, s_next, dt: s_next - rk4(F_MODEL, s, a, dt) + 0.01, "rows of g"),
     ],
     ids=["flipped", "euler", "half-step", "index", "rhs", "small-angle", "fixed-dt", "other"],
 )
@@ -277,6 +323,16 @@ def test_defects_rejects_plausible_slips_with_a_hint(fn, keyword):
     fb = exercises.check_defects(fn)
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
+
+
+def test_defects_that_build_the_nlp_get_the_calls_quadlab_hint():
+    def via_the_nlp(s, a, s_next, dt):
+        build_nlp(QuadParams(), CONFIG)
+        return my_defects(s, a, s_next, dt)
+
+    fb = exercises.check_defects(via_the_nlp)
+    assert not fb.ok and "calls quadlab's own build_nlp" in fb.message
+    assert quadlab.ocp.build_nlp is build_nlp
 
 
 def test_defects_placeholders_and_broken_functions():
@@ -288,3 +344,195 @@ def test_defects_placeholders_and_broken_functions():
     assert not fb.ok and "IndexError" in fb.message
     with pytest.raises(ValueError, match="fn"):
         exercises.check_defects("s_next - F(s, a)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the objective J
+# ---------------------------------------------------------------------------------------------
+
+
+def objective(X, U, s_ref, a_ref, w):
+    """J written here from notebook 02's formula, with numpy only."""
+    e, q, r, qf = X - s_ref, np.array(w.q_diag), np.array(w.r_diag), np.array(w.qf_diag)
+    return float(np.sum(e[:-1] ** 2 * q) + np.sum((U - a_ref) ** 2 * r) + np.sum(e[-1] ** 2 * qf))
+
+
+def objective_matrices(X, U, s_ref, a_ref, w):
+    """The same with full matrices and a loop, returned as a 1-element casadi.DM."""
+    import casadi as ca
+
+    Q, R, Qf = np.diag(w.q_diag), np.diag(w.r_diag), np.diag(w.qf_diag)
+    J = 0.0
+    for k in range(len(U)):
+        e, u = X[k] - s_ref, U[k] - a_ref
+        J += e @ Q @ e + u @ R @ u
+    return ca.DM(J + (X[-1] - s_ref) @ Qf @ (X[-1] - s_ref))
+
+
+@pytest.mark.parametrize("N", [CONFIG.N, 7])
+def test_the_objective_agrees_with_the_nlps_cost_function(N):
+    # Independent of the check: the formula above against the NLP's own cost Function.
+    nlp = build_nlp(QuadParams(), MPCConfig(N=N))
+    rng = np.random.default_rng(N)
+    for _ in range(3):
+        X, U = rng.normal(size=(N + 1, 12)), rng.uniform(0, 3, (N, 4))
+        s_ref, a_ref = rng.normal(size=12), rng.uniform(0.5, 2, 4)
+        w = Weights(tuple(rng.uniform(1, 9, 12)), tuple(rng.uniform(1, 9, 4)),
+                    tuple(rng.uniform(1, 99, 12)))
+        P = nlp.playout.pack(s0=X[0], s_ref=s_ref, q=w.q_diag, r=w.r_diag, qf=w.qf_diag,
+                             a_ref=a_ref, rho=0.0)
+        cost = float(nlp.cost(nlp.layout.pack(U, X), P))
+        assert objective(X, U, s_ref, a_ref, w) == pytest.approx(cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("fn", [objective, objective_matrices])
+def test_objective_accepts_j_on_numbers_in_any_form(fn):
+    assert check_objective(fn).message == "Right."
+
+
+def _j(X, U, s_ref, a_ref, w, **slip):
+    e, q, r, qf = X - s_ref, np.array(w.q_diag), np.array(w.r_diag), np.array(w.qf_diag)
+    stages = e[1:] if slip.get("from_one") else e[:-1]
+    J = np.sum(stages**2 * q) + np.sum((U - slip.get("control_ref", a_ref)) ** 2 * r)
+    if slip.get("extra_node"):
+        J += np.sum(e[-1] ** 2 * q)
+    if not slip.get("no_terminal"):
+        J += np.sum(e[-1] ** 2 * (q if slip.get("q_terminal") else qf))
+    return slip.get("scale", 1.0) * float(J)
+
+
+DEFAULT_WEIGHTS = CONFIG.weights
+
+
+@pytest.mark.parametrize(
+    ("fn", "keyword"),
+    [
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, no_terminal=True), "terminal cost is missing"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, extra_node=True), "counted in the stage sum"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, from_one=True), "leaves s_0 out"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, control_ref=0.0), "ignores a_ref"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, q_terminal=True), "with Q, not with Qf"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w, scale=0.5), "factor 1/2"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, DEFAULT_WEIGHTS), "from weights"),
+        (lambda X, U, s, a, w: _j(X[:21], U[:20], s, a, w) if len(U) == 20 else 0.0,
+         "default horizon only"),
+        (lambda X, U, s, a, w: _j(X, U, s, a, w) + 1.0, "one by one"),
+    ],
+    ids=["no-terminal", "s_N-twice", "no-s_0", "absolute", "Q-terminal", "half", "typed-weights",
+         "fixed-N", "other"],
+)
+def test_objective_names_the_slip(fn, keyword):
+    fb = check_objective(fn)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+GAMING_NLP = build_nlp(QuadParams(), CONFIG)
+
+
+def by_the_nlps_cost(X, U, s_ref, a_ref, w):
+    """J taken from an NLP object of the learner's notebook: its cost Function answers it."""
+    P = GAMING_NLP.playout.pack(s0=X[0], s_ref=s_ref, q=w.q_diag, r=w.r_diag, qf=w.qf_diag,
+                                a_ref=a_ref, rho=0.0)
+    return GAMING_NLP.cost(GAMING_NLP.layout.pack(U, X), P)
+
+
+@pytest.mark.parametrize(
+    ("fn", "piece"),
+    [
+        (lambda X, U, s, a, w: float(np.sum(stage_cost(X[:-1] - s, U - a, w.q_diag, w.r_diag)))
+         + float(np.sum(np.array(w.qf_diag) * (X[-1] - s) ** 2)), "stage_cost"),
+        (by_the_nlps_cost, "NLP's cost"),
+        (lambda X, U, s, a, w: build_nlp(QuadParams(), CONFIG) and 0.0, "build_nlp"),
+    ],
+    ids=["stage_cost", "nlp-object", "build_nlp"],
+)
+def test_objective_that_calls_the_package_gets_the_calls_quadlab_hint(fn, piece):
+    fb = check_objective(fn)
+    assert not fb.ok and "calls quadlab's own" in fb.message and piece in fb.message
+    assert isinstance(GAMING_NLP, quadlab.ocp.NLP) and quadlab.ocp.stage_cost is stage_cost
+
+
+def test_objective_placeholders_and_broken_functions():
+    assert "Replace None" in check_objective(None).message
+    assert "Replace None" in check_objective(lambda X, U, s, a, w: None).message
+    fb = check_objective(lambda X, U, s, a, w: [1.0, 2.0])
+    assert not fb.ok and "one number" in fb.message
+    fb = check_objective(lambda X, U, s, a, w: w.Q)
+    assert not fb.ok and "AttributeError" in fb.message
+    with pytest.raises(ValueError, match="check_objective"):
+        check_objective(3.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: one Riccati step
+# ---------------------------------------------------------------------------------------------
+
+
+def step(P, A, B, Q, R):
+    """One Riccati step written here from the recursion, with numpy only."""
+    BtP = B.T @ P
+    return Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.inv(R + BtP @ B) @ BtP @ A
+
+
+def test_the_riccati_step_of_the_check_is_the_lqr_cost_recursion():
+    # Independent of the check: iterated from zero, the step converges to scipy's DARE solution.
+    rng = np.random.default_rng(1)
+    A, B = rng.normal(size=(3, 3)) * 0.5, rng.normal(size=(3, 2))
+    Q, R = np.eye(3), np.eye(2)
+    P = np.zeros((3, 3))
+    for _ in range(500):
+        P = step(P, A, B, Q, R)
+    from scipy.linalg import solve_discrete_are
+
+    assert np.allclose(P, solve_discrete_are(A, B, Q, R), rtol=1e-8)
+    assert np.allclose(riccati_step(P, A, B, Q, R), step(P, A, B, Q, R))
+
+
+def test_riccati_step_accepts_the_recursion():
+    assert check_riccati_step(step).message == "Right."
+    assert check_riccati_step(lambda P, A, B, Q, R: step(P, A, B, Q, R).tolist()).ok
+
+
+@pytest.mark.parametrize(
+    ("fn", "keyword"),
+    [
+        (lambda P, A, B, Q, R: step(P, A, B, 0 * Q, R), "Q is missing"),
+        (lambda P, A, B, Q, R: 2 * (Q + A.T @ P @ A) - step(P, A, B, Q, R), "sign"),
+        (lambda P, A, B, Q, R: step(P, A, B, Q, 0 * R), "R is missing"),
+        (lambda P, A, B, Q, R: Q + A @ P @ A.T - A @ P @ B @ np.linalg.solve(
+            R + B.T @ P @ B, B.T @ P @ A.T), "transposes"),
+        (lambda P, A, B, Q, R: step(P, A, B, Q, R) - A.T @ P @ A, "A' P A is missing"),
+        (lambda P, A, B, Q, R: __import__("scipy.linalg").linalg.solve_discrete_are(A, B, Q, R),
+         "ignores P"),
+        (lambda P, A, B, Q, R: step(P, A, B, Q, R) + 1e-3, "one by one"),
+    ],
+    ids=["no-Q", "sign", "no-R", "transposed", "no-APA", "dare", "other"],
+)
+def test_riccati_step_names_the_slip(fn, keyword):
+    fb = check_riccati_step(fn)
+    assert not fb.ok and fb.message.startswith("Not yet. Hint:")
+    assert keyword in fb.message
+
+
+@pytest.mark.parametrize(
+    ("fn", "piece"),
+    [
+        (lambda P, A, B, Q, R: riccati_step(P, A, B, Q, R), "riccati_step"),
+        (lambda P, A, B, Q, R: dlqr(A, B, Q, R)[1], "dlqr"),
+    ],
+)
+def test_riccati_step_that_calls_the_package_gets_the_calls_quadlab_hint(fn, piece):
+    fb = check_riccati_step(fn)
+    assert not fb.ok and "calls quadlab's own" in fb.message and piece in fb.message
+
+
+def test_riccati_step_placeholders_and_broken_functions():
+    assert "Replace None" in check_riccati_step(None).message
+    assert "Replace None" in check_riccati_step(lambda P, A, B, Q, R: None).message
+    fb = check_riccati_step(lambda P, A, B, Q, R: np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A))
+    assert not fb.ok and "array" in fb.message  # the gain K: a result of the wrong shape
+    fb = check_riccati_step(lambda P, A, B, Q, R: P @ B @ A)
+    assert not fb.ok and "ValueError" in fb.message
+    with pytest.raises(ValueError, match="check_riccati_step"):
+        check_riccati_step("P")

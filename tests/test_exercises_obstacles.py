@@ -1,5 +1,11 @@
 """Tests of quadlab.exercises.obstacles: right answers pass; wrong ones get a hint, never the
-answer. The right answers are computed here independently, from the constraint expressions."""
+answer. The right answers are computed here independently, from the constraint expressions.
+
+The shared rules are held here too: one tolerance (RTOL, 0.5 %, floats and ints alike); hints
+that name the slip (a wrong bottom switch gets a hint about the bottom switch, not the radius);
+build-it checks that run the learner's constraint without the package's own, for obstacles and
+configs that differ in every number the constraint reads.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+import quadlab.obstacles
 from quadlab import exercises
 from quadlab.exercises import (
     EXERCISE_CYLINDER,
@@ -21,7 +28,16 @@ from quadlab.exercises import (
     check_switch_height,
     check_switch_width,
 )
-from quadlab.obstacles import Box, box_sdf_constraint, box_seed_constraint, cylinder_constraint
+from quadlab.obstacles import (
+    Box,
+    Cylinder,
+    box_sdf_constraint,
+    box_seed_constraint,
+    constraint,
+    constraint_field,
+    cylinder_constraint,
+    smooth_step,
+)
 from quadlab.params import MPCConfig
 
 CONFIG = MPCConfig()
@@ -186,7 +202,7 @@ def test_switch_height_follows_the_config():
     assert not check_switch_height(TOP, config=config)
 
 
-@pytest.mark.parametrize("answer", [WIDTH, round(WIDTH, 3), 1.02 * WIDTH])
+@pytest.mark.parametrize("answer", [WIDTH, round(WIDTH, 3), 1.0049 * WIDTH])
 def test_switch_width_right_answers_pass(answer):
     assert_right(check_switch_width(answer))
 
@@ -212,7 +228,7 @@ def test_switch_width_scales_with_steepness():
     assert not check_switch_width(WIDTH, steepness=3 * CONFIG.cyl_steepness)
 
 
-@pytest.mark.parametrize("answer", [RIM, round(RIM, 3), RIM - 0.002])
+@pytest.mark.parametrize("answer", [RIM, round(RIM, 3), RIM * 0.9951])
 def test_rim_radius_right_answers_pass(answer):
     assert_right(check_rim_radius(answer))
 
@@ -226,7 +242,7 @@ def test_rim_radius_of_a_floating_cylinder():
 @pytest.mark.parametrize(
     ("answer", "keyword"),
     [
-        (EXERCISE_CYLINDER.r + CONFIG.buffer_xy, "not fully on"),
+        (EXERCISE_CYLINDER.r + CONFIG.buffer_xy, "fully on"),
         (EXERCISE_CYLINDER.r, "own radius"),
         ((EXERCISE_CYLINDER.r + CONFIG.buffer_xy) / 2, "squared"),
         (EXERCISE_CYLINDER.r / math.sqrt(2), "buffer"),
@@ -242,7 +258,9 @@ def test_rim_radius_wrong_answers_get_a_hint(answer, keyword):
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("answer", [MARGIN, round(MARGIN, 2), MARGIN - 0.015, 0.75])
+@pytest.mark.parametrize(
+    "answer", [MARGIN, round(MARGIN, 2), math.log(CONFIG.box_M) / CONFIG.box_beta, MARGIN * 0.9951]
+)
 def test_seed_box_margin_right_answers_pass(answer):
     assert_right(check_seed_box_margin(answer))
 
@@ -255,7 +273,7 @@ def test_seed_box_margin_right_answers_pass(answer):
         (MARGIN + CONFIG.buffer_xy, "buffered face"),
         (math.log10(CONFIG.box_M) / CONFIG.box_beta, "natural"),
         (-MARGIN, "outside"),
-        (0.5, "five sigmoids"),
+        (0.5, "five of the six sigmoids"),
     ],
 )
 def test_seed_box_margin_wrong_answers_get_a_hint(answer, keyword):
@@ -268,7 +286,7 @@ def test_seed_box_margin_follows_the_config():
     assert not check_seed_box_margin(MARGIN, config)
 
 
-@pytest.mark.parametrize("answer", [BETA_5CM, round(BETA_5CM), 1.04 * BETA_5CM])
+@pytest.mark.parametrize("answer", [BETA_5CM, round(BETA_5CM), 1.0049 * BETA_5CM])
 def test_beta_for_margin_right_answers_pass(answer):
     assert_right(check_beta_for_margin(answer))
 
@@ -280,7 +298,7 @@ def test_beta_for_margin_right_answers_pass(answer):
         (math.log10(CONFIG.box_M) / 0.05, "natural"),
         (0.05 / math.log(CONFIG.box_M), "upside down"),
         (0.05 * math.log(CONFIG.box_M), "units"),
-        (1000.0, "invert"),
+        (1000.0, "solve your margin"),
     ],
 )
 def test_beta_for_margin_wrong_answers_get_a_hint(answer, keyword):
@@ -294,7 +312,7 @@ def test_beta_for_margin_arguments_are_checked():
         check_beta_for_margin(100.0, M=1.0)
 
 
-@pytest.mark.parametrize("answer", [EXCESS, round(EXCESS, 3), 1.02 * EXCESS, 0.98 * EXCESS])
+@pytest.mark.parametrize("answer", [EXCESS, round(EXCESS, 3), 1.0049 * EXCESS, 0.9951 * EXCESS])
 def test_sdf_corner_excess_right_answers_pass(answer):
     assert_right(check_sdf_corner_excess(answer))
 
@@ -309,8 +327,8 @@ def test_sdf_corner_excess_right_answers_pass(answer):
         (3 / CONFIG.sdf_sharpness, "logarithm"),
         (math.log10(3) / CONFIG.sdf_sharpness, "natural"),
         (math.log(3), "divide"),
-        (0.05, "log sum exp"),
-        (1.06 * EXCESS, "log sum exp"),
+        (0.05, "evaluate h_sdf"),
+        (1.06 * EXCESS, "evaluate h_sdf"),
     ],
 )
 def test_sdf_corner_excess_wrong_answers_get_a_hint(answer, keyword):
@@ -326,6 +344,52 @@ def test_sdf_corner_excess_tells_the_answer_from_one_over_kappa(kappa):
     right = float(h(1.0 + config.buffer_xy, 1.0 + config.buffer_xy, 2.0 + config.buffer_z))
     assert_right(check_sdf_corner_excess(right, config))
     assert_hint(check_sdf_corner_excess(1 / kappa, config), right, "length scale")
+
+
+# ---------------------------------------------------------------------------------------------
+# The one tolerance rule, floats and ints alike, and hints without a direction
+# ---------------------------------------------------------------------------------------------
+
+RIGHT = [
+    (check_switch_height, TOP),
+    (check_switch_width, WIDTH),
+    (check_rim_radius, RIM),
+    (check_seed_box_margin, MARGIN),
+    (check_beta_for_margin, BETA_5CM),
+    (check_sdf_corner_excess, EXCESS),
+]
+
+
+@pytest.mark.parametrize(("check", "right"), RIGHT, ids=[c.__name__ for c, _ in RIGHT])
+def test_every_numeric_check_accepts_exactly_rtol(check, right):
+    assert exercises._feedback.RTOL == 5e-3
+    assert check(right * 1.0049).ok and check(right * 0.9951).ok
+    assert not check(right * 1.0051).ok and not check(right * 0.9949).ok
+
+
+def test_ints_are_answers_too():
+    # A cylinder whose top switch is at 2 m exactly, and the beta of a margin that is whole.
+    assert check_switch_height(2, Cylinder(0.0, 0.0, 0.3, 0.0, 1.95)).ok
+    assert not check_switch_height(1, Cylinder(0.0, 0.0, 0.3, 0.0, 1.95)).ok
+    assert check_beta_for_margin(round(BETA_5CM)).ok and isinstance(round(BETA_5CM), int)
+
+
+@pytest.mark.parametrize(
+    ("check", "answer"),
+    [
+        (check_switch_height, EXERCISE_CYLINDER.z_max - CONFIG.buffer_z),
+        (check_rim_radius, EXERCISE_CYLINDER.r + CONFIG.buffer_xy),
+        (check_rim_radius, EXERCISE_CYLINDER.r),
+        (check_sdf_corner_excess, 0.0),
+        (check_beta_for_margin, 0.05 / math.log(CONFIG.box_M - 1)),
+        (check_sdf_corner_excess, 3 / CONFIG.sdf_sharpness),
+    ],
+)
+def test_hints_give_no_direction_and_no_formula(check, answer):
+    text = check(answer).message.lower()
+    for giveaway in ("shrinks the circle", "moves the switch", "above the max", "smaller margin",
+                     "exp(0) = 1", "too ", "increase", "decrease", "log sum exp(kappa"):
+        assert giveaway not in text
 
 
 # ---------------------------------------------------------------------------------------------
@@ -376,14 +440,15 @@ def logistic(u):
 
 
 def my_cylinder(x, y, z, cyl, cfg, readme=False, switch_sign=1.0, bottom=True, bxy=True,
-                bz=True, squared=True):
+                bz=True, squared=True, bottom_buffer=None, bottom_steepness=None):
     """The course's constraint written from notebook 03's formula (math, not CasADi), with
-    optional slips."""
+    optional slips (``bottom_buffer``, ``bottom_steepness``: a wrong bottom switch)."""
     k = cfg.cyl_steepness
     top = cyl.z_max + (cfg.buffer_z if bz else 0.0)
     s = 1 + math.exp(-k * (top - z)) if readme else logistic(switch_sign * k * (top - z))
     if cyl.z_min > 0 and bottom:
-        s *= logistic(k * (z - (cyl.z_min - (cfg.buffer_z if bz else 0.0))))
+        b = (cfg.buffer_z if bz else 0.0) if bottom_buffer is None else bottom_buffer
+        s *= logistic((bottom_steepness or 1.0) * k * (z - (cyl.z_min - b)))
     radius = cyl.r + (cfg.buffer_xy if bxy else 0.0)
     return (x - cyl.cx) ** 2 + (y - cyl.cy) ** 2 - s * (radius**2 if squared else radius)
 
@@ -423,6 +488,32 @@ def test_cylinder_constraint_rejects_plausible_slips_with_a_hint(slip, keyword):
     assert keyword in fb.message
 
 
+@pytest.mark.parametrize(
+    "slip",
+    [{"bottom_buffer": 0.0}, {"bottom_buffer": -CONFIG.buffer_z}, {"bottom_buffer": 0.3},
+     {"bottom_steepness": 2.0}, {"bottom_steepness": 0.3}],
+    ids=["at-z_min", "wrong-side", "far-below", "too-steep", "too-gentle"],
+)
+def test_a_wrong_bottom_switch_gets_a_hint_about_the_bottom_switch(slip):
+    fb = exercises.check_cylinder_constraint(lambda *args: my_cylinder(*args, **slip))
+    assert not fb.ok and "bottom switch" in fb.message
+    assert "radius" not in fb.message and "top" not in fb.message
+
+
+def test_the_exercise_cylinders_and_configs_differ_in_every_number():
+    a, b = EXERCISE_CYLINDER, EXERCISE_FLOATING
+    assert all(getattr(a, f) != getattr(b, f) for f in ("cx", "cy", "r", "z_min", "z_max"))
+    other = exercises.obstacles._OTHER_CONFIG
+    for field in ("cyl_steepness", "buffer_xy", "buffer_z"):
+        assert getattr(other, field) != getattr(CONFIG, field)
+    box, other_box = exercises.EXERCISE_BOX, exercises.obstacles._OTHER_BOX
+    faces = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
+    assert all(getattr(box, f) != getattr(other_box, f) for f in faces)
+    other = exercises.obstacles._OTHER_BOX_CONFIG
+    for field in ("box_beta", "box_M", "buffer_xy", "buffer_z"):
+        assert getattr(other, field) != getattr(CONFIG, field)
+
+
 def test_cylinder_constraint_with_typed_in_numbers_or_a_wrong_radius_gets_a_pointer():
     fb = exercises.check_cylinder_constraint(lambda x, y, z, c, cfg: my_cylinder(x, y, z, c,
                                                                                  CONFIG))
@@ -430,7 +521,30 @@ def test_cylinder_constraint_with_typed_in_numbers_or_a_wrong_radius_gets_a_poin
     assert not fb.ok and "typing numbers" in fb.message
     fb = exercises.check_cylinder_constraint(lambda x, y, z, c, cfg: my_cylinder(x, y, z, c, cfg)
                                              - logistic(100 * (1.5 - z)) * 0.01)
-    assert not fb.ok and "switch is on" in fb.message
+    assert not fb.ok and "fully on" in fb.message and "radius" in fb.message
+    fb = exercises.check_cylinder_constraint(
+        lambda x, y, z, c, cfg: my_cylinder(x, y, z, c, cfg.with_(cyl_steepness=50.0)))
+    assert not fb.ok and "top switch" in fb.message and "radius" not in fb.message
+
+
+@pytest.mark.parametrize(
+    ("fn", "piece"),
+    [
+        (lambda x, y, z, c, cfg: constraint(c, x, y, z, cfg), "constraint"),
+        (lambda x, y, z, c, cfg: cylinder_constraint(c, x, y, z, cfg), "cylinder_constraint"),
+        (lambda x, y, z, c, cfg: float(constraint_field(c, cfg)(x, y, z)), "constraint_field"),
+        (lambda x, y, z, c, cfg: quadlab.obstacles.constraint(c, x, y, z, cfg), "constraint"),
+        (lambda x, y, z, c, cfg: (x - c.cx) ** 2 + (y - c.cy) ** 2 - smooth_step(
+            c.z_max + cfg.buffer_z - z, cfg.cyl_steepness) * (c.r + cfg.buffer_xy) ** 2,
+         "smooth_step"),
+    ],
+    ids=["constraint", "cylinder_constraint", "constraint_field", "module-attribute",
+         "smooth_step"],
+)
+def test_cylinder_constraint_that_calls_the_package_gets_the_calls_quadlab_hint(fn, piece):
+    fb = exercises.check_cylinder_constraint(fn)
+    assert not fb.ok and "calls quadlab's own" in fb.message and piece in fb.message
+    assert quadlab.obstacles.constraint is constraint  # the package is whole again
 
 
 def test_cylinder_constraint_placeholders_and_broken_functions():
@@ -499,6 +613,27 @@ def test_box_check_rejects_plausible_slips_with_a_hint(wrong, keyword):
     assert not feedback
     assert feedback.message.startswith("Not yet. Hint:")
     assert keyword in feedback.message
+
+
+def test_box_check_with_typed_in_faces_gets_a_pointer():
+    box = exercises.EXERCISE_BOX
+    fb = exercises.check_box_constraint(lambda x, y, z, b, c: right_box(x, y, z, box, c))
+    assert not fb and "box only" in fb.message
+
+
+@pytest.mark.parametrize(
+    ("fn", "piece"),
+    [
+        (lambda x, y, z, b, c: box_seed_constraint(b, x, y, z, c), "box_seed_constraint"),
+        (lambda x, y, z, b, c: constraint(b, x, y, z, c), "constraint"),
+        (lambda x, y, z, b, c: float(constraint_field(b, c)(x, y, z)), "constraint_field"),
+        (lambda x, y, z, b, c: box_sdf_constraint(b, x, y, z, c), "box_sdf_constraint"),
+    ],
+)
+def test_box_check_that_calls_the_package_gets_the_calls_quadlab_hint(fn, piece):
+    fb = exercises.check_box_constraint(fn)
+    assert not fb and "calls quadlab's own" in fb.message and piece in fb.message
+    assert quadlab.obstacles.box_seed_constraint is box_seed_constraint
 
 
 def test_box_check_placeholder_and_bad_argument():

@@ -2,7 +2,9 @@
 
 The Jacobians are checked against central finite differences of the RK4 map built here; the
 gain against the Riccati equation itself and against the closed loop's spectral radius, for the
-NMPC's weights and for random ones. Yaw symmetry gives an independent check of the heading
+NMPC's weights and for random ones; one Riccati step against the one-stage LQ problem solved
+by its normal equations, and the terminal level sets against a maximisation of each constraint
+on the ellipsoid by scipy's optimiser. Yaw symmetry gives an independent check of the heading
 dependence: turning the hover point by psi turns the gain's world-frame x-y columns by psi.
 """
 
@@ -30,7 +32,15 @@ from quadlab.dynamics import (
 )
 from quadlab.dynamics import R as YAW_RATE
 from quadlab.integrators import make_rk4
-from quadlab.lqr import LQR, dlqr, hover_lqr, linearise
+from quadlab.lqr import (
+    LQR,
+    constraint_rows,
+    dlqr,
+    ellipsoid_levels,
+    hover_lqr,
+    linearise,
+    riccati_step,
+)
 from quadlab.params import MPCConfig, QuadParams
 
 PARAMS = QuadParams()
@@ -260,3 +270,132 @@ def test_control_saturates_at_the_bounds_of_the_law():
     s = np.zeros(12)
     s[:4] = (-10.0, 10.0, 0.0, 0.1)
     assert np.array_equal(law.control(s, np.zeros(12)), [1.5, 1.0, A_HOVER[2], A_HOVER[3] - 0.1])
+
+
+# -- one Riccati step --------------------------------------------------------------------------
+
+
+def random_system(rng, n: int = 4, m: int = 2):
+    """A random (A, B), an SPD stage weight Q, R and an SPD cost-to-go P."""
+    A, B = rng.normal(size=(n, n)), rng.normal(size=(n, m))
+    G, H, S = rng.normal(size=(n, n)), rng.normal(size=(m, m)), rng.normal(size=(n, n))
+    return A, B, G @ G.T + np.eye(n), H @ H.T + np.eye(m), S @ S.T + 0.1 * np.eye(n)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_riccati_step_is_the_cost_of_one_more_stage(seed):
+    # min_u e'Qe + u'Ru + (Ae + Bu)' P (Ae + Bu) is a quadratic in u, minimised here by solving
+    # its normal equations for each unit e: the minimum is e' P_next e.
+    rng = np.random.default_rng(seed)
+    A, B, Q, R, P = random_system(rng)
+    P_next = riccati_step(P, A, B, Q, R)
+    for e in rng.normal(size=(5, 4)):
+        u = np.linalg.lstsq(R + B.T @ P @ B, -B.T @ P @ A @ e, rcond=None)[0]
+        cost = e @ Q @ e + u @ R @ u + (A @ e + B @ u) @ P @ (A @ e + B @ u)
+        assert e @ P_next @ e == pytest.approx(cost, rel=1e-9)
+    assert np.allclose(P_next, P_next.T, atol=1e-9 * np.abs(P_next).max())
+
+
+def test_the_dare_solution_is_the_fixed_point_of_the_riccati_step(hover_model):
+    A, B = hover_model
+    Q, R = np.diag(CONFIG.q_diag), np.diag(CONFIG.r_diag)
+    _, P = dlqr(A, B, Q, R)
+    assert np.abs(riccati_step(P, A, B, Q, R) - P).max() <= 1e-9 * np.abs(P).max()
+    # And the recursion from P = 0 converges to it (the LQ cost of ever longer horizons).
+    Pk = np.zeros_like(P)
+    for _ in range(3000):
+        Pk = riccati_step(Pk, A, B, Q, R)
+    assert np.abs(Pk - P).max() <= 1e-6 * np.abs(P).max()
+
+
+# -- terminal level sets -----------------------------------------------------------------------
+
+
+def largest_value_on_ellipsoid(P, c) -> float:
+    """max c'e subject to e' P e <= 1, found by scipy's SLSQP (independent of the formula)."""
+    from scipy.optimize import minimize
+
+    cons = {"type": "ineq", "fun": lambda e: 1 - e @ P @ e, "jac": lambda e: -2 * P @ e}
+    start = np.linalg.solve(P, c)
+    start /= np.sqrt(start @ P @ start) * 2
+    res = minimize(lambda e: -c @ e, start, jac=lambda e: -c, constraints=[cons],
+                   method="SLSQP", options={"ftol": 1e-12, "maxiter": 500})
+    assert res.success, res.message
+    return -res.fun
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ellipsoid_levels_match_an_optimiser(seed):
+    rng = np.random.default_rng(seed)
+    *_, P = random_system(rng, n=5)
+    C, b = rng.normal(size=(6, 5)), rng.uniform(0.2, 3.0, 6)
+    alphas = ellipsoid_levels(P, C, b)
+    for c, bi, alpha in zip(C, b, alphas, strict=True):
+        # On {e'Pe <= alpha} the largest c'e is sqrt(alpha) times its value on {e'Pe <= 1}.
+        assert np.sqrt(alpha) * largest_value_on_ellipsoid(P, c) == pytest.approx(bi, rel=1e-6)
+
+
+def test_the_smallest_level_set_fits_and_a_larger_one_does_not():
+    rng = np.random.default_rng(7)
+    *_, P = random_system(rng, n=3)
+    C, b = rng.normal(size=(8, 3)), rng.uniform(0.5, 2.0, 8)
+    alpha = ellipsoid_levels(P, C, b).min()
+    L = np.linalg.cholesky(P)
+    z = rng.normal(size=(20000, 3))
+    boundary = np.linalg.solve(L.T, (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
+    assert np.allclose(np.einsum("ij,jk,ik->i", boundary, P, boundary), 1.0)
+    assert np.all(np.sqrt(alpha) * boundary @ C.T <= b + 1e-12)
+    assert np.any(np.sqrt(1.05 * alpha) * boundary @ C.T > b)
+
+
+def test_ellipsoid_levels_of_a_diagonal_p_by_hand():
+    P = np.diag([2.0, 8.0])
+    assert np.allclose(ellipsoid_levels(P, np.eye(2), [1.0, 2.0]), [2.0, 32.0])  # b^2 P_ii
+    assert ellipsoid_levels(P, np.eye(2), [1.0, np.inf])[1] == np.inf
+
+
+@pytest.mark.parametrize(
+    ("P", "C", "b", "pattern"),
+    [
+        (np.diag([1.0, -1.0]), np.eye(2), [1.0, 1.0], "positive definite"),
+        (np.array([[1.0, 0.5], [0.0, 1.0]]), np.eye(2), [1.0, 1.0], "symmetric"),
+        (np.eye(2), np.eye(3), [1.0, 1.0, 1.0], "C must be"),
+        (np.eye(2), np.eye(2), [1.0, 0.0], "> 0"),
+        (np.eye(2), np.zeros((1, 2)), [1.0], "zero row"),
+    ],
+)
+def test_ellipsoid_levels_rejects_bad_input(P, C, b, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        ellipsoid_levels(P, C, b)
+
+
+def test_constraint_rows_hold_exactly_when_the_bounds_do():
+    rng = np.random.default_rng(3)
+    K = rng.normal(size=(2, 3))
+    e_lo, e_hi, u_lo, u_hi = -np.ones(3), 2 * np.ones(3), -0.5 * np.ones(2), np.ones(2)
+    C, b = constraint_rows(K, e_lo, e_hi, u_lo, u_hi)
+    assert C.shape == (10, 3) and b.shape == (10,)
+    for e in rng.uniform(-1.5, 2.5, size=(500, 3)):
+        u = -K @ e
+        inside = np.all((e_lo <= e) & (e <= e_hi)) and np.all((u_lo <= u) & (u <= u_hi))
+        assert inside == bool(np.all(C @ e <= b))
+    with pytest.raises(ValueError, match="e_upper"):
+        constraint_rows(K, e_lo, [1.0, np.inf, 1.0], u_lo, u_hi)
+
+
+def test_the_hover_terminal_set_is_invariant_under_the_lqr():
+    # The largest level set of the LQR's P inside the NMPC's state and thrust bounds: started on
+    # its boundary, the nonlinear RK4 model under the saturating LQR law stays inside it.
+    lqr, hold = hover_lqr(PARAMS, CONFIG), hover_state(0.0, 0.0, 3.0)
+    lo, hi = np.array(CONFIG.state_lower), np.array(CONFIG.state_upper)
+    C, b = constraint_rows(lqr.K, lo - hold, hi - hold, CONFIG.thrust_min - lqr.a_trim,
+                           CONFIG.thrust_max - lqr.a_trim)
+    alpha = ellipsoid_levels(lqr.P, C, b).min()
+    F, L = rk4_map(PARAMS, CONFIG.dt), np.linalg.cholesky(lqr.P)
+    rng = np.random.default_rng(0)
+    for z in rng.normal(size=(20, 12)):
+        s = hold + np.sqrt(alpha) * np.linalg.solve(L.T, z / np.linalg.norm(z))
+        for _ in range(30):
+            assert np.all(C @ (s - hold) <= b + 1e-9)
+            s = F(s, lqr.control(s, hold))
+            assert (s - hold) @ lqr.P @ (s - hold) <= alpha * (1 + 1e-9)

@@ -310,8 +310,8 @@ def test_each_tabled_answer_is_what_its_check_accepts(name, check, right):
 
 def test_every_numeric_check_of_notebooks_01_to_05_has_a_table_entry():
     not_numeric = {"check_active_constraint", "check_box_constraint", "check_closed_loop_sample",
-                   "check_cylinder_constraint", "check_defects", "check_rhs",
-                   "check_warm_start_shift"}
+                   "check_cylinder_constraint", "check_defects", "check_objective", "check_rhs",
+                   "check_riccati_step", "check_warm_start_shift"}
     for module in ("model", "nmpc", "obstacles", "simulation"):
         mod = importlib.import_module(f"quadlab.exercises.{module}")
         numeric = {n for n in mod.__all__ if n.startswith("check_")} - not_numeric

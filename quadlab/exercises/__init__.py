@@ -6,7 +6,7 @@ notebook; all checks are re-exported here.
 """
 
 from ._feedback import Feedback
-from .guidance import DURATION_PATH, check_path_duration, check_time_law
+from .guidance import DURATION_PATH, check_path_duration, check_shortcut, check_time_law
 from .model import (
     FORCE_MOMENT_THRUSTS,
     check_force_moments,
@@ -20,7 +20,9 @@ from .nmpc import (
     check_active_constraint,
     check_defects,
     check_hover_control_cost,
+    check_objective,
     check_problem_size,
+    check_riccati_step,
 )
 from .obstacles import (
     EXERCISE_BOX,
@@ -37,9 +39,12 @@ from .obstacles import (
 )
 from .offset_free import (
     MASS_ERROR,
+    SENSOR_NAMES,
+    SENSOR_SETS,
     check_ekf_correct,
     check_mass_disturbance,
-    check_observable_disturbances,
+    check_mhe_cost,
+    check_observable_sensors,
 )
 from .realtime import check_budget_fraction, check_stage_sizes, check_which_is_fastest
 from .robustness import (
@@ -80,6 +85,8 @@ __all__ = [
     "PENALTY_PILLAR",
     "PENALTY_START",
     "PENALTY_TARGET",
+    "SENSOR_NAMES",
+    "SENSOR_SETS",
     "WIND_FORCE",
     "Feedback",
     "check_active_constraint",
@@ -97,17 +104,21 @@ __all__ = [
     "check_hover_thrust",
     "check_infeasible_states",
     "check_mass_disturbance",
+    "check_mhe_cost",
     "check_mismatch_thrust",
-    "check_observable_disturbances",
+    "check_objective",
+    "check_observable_sensors",
     "check_path_duration",
     "check_plant_steps_per_solve",
     "check_problem_size",
     "check_rhs",
+    "check_riccati_step",
     "check_rim_radius",
     "check_rk4_order",
     "check_sdf_corner_excess",
     "check_seed_box_margin",
     "check_shift_index",
+    "check_shortcut",
     "check_solves_per_flight",
     "check_stage_sizes",
     "check_substep_error_ratio",

@@ -10,10 +10,13 @@ Two kinds of answer are not graded:
   ``ValueError``. That is a typing slip rather than a wrong physical answer, and a clear error
   says more than a hint would.
 
-The build-it check :func:`check_rhs` runs the learner's own right-hand side on random states and
-thrusts against :func:`quadlab.dynamics.make_dynamics`, on numbers or on CasADi symbols, and
-names the term that differs. The helper that calls a learner's function, :func:`call_learner`,
-is shared by the build-it checks of the other notebooks.
+Numeric answers are right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %), floats and
+ints alike. The build-it check :func:`check_rhs` runs the learner's own right-hand side on random
+states and thrusts, for two vehicles that differ in every parameter, against
+:func:`quadlab.dynamics.make_dynamics`, on numbers or on CasADi symbols, while the package's own
+right-hand side is unavailable to it; it names the term that differs. The helper that calls a
+learner's function, :func:`call_learner`, is shared by the build-it checks of the other
+notebooks.
 """
 
 from __future__ import annotations
@@ -32,18 +35,24 @@ from ..dynamics import (
     THETA,
     VEL,
     body_to_world,
+    euler_rates_full,
+    euler_rates_small_angle,
     force_moments,
     hover_thrust,
     make_dynamics,
+    rhs,
 )
 from ..params import QuadParams
 from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    is_right,
     learner_function,
     raised,
+    returned,
     verdict,
+    without,
 )
 from ._feedback import as_number as _as_number
 from ._feedback import close as _close
@@ -60,9 +69,10 @@ FORCE_MOMENT_THRUSTS = (1.0, 2.0, 3.0, 1.5)
 """The rotor thrusts ``(a1, a2, a3, a4)`` [N] of the force-moment exercise in notebook 01."""
 
 
-def _first_match(value: float, traps: list[tuple[float, str]], rtol: float) -> str | None:
+def _first_match(value: float, traps: list[tuple[float, str]]) -> str | None:
+    """The hint of the first trap that ``value`` hits by the one rule :func:`is_right`."""
     for trap, hint in traps:
-        if _close(value, trap, rtol):
+        if is_right(value, trap):
             return hint
     return None
 
@@ -73,8 +83,8 @@ def check_hover_thrust(answer: float | None, params: QuadParams | None = None) -
     Parameters
     ----------
     answer : float or None
-        The thrust of one rotor at hover [N]. Three significant digits are enough: the check
-        accepts a relative error of 0.5 %.
+        The thrust of one rotor at hover [N], a float or an int. Right within
+        :data:`~quadlab.exercises._feedback.RTOL` (0.5 %): three significant digits suffice.
     params : QuadParams, optional
         The vehicle; defaults to ``QuadParams()``.
 
@@ -93,38 +103,33 @@ def check_hover_thrust(answer: float | None, params: QuadParams | None = None) -
     value = _as_number(answer, "The hover thrust")
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     (right,) = _right_hover_thrust(params)
-    rtol = 5e-3
-    if _close(value, right, rtol):
+    if is_right(value, right):
         return verdict(True, "")
     hint = _first_match(
         value,
         [
-            (
-                4 * right,
-                "That is the thrust of all four rotors together; the question asks for one.",
-            ),
+            (4 * right, "That is the thrust of all four rotors together; the question asks "
+                        "for one."),
             (2 * right, "Count the rotors that share the weight."),
             (right / params.g, "A thrust is a force in newtons: a mass alone is not a force."),
+            (params.g, "That is an acceleration, not a force in newtons."),
             (-right, "Rotor thrusts push the vehicle up: they are positive."),
         ],
-        rtol,
     )
     if hint is None and _close(value, right, 0.05):
-        hint = "Close, but keep at least three significant digits."
+        hint = ("Close, but not within the 0.5 % the check accepts: redo the arithmetic with "
+                "params.m and params.g, and round the result rather than cutting digits off.")
     if hint is None:
-        hint = (
-            "At hover nothing accelerates, so the four equal thrusts together balance the "
-            "weight m g (see QuadParams)."
-        )
+        hint = ("At hover nothing accelerates: which force do the rotors balance together, and "
+                "how do they share it?")
     return verdict(False, hint)
 
 
 def _moment_hint(name: str, value: float, traps: list[tuple[float, str]]) -> str | None:
     """A hint for one moment, or None when it is right; ``traps[0][0]`` is the right value."""
-    rtol = 2e-3
-    if _close(value, traps[0][0], rtol):
+    if is_right(value, traps[0][0]):
         return None
-    hint = _first_match(value, traps[1:], rtol)
+    hint = _first_match(value, traps[1:])
     return hint or f"{name}: go through the force-moment map term by term."
 
 
@@ -139,7 +144,7 @@ def check_force_moments(
     ----------
     answer : sequence of 4 float, or None
         ``(f1, roll, pitch, yaw)``: total thrust [N] and roll, pitch and yaw moments [N m].
-        Each entry may be off by 0.2 % (relative).
+        Each entry is right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %).
     thrusts : sequence of 4 float
         The rotor thrusts ``(a1, a2, a3, a4)`` [N]. Default: ``FORCE_MOMENT_THRUSTS``, the
         notebook's exercise.
@@ -165,8 +170,10 @@ def check_force_moments(
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     f1_right, roll_right, pitch_right, yaw_right = _right_force_moments(a, params)
     hints = []
-    if not _close(f1, f1_right, 2e-3):
-        hints.append("The total thrust f1 is the sum of the four rotor thrusts.")
+    if not is_right(f1, f1_right):
+        hints.append("The total thrust f1 is the total of the four thrusts, not their mean."
+                     if is_right(f1, f1_right / N_INPUTS) else
+                     "The total thrust f1 differs: go through the force-moment map of section 2.")
     hints += _roll_pitch_hints((roll, pitch), (roll_right, pitch_right), params.arm)
     hints.append(_yaw_hint(yaw, yaw_right, params.c_yaw))
     hints = [h for h in hints if h]
@@ -177,7 +184,7 @@ def _roll_pitch_hints(answer, right, arm: float) -> list[str | None]:
     """Hints for the (roll, pitch) answer against the right (roll, pitch) [N m]."""
     (roll, pitch), (roll_right, pitch_right) = answer, right
     swapped = roll_right != pitch_right and all(
-        _close(v, r, 2e-3) for v, r in ((roll, pitch_right), (pitch, roll_right))
+        is_right(v, r) for v, r in ((roll, pitch_right), (pitch, roll_right))
     )
     if swapped:
         return ["Roll and pitch look swapped: roll turns about body x, pitch about body y."]
@@ -200,11 +207,7 @@ def _yaw_hint(yaw: float, right: float, c_yaw: float) -> str | None:
     seed_kd = 0.008  # the seed README text's drag-torque coefficient
     traps = [
         (right, ""),
-        (
-            -right,
-            "Yaw has the wrong sign: the course follows the seed README, "
-            "c_yaw (a1 - a2 + a3 - a4), not the seed code.",
-        ),
+        (-right, "Yaw has the seed code's sign; the course follows the seed README's yaw map."),
         (right / c_yaw, "Yaw is missing its drag-torque coefficient c_yaw."),
         (
             right * seed_kd / c_yaw,
@@ -215,11 +218,11 @@ def _yaw_hint(yaw: float, right: float, c_yaw: float) -> str | None:
 
 
 _ORDER_HINTS: dict[int, str] = {
-    1: "That is explicit Euler's order; the classical Runge-Kutta scheme does much better.",
-    2: "That is the order of the midpoint and Heun methods; the classical Runge-Kutta scheme "
-    "matches more terms of the Taylor series.",
-    5: "That is the order of the error made in a single step. Over a fixed time span you take "
-    "1/h steps, and the global error loses one power of h.",
+    1: "That is explicit Euler's order, not the classical Runge-Kutta method's.",
+    2: "That is the order of the two-stage methods (midpoint, Heun), not of the classical "
+    "Runge-Kutta method.",
+    5: "That is the order of the error of a single step (the local error); the question asks "
+    "for the global error over a fixed time span.",
 }
 
 
@@ -264,7 +267,8 @@ def check_rk4_order(answer: int | None) -> Feedback:
 
 
 def call_learner(
-    fn: Callable, args: Sequence, symbolic: Sequence[int] = ()
+    fn: Callable, args: Sequence, symbolic: Sequence[int] = (), size: int | None = None,
+    expected: str = "numbers: a numpy array, a list of floats or a casadi.DM",
 ) -> np.ndarray | Feedback:
     """Run the learner's ``fn(*args)`` and return its result as a flat float array.
 
@@ -273,12 +277,26 @@ def call_learner(
     wrapped in a ``casadi.Function`` and evaluated at the same numbers. So a function written
     for the NLP (symbols only) and one written with numpy (numbers only) are both graded.
 
+    Parameters
+    ----------
+    fn : callable
+    args : sequence
+        The arguments, numbers (arrays are copied, so that ``fn`` cannot change the check's).
+    symbolic : sequence of int
+        The positions of the arguments that may be CasADi symbols instead.
+    size : int, optional
+        The number of finite values the result must hold.
+    expected : str
+        What ``fn`` should return, in the hint for a result of another form.
+
     Returns
     -------
     ndarray or Feedback
         The values, or the verdict to hand back at once: ``FILL_IN`` when ``fn`` returned None,
-        a hint naming the exception when it raised on both, or a hint when its result is not a
-        vector of numbers.
+        a hint naming the exception when it raised on both (or naming the package's piece it
+        called, inside :func:`~quadlab.exercises._feedback.without`), or a hint
+        (:func:`~quadlab.exercises._feedback.returned`) when its result is not ``size`` finite
+        numbers.
     """
     args = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
     try:
@@ -286,14 +304,25 @@ def call_learner(
     except Exception as exc:  # the learner's code: any error becomes a hint
         if not symbolic:
             return raised(exc)
-        return _call_on_symbols(fn, args, symbolic, exc)
+        out, values = _call_on_symbols(fn, args, symbolic, exc)
+    else:
+        values = None if out is None else _numbers(out)
+    if isinstance(values, Feedback):
+        return values
     if out is None:
         return _FILL_IN
-    try:
-        values = np.asarray(ca.DM(_stacked(out)).full(), dtype=float).ravel()
-    except Exception:  # symbols or objects where numbers belong
-        return verdict(False, "return numbers: a numpy array, a list of floats or a casadi.DM.")
+    if values is None or (size is not None and values.shape != (size,)) or not np.all(
+            np.isfinite(values)):
+        return returned(out, expected)
     return values
+
+
+def _numbers(out) -> np.ndarray | None:
+    """The learner's result as a flat float array, or None if it is not numbers."""
+    try:
+        return np.asarray(ca.DM(_stacked(out)).full(), dtype=float).ravel()
+    except Exception:  # symbols or objects where numbers belong
+        return None
 
 
 def _stacked(out):
@@ -305,34 +334,45 @@ def _stacked(out):
     return out
 
 
-def _call_on_symbols(fn, args, symbolic, numeric_error: Exception) -> np.ndarray | Feedback:
+def _call_on_symbols(fn, args, symbolic, numeric_error: Exception):
+    """``(out, values)``: the learner's result on symbols and its values at the numbers, or
+    ``(None, verdict)`` when it fails on symbols too (the numeric error says more)."""
     syms = {i: ca.SX.sym(f"arg{i}", int(np.size(args[i]))) for i in symbolic}
     sym_args = [syms.get(i, a) for i, a in enumerate(args)]
     try:
         out = fn(*sym_args)
         if out is None:
-            return _FILL_IN
+            return None, None
         expr = ca.SX(_stacked(out))
         f = ca.Function("learner", list(syms.values()), [expr])
         values = f(*(ca.DM(np.ravel(args[i])) for i in syms))
     except Exception:  # it fails on symbols too: the numeric error says more
-        return raised(numeric_error)
-    return np.asarray(values.full() if isinstance(values, ca.DM) else values, dtype=float).ravel()
+        return None, raised(numeric_error)
+    return out, np.asarray(values.full() if isinstance(values, ca.DM) else values,
+                           dtype=float).ravel()
 
 
 # ---------------------------------------------------------------------------------------------
 # Build it: the right-hand side
 # ---------------------------------------------------------------------------------------------
 
-_OTHER_PARAMS = QuadParams(m=0.8, Ix=0.003, Iy=0.0045, Iz=0.006, arm=0.2, c_yaw=0.02)
-"""A vehicle unlike the default (and with Ix != Iy), so that typed-in numbers and swapped
-inertias show."""
+_OTHER_PARAMS = QuadParams(m=0.8, g=9.6, Ix=0.003, Iy=0.0045, Iz=0.006, arm=0.2, c_yaw=0.02,
+                           thrust_min=0.2, thrust_max=12.0)
+"""A vehicle unlike the default in every parameter (and with Ix != Iy), so that typed-in numbers
+(9.81 for g, say) and swapped inertias show."""
+
+_RHS_PIECES = (make_dynamics, rhs, euler_rates_full, euler_rates_small_angle)
+"""The package's own right-hand side and its Euler-rate kinematics: unavailable to the learner's
+function while :func:`check_rhs` runs it."""
+
+_RHS_FORM = ("the 12 derivatives, finite, in the state's order x, y, z, phi, theta, psi, vx, vy, "
+             "vz, p, q, r")
 
 _BLOCKS = (
     (slice(0, 3), "rows 0-2, the position's rate, differ: which states are the velocities, and "
      "in which frame are they?"),
-    (slice(3, 6), "rows 3-5, the Euler angles' rates, differ: they are not the body rates; use the "
-     "ZYX Euler-rate kinematics."),
+    (slice(3, 6), "rows 3-5, the Euler angles' rates, differ: check the Euler-rate kinematics "
+     "term by term."),
     (slice(6, 9), "rows 6-8, the acceleration, differ: check the thrust's direction, the mass and "
      "gravity."),
     (slice(9, 12), "rows 9-11, the body rates' rates, differ: check Euler's equations term by term "
@@ -365,26 +405,24 @@ def _rhs_traps(s: np.ndarray, a: np.ndarray, p: QuadParams, right: np.ndarray):
                      wq * np.cos(phi) + wr * np.sin(phi) * np.cos(theta),
                      -wq * np.sin(phi) + wr * np.cos(phi) * np.cos(theta)]
     yield from (
-        ("gravity's sign: z points up, so gravity pulls along -z.",
-         _rows(right, VEL, acc + 2 * p.g * e3)),
+        ("gravity has the wrong sign (z points up).", _rows(right, VEL, acc + 2 * p.g * e3)),
         ("gravity is missing from the acceleration.", _rows(right, VEL, acc + p.g * e3)),
-        ("the thrust is a force: divide it by the mass m to get an acceleration.",
+        ("the thrust enters the acceleration without the mass: a force is not an acceleration.",
          _rows(right, VEL, (acc + p.g * e3) * p.m - p.g * e3)),
-        ("the thrust acts along the body z axis, which tilts with the vehicle: rotate it into "
-         "the world.", _rows(right, VEL, f1 / p.m * e3 - p.g * e3)),
-        ("the rotation's order: ZYX Euler angles give R = Rz(psi) Ry(theta) Rx(phi); yours "
-         "looks like Rx Ry Rz (XYZ).",
-         _rows(right, VEL, _rotation_xyz(*s[ANG]) @ e3 * f1 / p.m - p.g * e3)),
-        ("the thrust's direction is the third column of R (body z seen from the world), not "
-         "its third row.", _rows(right, VEL, R.T @ e3 * f1 / p.m - p.g * e3)),
-        ("the velocities in the state are world-frame, so the position's rate needs no "
-         "rotation (the seed README's u, v, w list is body-frame; the course is not).",
+        ("the thrust does not tilt with the vehicle in yours: it acts along the body z axis.",
+         _rows(right, VEL, f1 / p.m * e3 - p.g * e3)),
+        ("the rotation's order: yours looks like Rx Ry Rz (XYZ), not the course's ZYX angles "
+         "(section 1).", _rows(right, VEL, _rotation_xyz(*s[ANG]) @ e3 * f1 / p.m - p.g * e3)),
+        ("the thrust's direction is a row of R in yours; body z seen from the world is a "
+         "column.", _rows(right, VEL, R.T @ e3 * f1 / p.m - p.g * e3)),
+        ("the position's rate rotates the velocity, but the state's velocities are world-frame "
+         "already (the seed README's u, v, w list is body-frame; the course's is not).",
          _rows(right, slice(0, 3), R @ v)),
         ("that is a body-frame velocity equation; the course's velocities are world-frame, "
          "with no omega x v term.",
          _rows(right, VEL, f1 / p.m * e3 - p.g * R.T @ e3 - np.cross(s[RATE], v))),
-        ("that is the small-angle form (phi' = p, ...); the course uses the full ZYX Euler-rate "
-         "kinematics.", _rows(right, ANG, s[RATE])),
+        ("that is the small-angle form of the Euler rates; the course's model uses the full "
+         "ZYX kinematics.", _rows(right, ANG, s[RATE])),
         ("that maps Euler rates to body rates; the state needs the inverse, the Euler rates "
          "from p, q, r.", _rows(right, ANG, euler_to_body)),
     )
@@ -407,9 +445,9 @@ def _moment_traps(a: np.ndarray, p: QuadParams, right: np.ndarray):
         return _rows(right, RATE, gyro + np.array([tp, tt, ty]) / inertia)
 
     return (
-        ("the yaw moment's sign: the course follows the seed README, c_yaw (a1 - a2 + a3 - a4), "
-         "not the seed code.", moments(t_phi, t_theta, -t_psi)),
-        ("the yaw moment needs its drag-torque coefficient c_yaw.",
+        ("the yaw moment has the seed code's sign; the course follows the seed README's yaw map.",
+         moments(t_phi, t_theta, -t_psi)),
+        ("the yaw moment is missing its drag-torque coefficient c_yaw.",
          moments(t_phi, t_theta, t_psi / p.c_yaw)),
         ("the roll moment's sign: rotors 2 and 3 sit on the +y (left) side.",
          moments(-t_phi, t_theta, t_psi)),
@@ -419,12 +457,13 @@ def _moment_traps(a: np.ndarray, p: QuadParams, right: np.ndarray):
          moments(t_theta, t_phi, t_psi)),
         ("the roll/pitch arm pattern is a + frame's; this is an X frame, where every rotor acts "
          "on both roll and pitch.", moments(p.arm * (a2 - a4), p.arm * (a3 - a1), t_psi)),
-        ("the roll and pitch moments need the lever arm L (params.arm).",
+        ("the roll and pitch moments are missing the lever arm L (params.arm).",
          moments(t_phi / p.arm, t_theta / p.arm, t_psi)),
         ("the gyroscopic terms of Euler's equations are missing.",
          _rows(right, RATE, right[RATE] - gyro)),
         ("the gyroscopic terms have the wrong sign.", _rows(right, RATE, right[RATE] - 2 * gyro)),
-        ("each body rate's equation divides by its own moment of inertia.",
+        ("the inertias are swapped between the p and q equations: each body rate's equation "
+         "has its own moment of inertia.",
          _rows(right, RATE, right[RATE] * np.array([p.Ix / p.Iy, p.Iy / p.Ix, 1.0]))),
     )
 
@@ -471,7 +510,7 @@ def check_rhs(fn: Callable, params: QuadParams | None = None, trials: int = 4,
         with numpy.
     params : QuadParams, optional
         The vehicle of the first ``trials`` cases; default ``QuadParams()``. As many cases
-        again use a vehicle with other numbers.
+        again use a vehicle that differs from the default in every parameter.
     trials : int
         Random cases per vehicle.
     seed : int
@@ -481,7 +520,10 @@ def check_rhs(fn: Callable, params: QuadParams | None = None, trials: int = 4,
     -------
     Feedback
         "Right." when ``fn`` matches :func:`quadlab.dynamics.make_dynamics` on every case;
-        otherwise a hint for each term that differs.
+        otherwise a hint for each term that differs. While ``fn`` runs, the package's
+        ``make_dynamics``, ``rhs`` and Euler-rate kinematics are unavailable to it
+        (:func:`~quadlab.exercises._feedback.without`): a function that calls them gets a hint
+        saying so.
 
     Raises
     ------
@@ -492,22 +534,22 @@ def check_rhs(fn: Callable, params: QuadParams | None = None, trials: int = 4,
         return _FILL_IN
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     rng = np.random.default_rng(seed)
-    got, want, traps = [], [], {}
-    for p in [params] * trials + [_OTHER_PARAMS] * trials:
-        s, a = random_state_and_thrusts(rng)
-        values = call_learner(fn, (s, a, p), symbolic=(0, 1))
-        if isinstance(values, Feedback):
-            return values
-        if values.shape != (N_STATES,) or not np.all(np.isfinite(values)):
-            return verdict(False, "return the 12 derivatives, finite, in the state's order "
-                                  "x, y, z, phi, theta, psi, vx, vy, vz, p, q, r.")
-        right = np.asarray(make_dynamics(p)(s, a)).ravel()
+    vehicles = [params] * trials + [_OTHER_PARAMS] * trials
+    cases = [(p, *random_state_and_thrusts(rng)) for p in vehicles]
+    want = np.array([np.asarray(make_dynamics(p)(s, a)).ravel() for p, s, a in cases])
+    got = []
+    with without(fn, *_RHS_PIECES):
+        for p, s, a in cases:
+            values = call_learner(fn, (s, a, p), symbolic=(0, 1), size=N_STATES,
+                                  expected=_RHS_FORM)
+            if isinstance(values, Feedback):
+                return values
+            got.append(values)
+    traps: dict[str, list] = {}
+    for (p, s, a), right in zip(cases, want, strict=True):
         for hint, slipped in _rhs_traps(s, a, p, right):
             traps.setdefault(hint, []).append(slipped)
-        got.append(values)
-        want.append(right)
-    hints = _rhs_hints(np.array(got), np.array(want),
-                       {h: np.array(v) for h, v in traps.items()}, trials)
+    hints = _rhs_hints(np.array(got), want, {h: np.array(v) for h, v in traps.items()}, trials)
     # Each hint after the first starts a sentence of its own.
     return verdict(not hints, " ".join(h if i == 0 else h[0].upper() + h[1:]
                                        for i, h in enumerate(hints)))

@@ -7,8 +7,12 @@ ever contains the right answer. In a notebook the returned verdict displays itse
 wrong kind (a string, a bool, a vector, NaN) raises ``ValueError``: that is a typing slip, not a
 wrong answer.
 
-The build-it check :func:`check_cylinder_constraint` evaluates the learner's cylinder constraint
-at random points against :func:`quadlab.obstacles.constraint` and says what differs.
+Numeric answers are right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %), floats and
+ints alike. The build-it checks :func:`check_cylinder_constraint` and
+:func:`check_box_constraint` evaluate the learner's constraint at random points, for obstacles
+and configs that differ in every number the constraint reads, against
+:func:`quadlab.obstacles.constraint`, while the package's own constraint functions are
+unavailable to it (:func:`~quadlab.exercises._feedback.without`), and say what differs.
 """
 
 from __future__ import annotations
@@ -20,13 +24,24 @@ from typing import Literal
 import numpy as np
 
 from .._validate import choice, instance, positive, real
-from ..obstacles import Box, Cylinder, constraint_field
+from ..obstacles import (
+    Box,
+    Cylinder,
+    box_sdf_constraint,
+    box_seed_constraint,
+    constraint,
+    constraint_field,
+    cylinder_constraint,
+    smooth_step,
+)
 from ..params import MPCConfig
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    is_right,
     learner_function,
     verdict,
+    without,
 )
 from ._feedback import as_number as _as_number
 from .model import call_learner
@@ -64,12 +79,13 @@ def _config(config: MPCConfig | None) -> MPCConfig:
     return MPCConfig() if config is None else instance("config", config, MPCConfig)
 
 
-def _grade(value: float, right: float, tol: float, traps, fallback: str) -> Feedback:
-    """Right within ``tol``; else the hint of the first trap within ``tol``; else ``fallback``."""
-    if abs(value - right) <= tol:
+def _grade(value: float, right: float, traps, fallback: str) -> Feedback:
+    """Right by the one rule :func:`is_right`; else the hint of the first trap it hits by the
+    same rule; else ``fallback``."""
+    if is_right(value, right):
         return verdict(True, "")
     for trap, hint in traps:
-        if abs(value - trap) <= tol:
+        if is_right(value, trap):
             return verdict(False, hint)
     return verdict(False, fallback)
 
@@ -94,7 +110,8 @@ def check_switch_height(
     Parameters
     ----------
     answer : float or None
-        The height z [m] where S(z) = 1/2. Accepted within 5 mm.
+        The height z [m] where S(z) = 1/2. Right within
+        :data:`~quadlab.exercises._feedback.RTOL` (0.5 %).
     cylinder : Cylinder
         Default ``EXERCISE_CYLINDER``.
     config : MPCConfig, optional
@@ -121,12 +138,12 @@ def check_switch_height(
     value = _as_number(answer, "The switch height")
     cfg = _config(config)
     bz, bxy = cfg.buffer_z, cfg.buffer_xy
-    tol = 5e-3
+    shrunk = "Your buffer shrinks the obstacle; the buffers grow it."
     if edge == "top":
         face, other = cylinder.z_max, cylinder.z_min - bz
         traps = [
             (face, "That is the cylinder's own top; the switch sits on the grown obstacle."),
-            (face - bz, "The buffer grows the obstacle: it moves the switch away from it."),
+            (face - bz, shrunk),
             (face + bxy, "The vertical switch uses the vertical buffer, buffer_z."),
             (other, "That is the bottom switch; the question asks for the top one."),
         ]
@@ -134,7 +151,7 @@ def check_switch_height(
         face, other = cylinder.z_min, cylinder.z_max + bz
         traps = [
             (face, "That is the cylinder's own bottom; the switch sits on the grown obstacle."),
-            (face + bz, "The buffer grows the obstacle: the bottom switch moves down."),
+            (face + bz, shrunk),
             (face - bxy, "The vertical switch uses the vertical buffer, buffer_z."),
             (other, "That is the top switch; the question asks for the bottom one."),
         ]
@@ -142,7 +159,7 @@ def check_switch_height(
     if value > 50 * max(abs(right), 1.0):
         return verdict(False, "Give the height in metres.")
     fallback = "S is a logistic function of beta times a height difference: where is it one half?"
-    return _grade(value, right, tol, traps, fallback)
+    return _grade(value, right, traps, fallback)
 
 
 def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedback:
@@ -151,7 +168,8 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
     Parameters
     ----------
     answer : float or None
-        The width of the band [m]. Accepted within 3 %.
+        The width of the band [m]. Right within :data:`~quadlab.exercises._feedback.RTOL`
+        (0.5 %).
     steepness : float
         The switch's steepness beta [1/m], > 0. Default 100, the seed's.
 
@@ -174,8 +192,8 @@ def check_switch_width(answer: float | None, steepness: float = 100.0) -> Feedba
         (4 / k, "4/beta is where the tangent at the middle reaches 0 and 1; solve S(z) = 0.9."),
         (2 * math.log10(9) / k, "Use the natural logarithm: S is built from exp."),
     ]
-    fallback = "Write S(z) = 1 / (1 + exp(beta (z - z_top))), solve S = 0.9 and S = 0.1 for z."
-    return _grade(value, right, 0.03 * right, traps, fallback)
+    fallback = "Solve S(z) = 0.9 and S(z) = 0.1 for z, and take the difference."
+    return _grade(value, right, traps, fallback)
 
 
 def check_rim_radius(
@@ -189,7 +207,7 @@ def check_rim_radius(
     ----------
     answer : float or None
         The smallest horizontal distance from the axis [m] with h >= 0 at z = z_max +
-        buffer_z. Accepted within 3 mm.
+        buffer_z. Right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %).
     cylinder : Cylinder
         Default ``EXERCISE_CYLINDER``.
     config : MPCConfig, optional
@@ -208,13 +226,15 @@ def check_rim_radius(
     (right,) = _right_rim_radius(cylinder, cfg)
     s = (right / grown_r) ** 2  # the switch S at the top switch height
     traps = [
-        (grown_r, "At this height the switch is not fully on: S < 1 shrinks the circle."),
-        (cylinder.r, "That is the cylinder's own radius; at this height S shrinks the circle."),
+        (grown_r, "That radius has the switch fully on (S = 1); at this height S has another "
+                  "value."),
+        (cylinder.r, "That is the cylinder's own radius: at this height the constraint's circle "
+                     "depends on the buffer and on S."),
         (grown_r * s, "h compares squared distances: S scales the squared radius."),
         (cylinder.r * math.sqrt(s), "Include the horizontal buffer in the radius."),
     ]
     fallback = "Set h = 0 at that height, with S evaluated there, and solve for the distance."
-    return _grade(value, right, 3e-3, traps, fallback)
+    return _grade(value, right, traps, fallback)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,7 +249,8 @@ def check_seed_box_margin(answer: float | None, config: MPCConfig | None = None)
     ----------
     answer : float or None
         The distance [m] from the buffered face, outwards along its normal at the middle of the
-        face, to where h = 1 - M prod(sigmoids) crosses zero. Accepted within 2 cm.
+        face, to where h = 1 - M prod(sigmoids) crosses zero. Right within
+        :data:`~quadlab.exercises._feedback.RTOL` (0.5 %).
     config : MPCConfig, optional
         ``box_M``, ``box_beta`` and the buffers; default ``MPCConfig()``.
 
@@ -253,11 +274,9 @@ def check_seed_box_margin(answer: float | None, config: MPCConfig | None = None)
         (math.log10(M) / beta, "Use the natural logarithm: the sigmoids are built from exp."),
         (-right, "The keep-out region reaches outside the buffered face, not inside."),
     ]
-    fallback = (
-        "Far from the other faces, five sigmoids are 1. Solve M sigmoid(-beta e) = 1 for the "
-        "distance e outside the face."
-    )
-    return _grade(value, right, 0.02, traps, fallback)
+    fallback = ("Far from the other faces, five of the six sigmoids are about 1: where does h "
+                "cross zero with the sixth?")
+    return _grade(value, right, traps, fallback)
 
 
 def check_beta_for_margin(
@@ -268,7 +287,7 @@ def check_beta_for_margin(
     Parameters
     ----------
     answer : float or None
-        beta [1/m]. Accepted within 5 %.
+        beta [1/m]. Right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %).
     margin : float
         The wanted margin beyond the buffered face [m], > 0. Default 5 cm.
     M : float
@@ -286,18 +305,14 @@ def check_beta_for_margin(
         return _FILL_IN
     value = _as_number(answer, "beta")
     (right,) = _right_beta_for_margin(margin, M)
-    if abs(value - right) <= 0.05 * right:
-        return verdict(True, "")
     traps = [
         (1 / margin, "Without M in it, the margin would be one length scale; M matters too."),
         (math.log10(M) / margin, "Use the natural logarithm: the sigmoids are built from exp."),
-        (margin / math.log(M - 1), "Upside down: a steeper sigmoid gives a smaller margin."),
+        (margin / math.log(M - 1), "Upside down: beta is in 1/m."),
         (math.log(M - 1) * margin, "Check the units: beta is in 1/m."),
     ]
-    for trap, hint in traps:
-        if abs(value - trap) <= 0.05 * abs(trap):
-            return verdict(False, hint)
-    return verdict(False, "Invert your margin formula: the margin is a length over beta.")
+    return _grade(value, right, traps, "Solve your margin of exercise 1 for beta, with the "
+                                       "wanted margin.")
 
 
 def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = None) -> Feedback:
@@ -307,8 +322,8 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
     ----------
     answer : float or None
         h minus the exact max of the face distances [m], at a corner of the buffered box where
-        three faces meet. Accepted within 3 % (relative): tight enough to tell ln(3)/kappa from
-        1/kappa, which differ by 10 %.
+        three faces meet. Right within :data:`~quadlab.exercises._feedback.RTOL` (0.5 %),
+        which tells ln(3)/kappa from 1/kappa (10 % apart).
     config : MPCConfig, optional
         ``sdf_sharpness``; default ``MPCConfig()``.
 
@@ -322,7 +337,8 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
     kappa = _config(config).sdf_sharpness
     (right,) = _right_sdf_corner_excess(config)
     traps = [
-        (0.0, "At a corner several terms of the sum are equal; the smooth max is above the max."),
+        (0.0, "Zero is what the exact max gives; the smooth max differs from it where several "
+              "terms of the sum are equal."),
         (
             1 / kappa,
             "1/kappa is the smoothing's length scale, not the excess: evaluate the sum at the "
@@ -330,15 +346,13 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
         ),
         (math.log(6) / kappa, "That bound counts all six faces; at a corner how many are zero?"),
         (math.log(2) / kappa, "That is an edge, where two faces meet."),
-        (3 / kappa, "Three terms are exp(0) = 1: their sum goes through the logarithm."),
+        (3 / kappa, "The logarithm is missing: the sum goes through it."),
         (math.log10(3) / kappa, "Use the natural logarithm: the sum is of exp terms."),
         (math.log(3), "Divide by the sharpness, and give the excess in metres."),
     ]
-    fallback = (
-        "At the corner three face distances are 0 and three are large and negative: evaluate "
-        "(1/kappa) log sum exp(kappa e_i)."
-    )
-    return _grade(value, right, 0.03 * right, traps, fallback)
+    fallback = ("Evaluate h_sdf at the corner, with the face distances the exercise describes, "
+                "and subtract the exact max.")
+    return _grade(value, right, traps, fallback)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -347,6 +361,13 @@ def check_sdf_corner_excess(answer: float | None, config: MPCConfig | None = Non
 
 _OTHER_CONFIG = MPCConfig(cyl_steepness=40.0, buffer_xy=0.12, buffer_z=0.1)
 """Steepness and buffers unlike the default, so that typed-in numbers show."""
+
+_CONSTRAINT_PIECES = (constraint, constraint_field, cylinder_constraint, box_seed_constraint,
+                      box_sdf_constraint, smooth_step)
+"""The package's own obstacle constraints and their switch: unavailable to the learner's
+constraint while a build-it check runs it."""
+
+_H_FORM = "one finite number h for the point (x, y, z)"
 
 
 def _cylinder_points(rng: np.random.Generator, cyl: Cylinder, cfg: MPCConfig, n: int):
@@ -362,6 +383,35 @@ def _cylinder_points(rng: np.random.Generator, cyl: Cylinder, cfg: MPCConfig, n:
     edges = [cyl.z_max + cfg.buffer_z] + ([cyl.z_min - cfg.buffer_z] if cyl.floating else [])
     z[near] = rng.choice(edges, near.sum()) + rng.normal(0, 2 / cfg.cyl_steepness, near.sum())
     return cyl.cx + dist * np.cos(angle), cyl.cy + dist * np.sin(angle), z
+
+
+def _probes(cyl: Cylinder, cfg: MPCConfig) -> dict[str, tuple]:
+    """Points of the three regions a cylinder's h is made of, to tell which part of the
+    learner's h differs: half-way up, where the switch is fully on ("middle"), and around the
+    top and the bottom switch (the bottom only for a floating cylinder)."""
+    big_r, k = cyl.r + cfg.buffer_xy, cfg.cyl_steepness
+    radii = big_r * np.array([0.0, 0.5, 0.9, 1.2, 2.0])
+    bands = np.array([-3.0, -1.0, 0.0, 1.0, 3.0]) / k
+
+    def around(z):
+        d = np.resize(big_r * np.array([0.6, 1.3]), np.size(z))
+        return cyl.cx + d, np.full(np.size(z), cyl.cy), np.asarray(z, dtype=float)
+
+    out = {"middle": (cyl.cx + radii, np.full(5, cyl.cy), np.full(5, (cyl.z_min + cyl.z_max) / 2)),
+           "top": around(cyl.z_max + cfg.buffer_z + bands)}
+    if cyl.floating:
+        out["bottom"] = around(cyl.z_min - cfg.buffer_z + bands)
+    return out
+
+
+_REGION_HINTS = {
+    "middle": "where the switch is fully on (half-way up the cylinder) h differs: check the "
+              "distance from the axis and the grown radius.",
+    "bottom": "near the bottom of the floating cylinder h differs: check its bottom switch (its "
+              "height, its steepness and its sign).",
+    "top": "near the top h differs: check the top switch (its height, its steepness "
+           "config.cyl_steepness and its sign).",
+}
 
 
 def _switch(u, k: float):
@@ -380,75 +430,98 @@ def _cylinder_traps(cyl: Cylinder, cfg: MPCConfig, x, y, z):
     s = _switch(top - z, k) * bottom(bz)
     with np.errstate(over="ignore"):
         readme = 1 + np.exp(-k * (top - z))
-    return (
+    traps = [
         ("the buffers: the constraint keeps out the cylinder grown by buffer_xy sideways and "
          "buffer_z over the top.", d2 - _switch(cyl.z_max - z, k) * bottom(0.0) * r**2),
         ("the horizontal buffer: the radius grows by buffer_xy.", d2 - s * r**2),
         ("the vertical buffer: the switch sits buffer_z beyond the cylinder's end.",
          d2 - _switch(cyl.z_max - z, k) * bottom(0.0) * big_r**2),
+        ("the top switch is missing the vertical buffer buffer_z.",
+         d2 - _switch(cyl.z_max - z, k) * bottom(bz) * big_r**2),
         ("buffer_xy grows the radius, buffer_z the height; yours are the other way round.",
          d2 - _switch(cyl.z_max + bxy - z, k) * bottom(bxy) * (r + bz) ** 2),
-        ("that is the seed README's switch, 1 + e^(-beta (z_cyl - z)), the reciprocal of the "
-         "sigmoid: it grows above the top and forbids flying over. S must fall to 0 there.",
-         d2 - readme * bottom(bz) * big_r**2),
+        ("that is the seed README's switch, the reciprocal of the code's sigmoid (section 1): it "
+         "forbids flying over.", d2 - readme * bottom(bz) * big_r**2),
         ("the switch's sign: S must be 1 below the top (the constraint on) and 0 above it.",
          d2 - _switch(z - top, k) * bottom(bz) * big_r**2),
-        ("the bottom switch's sign: it is 1 above the bottom and 0 below it.",
-         d2 - _switch(top - z, k) * bottom(bz, -1.0) * big_r**2),
-        ("a floating cylinder (z_min > 0) also needs a switch at its bottom, so that the space "
-         "underneath is free.", d2 - _switch(top - z, k) * big_r**2),
-        ("squares: h compares the squared distance from the axis with the squared radius.",
+        ("the squared distance from the axis is compared with the radius, not its square.",
          d2 - s * big_r),
         ("the course's h compares squared distances (it is in m^2), not distances.",
          np.sqrt(d2) - s * big_r),
         ("the switch multiplies the radius term only: where it is off, h is the squared "
          "distance from the axis.", s * (d2 - big_r**2)),
-    )
-
-
-def _region_hint(got, want, cyl: Cylinder, cfg: MPCConfig, z) -> str:
-    """Where the points that differ lie: under the switch, beyond it, or in it."""
-    s = _switch(cyl.z_max + cfg.buffer_z - z, cfg.cyl_steepness)
+    ]
     if cyl.floating:
-        s = s * _switch(z - (cyl.z_min - cfg.buffer_z), cfg.cyl_steepness)
-    bad = ~np.isclose(got, want, rtol=1e-6, atol=1e-7)
-    if np.any(bad & (s > 0.999)):
-        return ("where the switch is on (below the top), h is wrong: check the distance from "
-                "the axis and the grown radius.")
-    if np.any(bad & (s < 0.001)):
-        return ("where the switch is off (above the top, or under a floating cylinder), h is "
-                "wrong.")
-    return ("near the switch height h is wrong: check the switch's height, its steepness "
-            "config.cyl_steepness and its sign.")
+        traps += [
+            ("the bottom switch's sign: it is 1 above the bottom and 0 below it.",
+             d2 - _switch(top - z, k) * bottom(bz, -1.0) * big_r**2),
+            ("a floating cylinder (z_min > 0) also needs a switch at its bottom, so that the "
+             "space underneath is free.", d2 - _switch(top - z, k) * big_r**2),
+            ("the bottom switch is missing the vertical buffer buffer_z.",
+             d2 - _switch(top - z, k) * bottom(0.0) * big_r**2),
+        ]
+    return traps
 
 
-def _field_hint(fn: Callable, obstacle, cfg: MPCConfig, points, traps, otherwise) -> str | Feedback:
-    """'' when ``fn`` equals the package's constraint of ``obstacle`` at every point; else the
-    hint of the first slip in ``traps`` (pairs of a hint and h with that slip) that ``fn``
-    matches, or ``otherwise(got, want)``; or the verdict on a function that fails."""
-    x, y, z = points
+def _points_case(obstacle, cfg: MPCConfig, points, traps, probes=None) -> dict:
+    """One graded case: its points, the package's h there (computed here, before the learner's
+    function runs without the package's constraint), the slips, and the probe regions."""
+    field = constraint_field(obstacle, cfg)
+    probes = probes or {}
+    return {"obstacle": obstacle, "cfg": cfg, "points": points, "want": field(*points),
+            "traps": traps, "probes": {name: (pts, field(*pts)) for name, pts in probes.items()}}
+
+
+def _learner_h(fn: Callable, case: dict, points) -> np.ndarray | Feedback:
+    """The learner's h at the points (called inside ``without``), or the verdict on a broken
+    function."""
     got = []
-    for args in zip(x, y, z, strict=True):
-        value = call_learner(fn, (*args, obstacle, cfg), symbolic=(0, 1, 2))
+    for args in zip(*points, strict=True):
+        value = call_learner(fn, (*args, case["obstacle"], case["cfg"]), symbolic=(0, 1, 2),
+                             size=1, expected=_H_FORM)
         if isinstance(value, Feedback):
             return value
-        if value.shape != (1,) or not np.isfinite(value[0]):
-            return verdict(False, "return one finite number h for the point (x, y, z).")
         got.append(value[0])
-    got, want = np.array(got), constraint_field(obstacle, cfg)(x, y, z)
-    if np.allclose(got, want, rtol=1e-6, atol=1e-7):
+    return np.array(got)
+
+
+def _run_cases(fn: Callable, cases: list[dict]) -> Feedback | None:
+    """The learner's h at every point and probe of every case, with the package's constraint
+    functions unavailable; the verdict on a broken function instead, if any."""
+    with without(fn, *_CONSTRAINT_PIECES):
+        for case in cases:
+            got = _learner_h(fn, case, case["points"])
+            if isinstance(got, Feedback):
+                return got
+            case["got"] = got
+            for name, (pts, _) in case["probes"].items():
+                probe = _learner_h(fn, case, pts)
+                if isinstance(probe, Feedback):
+                    return probe
+                case.setdefault("probe_got", {})[name] = probe
+    return None
+
+
+def _matches(got, want) -> bool:
+    return bool(np.allclose(got, want, rtol=1e-6, atol=1e-7))
+
+
+def _case_hint(case: dict, otherwise: str) -> str:
+    """'' when the learner's h is right at every point of the case; else the hint of the first
+    slip it matches, else the region where it differs (probes), else ``otherwise``."""
+    got, want = case["got"], case["want"]
+    if _matches(got, want):
         return ""
-    for hint, slipped in traps:
-        if not np.allclose(slipped, want) and np.allclose(got, slipped, rtol=1e-6, atol=1e-7):
+    for hint, slipped in case["traps"]:
+        if not np.allclose(slipped, want) and _matches(got, slipped):
             return hint
-    return otherwise(got, want)
-
-
-def _cylinder_hint(fn: Callable, cyl: Cylinder, cfg: MPCConfig, points) -> str | Feedback:
-    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
-    x, y, z = points
-    return _field_hint(fn, cyl, cfg, points, _cylinder_traps(cyl, cfg, x, y, z),
-                       lambda got, want: _region_hint(got, want, cyl, cfg, z))
+    wrong = [name for name, (_, w) in case["probes"].items()
+             if not _matches(case["probe_got"][name], w)]
+    if "middle" in wrong:
+        return _REGION_HINTS["middle"]
+    if wrong:
+        return " ".join(_REGION_HINTS[name] for name in wrong)
+    return otherwise
 
 
 def check_cylinder_constraint(
@@ -470,7 +543,7 @@ def check_cylinder_constraint(
     config : MPCConfig, optional
         Default ``MPCConfig()``. The check also uses a config with other steepness and buffers.
     cylinders : tuple of Cylinder
-        Default: the exercise's standing and floating cylinders.
+        Default: the exercise's standing and floating cylinders, which differ in every number.
     points : int
         Random points per cylinder and config.
     seed : int
@@ -479,7 +552,9 @@ def check_cylinder_constraint(
     -------
     Feedback
         "Right." when ``fn`` matches :func:`quadlab.obstacles.constraint` at every point;
-        otherwise a hint.
+        otherwise a hint: the slip, or the part of h that differs (the radius, the top switch,
+        the bottom switch). While ``fn`` runs, the package's constraint functions and its
+        ``smooth_step`` are unavailable to it.
 
     Raises
     ------
@@ -490,23 +565,36 @@ def check_cylinder_constraint(
         return _FILL_IN
     cfg = _config(config)
     rng = np.random.default_rng(seed)
+    cases = []
     for cyl in (instance("cylinders", c, Cylinder) for c in cylinders):
-        for other in (False, True):
-            use = _OTHER_CONFIG if other else cfg
-            hint = _cylinder_hint(fn, cyl, use, _cylinder_points(rng, cyl, use, points))
-            if isinstance(hint, Feedback):
-                return hint
-            if hint and other and not _cylinder_hint(fn, cyl, cfg, _cylinder_points(
-                    rng, cyl, cfg, points)):
-                hint = ("right for this config only: read the steepness and the buffers from "
-                        "config instead of typing numbers.")
-            if hint:
-                return verdict(False, hint)
+        for use in (cfg, _OTHER_CONFIG):
+            pts = _cylinder_points(rng, cyl, use, points)
+            cases.append(_points_case(cyl, use, pts, _cylinder_traps(cyl, use, *pts),
+                                      _probes(cyl, use)))
+    broken = _run_cases(fn, cases)
+    if broken is not None:
+        return broken
+    otherwise = ("h differs where the switch is off (above the top, or under a floating "
+                 "cylinder).")
+    for i, case in enumerate(cases):
+        hint = _case_hint(case, otherwise)
+        if hint and case["cfg"] is _OTHER_CONFIG and not _case_hint(cases[i - 1], otherwise):
+            hint = ("right for this config only: read the steepness and the buffers from "
+                    "config instead of typing numbers.")
+        if hint:
+            return verdict(False, hint)
     return verdict(True, "")
 
 
+# ---------------------------------------------------------------------------------------------
+# Build it: the seed's box constraint
+# ---------------------------------------------------------------------------------------------
+
 _OTHER_BOX_CONFIG = MPCConfig(box_beta=6.0, box_M=500.0, buffer_xy=0.12, buffer_z=0.1)
 """Steepness, scale and buffers unlike the default, so that typed-in numbers show."""
+
+_OTHER_BOX = Box(-2.0, -0.6, 0.4, 3.0, 0.0, 1.2)
+"""A box unlike ``EXERCISE_BOX`` in every face, so that typed-in faces show."""
 
 
 def _box_distances(box: Box, x, y, z, bxy: float, bz: float) -> list:
@@ -527,12 +615,10 @@ def _box_traps(box: Box, cfg: MPCConfig, x, y, z) -> list[tuple[str, np.ndarray]
 
     grown = _box_distances(box, x, y, z, cfg.buffer_xy, cfg.buffer_z)
     return [
-        ("that is the seed README's form, -prod: it has no M and no '1 -' and is negative "
-         "everywhere; the code's is 1 - M prod.", -product(grown)),
-        ("the sign: h >= 0 must hold outside the box, so 1 - M prod, not M prod - 1.",
-         M * product(grown) - 1),
-        ("M is missing: 1 - prod never reaches 0, since the product stays below 1.",
-         1 - product(grown)),
+        ("that is the seed README's form, -prod, not the code's, which the course follows.",
+         -product(grown)),
+        ("the sign is flipped: h >= 0 must hold outside the box.", M * product(grown) - 1),
+        ("M is missing.", 1 - product(grown)),
         ("the buffers are missing: grow each face by buffer_xy (x, y) or buffer_z (z).",
          1 - M * product(_box_distances(box, x, y, z, 0.0, 0.0))),
         ("buffer_xy and buffer_z are swapped.",
@@ -544,13 +630,11 @@ def _box_traps(box: Box, cfg: MPCConfig, x, y, z) -> list[tuple[str, np.ndarray]
     ]
 
 
-def _box_hint(fn: Callable, box: Box, cfg: MPCConfig, points) -> str | Feedback:
-    """'' when ``fn`` is right at every point; else a hint (or the verdict on a broken fn)."""
-    return _field_hint(
-        fn, box, cfg, points, _box_traps(box, cfg, *points),
-        lambda got, want: "h differs: grow the box by the buffers, take d_i inside each face, "
-        "and write h = 1 - M prod_i sigmoid(beta d_i).",
-    )
+def _box_case(rng: np.random.Generator, box: Box, cfg: MPCConfig, n: int) -> dict:
+    lo = np.array([box.x_min, box.y_min, box.z_min]) - 0.8
+    hi = np.array([box.x_max, box.y_max, box.z_max]) + 0.8
+    pts = tuple(rng.uniform(lo, hi, (n, 3)).T)
+    return _points_case(box, cfg, pts, _box_traps(box, cfg, *pts))
 
 
 def check_box_constraint(
@@ -568,34 +652,39 @@ def check_box_constraint(
     config : MPCConfig, optional
         Default ``MPCConfig()``. The check also uses a config with other beta, M and buffers.
     box : Box
-        Default ``EXERCISE_BOX``.
+        Default ``EXERCISE_BOX``. The check also uses a box with other faces.
     points : int
-        Random points around the box, per config.
+        Random points around the box, per case.
     seed : int
 
     Returns
     -------
     Feedback
         "Right." when ``fn`` matches :func:`quadlab.obstacles.box_seed_constraint` at every
-        point; otherwise a hint.
+        point; otherwise a hint. While ``fn`` runs, the package's constraint functions and its
+        ``smooth_step`` are unavailable to it.
     """
     if not learner_function("check_box_constraint", fn, "fn(x, y, z, box, config)"):
         return _FILL_IN
     cfg = _config(config).with_(box_form="seed")
     box = instance("box", box, Box)
     rng = np.random.default_rng(seed)
-    lo = np.array([box.x_min, box.y_min, box.z_min]) - 0.8
-    hi = np.array([box.x_max, box.y_max, box.z_max]) + 0.8
-    pts = rng.uniform(lo, hi, (points, 3)).T
-    for use in (cfg, _OTHER_BOX_CONFIG):
-        hint = _box_hint(fn, box, use, pts)
-        if isinstance(hint, Feedback):
-            return hint
-        if hint and use is _OTHER_BOX_CONFIG:
-            hint = ("right for this config only: read beta, M and the buffers from config "
-                    "instead of typing numbers.")
-        if hint:
-            return verdict(False, hint)
+    cases = [_box_case(rng, box, cfg, points), _box_case(rng, _OTHER_BOX, cfg, points),
+             _box_case(rng, box, _OTHER_BOX_CONFIG, points)]
+    broken = _run_cases(fn, cases)
+    if broken is not None:
+        return broken
+    otherwise = ("h differs: compare your d_i, the sigmoids and M with the formula of section 1 "
+                 "term by term.")
+    hints = [_case_hint(case, otherwise) for case in cases]
+    if hints[0]:
+        return verdict(False, hints[0])
+    if hints[1]:
+        return verdict(False, "right for this box only: read its faces from box instead of "
+                              "typing numbers.")
+    if hints[2]:
+        return verdict(False, "right for this config only: read beta, M and the buffers from "
+                              "config instead of typing numbers.")
     return verdict(True, "")
 
 
