@@ -1,5 +1,6 @@
-"""Figures of closed-loop flights: the path among the obstacles, the states, the thrusts, the
-solver's statistics, the clearance, and an animation; and the solve times of a benchmark run.
+"""Figures of closed-loop flights: the path among the obstacles (in 3D, or from above and from
+the side), the states, the thrusts, the solver's statistics, the clearance, and an animation;
+and the solve times of a benchmark run.
 
 Every flight function takes a :class:`~quadlab.simulate.SimResult` and returns a matplotlib
 ``Figure`` (or, for the animation, a ``FuncAnimation``). Figures are made with ``plt.figure`` so
@@ -21,7 +22,7 @@ from matplotlib.animation import FuncAnimation
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from ._validate import boolean, integer, nonnegative, positive
+from ._validate import boolean, integer, nonnegative, positive, real
 from .dynamics import (
     ANG,
     INPUT_NAMES,
@@ -47,18 +48,24 @@ __all__ = [
     "GID_CYLINDER",
     "GID_CYLINDER_CAP",
     "GID_HOVER",
+    "GID_MEDIAN",
+    "GID_OUTLINE",
     "GID_PATH",
     "GID_PREDICTION",
     "GID_REFERENCE",
     "GID_TARGET",
     "GID_THRUST_BOUND",
+    "GID_UNDER_PATH",
     "GID_ZERO",
+    "PLAN_TIME_LABEL",
+    "TYPICAL_BAND",
     "animate_flight",
     "animation_html",
     "plot_clearance",
     "plot_controls",
     "plot_disturbance_estimate",
     "plot_flight_3d",
+    "plot_flight_views",
     "plot_position_error",
     "plot_solve_times",
     "plot_solver_stats",
@@ -85,12 +92,20 @@ GID_REFERENCE = "reference"
 """gid of the reference handed to the NMPC (node 0 of each sample's stage references)."""
 GID_PREDICTION = "prediction"
 """gid of one solve's predicted path (its N+1 nodes)."""
+GID_MEDIAN = "median"
+"""gid of the median sample's tick in :func:`plot_time_breakdown`."""
+GID_OUTLINE = "outline"
+"""gid of an obstacle's outline in the side view of :func:`plot_flight_views`."""
+GID_UNDER_PATH = "under-path"
+"""gid of the shading of an obstacle in the side view, where a path passes over it."""
 
 _TEX_NAMES = {
     "phi": r"\phi", "theta": r"\theta", "psi": r"\psi", "vx": "v_x", "vy": "v_y", "vz": "v_z",
 }
 _OBSTACLE_COLOUR = "0.55"
 _PREDICTION_COLOUR = "C1"
+PLAN_TIME_LABEL = "time the plan was made [s]"
+"""The label of the colour bar of the plans: each plan is coloured by the time it was made."""
 _PATH_STYLE = {"color": "k", "ls": "--", "lw": 1.2, "gid": GID_PATH, "label": "planned path"}
 _REFERENCE_STYLE = {"color": "C4", "ls": ":", "lw": 1.6, "gid": GID_REFERENCE,
                     "label": "reference"}
@@ -190,7 +205,7 @@ def plot_flight_3d(
     predictions_on_top : bool
         The predictions lie almost on the flown path. By default they are drawn thin and under
         it; with True the path is a wide light band and the predictions are drawn over it,
-        each coloured by its solve time (a colour bar says which), with a ring at its last
+        each coloured by the time it was made (a colour bar says which), with a ring at its last
         node, so that the reach of every horizon shows.
 
     Returns
@@ -266,7 +281,9 @@ def plot_top_view(
     -------
     Figure
         Equal scale in x and y. Cylinders are circles (gid ``GID_CYLINDER``), boxes rectangles
-        (gid ``GID_BOX``), paths ``GID_PATH``, references ``GID_REFERENCE``.
+        (gid ``GID_BOX``), paths ``GID_PATH``, references ``GID_REFERENCE``. A flown path is a
+        wide translucent band in its colour, under the thin planned path and reference: a
+        guided flight that follows its path closely shows as the band round the line.
     """
     if isinstance(results, SimResult):
         results = {"flown path": results}
@@ -281,7 +298,9 @@ def plot_top_view(
         ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, gid=GID_BOX, **style))
     labelled = False
     for i, (label, result) in enumerate(results.items()):
-        ax.plot(result.states[:, X], result.states[:, Y], color=f"C{i}", lw=2.0, label=label)
+        ax.plot(result.states[:, X], result.states[:, Y], color=f"C{i}", lw=6.0, alpha=0.45,
+                solid_capstyle="round", zorder=2, label=label)
+    for result in results.values():  # thin, over every band
         _draw_guidance(ax, result, dims=2, labels=not labelled)
         labelled = labelled or result.path is not None
     ax.plot(*first.states[0, X:Y + 1], "o", color="C2", label="start")
@@ -292,6 +311,206 @@ def plot_top_view(
     ax.set_ylabel("y [m]")
     ax.set_title(first.scenario if title is None else title)
     ax.legend(fontsize="small", loc="best")
+    return fig
+
+
+# -- top and side views ---------------------------------------------------------------------------
+
+
+def _track(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
+    """The side view's axis: its origin (the start's x, y) and its direction (2,), the unit
+    vector from the start towards the target (x when the two are above each other)."""
+    start = result.states[0, X:Y + 1]
+    way = result.target[X:Y + 1] - start
+    length = float(np.linalg.norm(way))
+    return start, (way / length if length > 1e-9 else np.array([1.0, 0.0]))
+
+
+def _silhouettes(result: SimResult, start: np.ndarray, along: np.ndarray):
+    """(number, u_min, u_max, z_min, z_max) of every obstacle seen from the side: its extent
+    along the side view's axis [m], cylinders first, then boxes."""
+    rows = []
+    for cx, cy, r, z0, z1 in result.cylinders:
+        u = float((np.array([cx, cy]) - start) @ along)
+        rows.append((u - r, u + r, z0, z1))
+    for x0, x1, y0, y1, z0, z1 in result.boxes:
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) - start
+        u = corners @ along
+        rows.append((float(u.min()), float(u.max()), z0, z1))
+    return [(i, *row) for i, row in enumerate(rows)]
+
+
+def _views_top(ax, results: Mapping[str, SimResult], buffer_xy: float, legend: bool,
+               style=None) -> None:
+    """The top view of :func:`plot_flight_views`: obstacles numbered, grown outlines, paths."""
+    first = next(iter(results.values()))
+    path_style = style or _view_style
+    style = {"facecolor": _OBSTACLE_COLOUR, "alpha": 0.45, "edgecolor": "0.3"}
+    grown = {"fill": False, "edgecolor": "0.25", "ls": "--", "lw": 0.9, "gid": GID_BUFFER}
+    number = {"fontsize": 8, "ha": "center", "va": "bottom"}
+    b = buffer_xy
+    for i, (cx, cy, r, *_) in enumerate(first.cylinders):
+        ax.add_patch(plt.Circle((cx, cy), r, gid=GID_CYLINDER, **style))
+        if b > 0:
+            ax.add_patch(plt.Circle((cx, cy), r + b, **grown))
+        ax.annotate(str(i), (cx, cy + r + b), **number)
+    for j, (x0, x1, y0, y1, *_) in enumerate(first.boxes):
+        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, gid=GID_BOX, **style))
+        if b > 0:
+            ax.add_patch(plt.Rectangle((x0 - b, y0 - b), x1 - x0 + 2 * b, y1 - y0 + 2 * b,
+                                       **grown))
+        ax.annotate(str(len(first.cylinders) + j), (0.5 * (x0 + x1), y1 + b), **number)
+    for i, (label, result) in enumerate(results.items()):
+        ax.plot(result.states[:, X], result.states[:, Y], label=label, **path_style(i))
+        _draw_guidance(ax, result, dims=2, labels=i == 0)
+    ax.plot(*first.states[0, X:Y + 1], "o", color="C2", ms=7, label="start")
+    ax.plot(*first.target[X:Y + 1], "*", color="C3", ms=13, label="target", gid=GID_TARGET)
+    if b > 0:
+        ax.plot([], [], ls="--", color="0.25", lw=0.9, label=f"grown by buffer_xy {b:g} m")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set(xlabel="x [m]", ylabel="y [m]")
+    if legend:
+        ax.legend(fontsize="x-small", loc="best")
+
+
+def _view_style(i: int) -> dict:
+    """Line style of the i-th flight of a views figure: colour and dashes differ, so that
+    flights drawn on top of each other all show."""
+    dashes = ("-", "--", "-.", ":")
+    return {"color": f"C{i}", "ls": dashes[i % len(dashes)], "lw": 2.0 if i == 0 else 1.6,
+            "zorder": 4}
+
+
+def _band_style(i: int) -> dict:
+    """The flown path as a wide light band, for the plans drawn over it."""
+    return {"color": "0.78", "lw": 6.0, "solid_capstyle": "round", "zorder": 3}
+
+
+def _views_side(ax, results: Mapping[str, SimResult], buffer_xy: float, buffer_z: float,
+                legend: bool, style=None) -> None:
+    """The side view of :func:`plot_flight_views`: height over the distance along the way from
+    the start to the target; every obstacle's outline, and the obstacle shaded where a path
+    passes over its grown footprint."""
+    first = next(iter(results.values()))
+    style = style or _view_style
+    start, along = _track(first)
+    numbers: dict[tuple[float, float], list] = {}  # outlines that overlap share a label
+    for i, u0, u1, z0, z1 in _silhouettes(first, start, along):
+        ax.add_patch(plt.Rectangle((u0, z0), u1 - u0, z1 - z0, fill=False, edgecolor="0.55",
+                                   ls=":", lw=0.9, gid=GID_OUTLINE))
+        at = (round(0.5 * (u0 + u1) / 0.5) * 0.5, round(z1, 1))
+        numbers.setdefault(at, [0.5 * (u0 + u1), z1]).append(str(i))
+    for u_mid, z_top, *which in numbers.values():
+        ax.annotate(", ".join(which), (u_mid, z_top), fontsize=8, ha="center", va="bottom",
+                    color="0.35")
+    for k, (label, result) in enumerate(results.items()):
+        u = (result.states[:, X:Y + 1] - start) @ along
+        for _, over, z0, z1, g0, g1 in _footprints(result, buffer_xy, buffer_z):
+            for a, b in _intervals(over):
+                ax.fill_between(u[a:b], g0, g1, color=_OBSTACLE_COLOUR, alpha=0.2, lw=0,
+                                gid=GID_BUFFER)
+                ax.fill_between(u[a:b], z0, z1, color=_OBSTACLE_COLOUR, alpha=0.6, lw=0,
+                                gid=GID_UNDER_PATH)
+        ax.plot(u, result.states[:, Z], label=label, **style(k))
+    ax.plot(0.0, first.states[0, Z], "o", color="C2", ms=7)
+    u_target = float((first.target[X:Y + 1] - start) @ along)
+    ax.plot(u_target, first.target[Z], "*", color="C3", ms=13, gid=GID_TARGET)
+    ax.fill_between([], [], color=_OBSTACLE_COLOUR, alpha=0.6, label="under the path")
+    ax.autoscale_view()
+    ax.set_ylim(bottom=0.0)
+    ax.set(xlabel="along the line start → target [m]", ylabel="z [m]")
+    if legend:
+        ax.legend(fontsize="x-small", loc="best")
+
+
+def _views_plans(ax_top, ax_side, result: SimResult, every: int) -> None:
+    """Every ``every``-th plan in both views, coloured by the time it was made, its last node
+    ringed; the colour bar goes by the side view."""
+    chosen = np.arange(0, len(result.solve_t), every)
+    if not chosen.size:
+        return
+    cmap, norm = _plan_colours(result.solve_t[chosen])
+    colours = cmap(norm(result.solve_t[chosen]))
+    start, along = _track(result)
+    for m, colour in zip(chosen, colours, strict=True):
+        plan = result.predictions[m]
+        u = (plan[:, X:Y + 1] - start) @ along
+        for ax, x, y in ((ax_top, plan[:, X], plan[:, Y]), (ax_side, u, plan[:, Z])):
+            ax.plot(x, y, color=colour, lw=1.0, zorder=5, gid=GID_PREDICTION)
+            ax.plot(x[-1], y[-1], "o", mfc="white", mec=colour, ms=4, zorder=6)
+    ax_top.plot([], [], "o", mfc="white", mec="k", ms=4, label="end of a horizon")
+    _plan_colourbar(ax_side.figure, cmap, norm, ax=[ax_top, ax_side], shrink=0.8, pad=0.02)
+
+
+def plot_flight_views(
+    results: SimResult | Mapping[str, SimResult],
+    config: MPCConfig | None = None,
+    *,
+    every: int = 0,
+    axes=None,
+    title: str | None = None,
+    legend: bool = True,
+) -> Figure:
+    """The flights from above and from the side: whether a path goes round an obstacle or
+    over it.
+
+    Parameters
+    ----------
+    results : SimResult or mapping of label to SimResult
+        One flight, or several over the same obstacles (tunings, say), each drawn in its own
+        colour and dashes; the first's obstacles, start and target are drawn.
+    config : MPCConfig, optional
+        The controller's buffers grow the obstacles drawn; default ``MPCConfig()``.
+    every : int
+        Draw every ``every``-th plan too, coloured by the time it was made (one flight only),
+        >= 0; 0 (default) draws no plans.
+    axes : pair of Axes, optional
+        Draw the top view and the side view into these 2D axes; by default a new figure.
+    title : str, optional
+        Default: the scenario's name.
+    legend : bool
+        Give both views a legend (default True).
+
+    Returns
+    -------
+    Figure
+        Left (or ``axes[0]``), the top view at equal scale: the obstacles shaded and numbered
+        (gid ``GID_CYLINDER``, ``GID_BOX``), dashed grown by ``buffer_xy`` (gid
+        ``GID_BUFFER``), the paths, the start and the target (gid ``GID_TARGET``). Right, the
+        side view: the height z over the distance along the way from the start to the target;
+        each obstacle's outline seen from the side (gid ``GID_OUTLINE``), and, wherever a path
+        is over an obstacle's footprint grown by ``buffer_xy``, that obstacle shaded under the
+        path (gid ``GID_UNDER_PATH``; lighter to both grown by ``buffer_z``, gid
+        ``GID_BUFFER``). Plans have gid ``GID_PREDICTION``.
+    """
+    if isinstance(results, SimResult):
+        results = {"flown path": results}
+    if not results or not all(isinstance(r, SimResult) for r in results.values()):
+        raise ValueError("plot_flight_views needs one SimResult or a mapping of them")
+    every = integer("every", every, minimum=0)
+    if every and len(results) > 1:
+        raise ValueError("plot_flight_views draws plans (every > 0) of one flight only")
+    legend = boolean("legend", legend)
+    config = MPCConfig() if config is None else config
+    if axes is None:
+        fig = plt.figure(figsize=(12.5, 4.6), layout="constrained")
+        ax_top, ax_side = fig.subplots(1, 2, width_ratios=(1.0, 1.45))
+    else:
+        ax_top, ax_side = axes
+        if hasattr(ax_top, "get_zlim") or hasattr(ax_side, "get_zlim"):
+            raise ValueError("plot_flight_views draws into two 2D axes")
+        fig = ax_top.figure
+    style = _band_style if every else _view_style
+    _views_top(ax_top, results, config.buffer_xy, legend, style)
+    _views_side(ax_side, results, config.buffer_xy, config.buffer_z, legend, style)
+    if every:
+        _views_plans(ax_top, ax_side, next(iter(results.values())), every)
+        if legend:
+            ax_top.legend(fontsize="x-small", loc="best")
+    name = next(iter(results.values())).scenario if title is None else title
+    ax_top.set_title(f"{name}: from above", fontsize="medium")
+    ax_side.set_title(f"{name}: from the side", fontsize="medium")
     return fig
 
 
@@ -500,6 +719,18 @@ def plot_clearance(
 
 # -- animation ------------------------------------------------------------------------------------
 
+_ANIMATION_SIZE = (7.5, 5.0)
+"""The animation's figure [in]: 600 x 400 pixels at its default 80 dpi."""
+_ANIMATION_VIEW = (24.0, -62.0)
+"""The animation's camera: (elevation, azimuth) [deg], as ``Axes3D.view_init`` takes them."""
+
+
+def _view_angles(view) -> tuple[float, float]:
+    """(elevation, azimuth) [deg] of a camera, checked."""
+    if not isinstance(view, (tuple, list)) or len(view) != 2:
+        raise ValueError(f"view must be a pair (elevation, azimuth) in degrees, got {view!r}")
+    return real("view elevation", view[0]), real("view azimuth", view[1])
+
 
 def _body_cross(state: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """The two arms (2, 2, 3) and the thrust axis (2, 3) of the vehicle at this state [m]."""
@@ -511,51 +742,112 @@ def _body_cross(state: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]
     return arms, axis
 
 
-def animate_flight(result: SimResult, frames: int = 60, dpi: int = 60) -> FuncAnimation:
-    """An animation of the flight in 3D: the vehicle as a cross that shows its attitude, the path
-    flown so far and the NMPC's current prediction.
+def _rotor_rings(state: np.ndarray, size: float, n: int = 17) -> np.ndarray:
+    """The four rotor discs' rims (4, n, 3) [m], at the ends of the arms, in the body's plane."""
+    rot = np.asarray(body_to_world(state[ANG]), dtype=float)
+    ends = size * np.array([[1, -1], [1, 1], [-1, 1], [-1, -1]]) / np.sqrt(2)
+    angle = np.linspace(0.0, 2 * np.pi, n)
+    rim = 0.32 * size * np.column_stack([np.cos(angle), np.sin(angle), np.zeros(n)])
+    rings = np.stack([rim + np.append(end, 0.0) for end in ends])
+    return state[POS] + rings @ rot.T
+
+
+def _frame_steps(result: SimResult, frames: int | None) -> np.ndarray:
+    """The plant steps drawn: one per sample and the last (``frames=None``), or ``frames``
+    spread evenly over the flight."""
+    if frames is None:
+        at_samples = np.searchsorted(result.t, result.solve_t - 1e-9)
+        return np.unique(np.append(at_samples, len(result.t) - 1))
+    frames = integer("frames", frames, minimum=2)
+    return np.linspace(0, len(result.t) - 1, frames).round().astype(int)
+
+
+def animate_flight(result: SimResult, frames: int | None = 60, dpi: int = 60,
+                   view=_ANIMATION_VIEW) -> FuncAnimation:
+    """An animation of the flight in 3D: the vehicle (its arms, rotors and thrust axis, drawn
+    larger than life) that shows its attitude, the path flown so far and the NMPC's current
+    prediction.
 
     Parameters
     ----------
     result : SimResult
-    frames : int
-        Number of frames, >= 2, spread evenly over the flight.
+    frames : int or None
+        Number of frames, >= 2, spread evenly over the flight; None: one per sample (and one
+        at the end).
     dpi : int
-        Resolution of the figure [dots per inch], > 0.
+        Resolution of the 7.5 x 5 inch figure [dots per inch], > 0.
+    view : (float, float)
+        The camera's elevation and azimuth [deg]. Matplotlib draws each line wholly in front
+        of or behind each surface, so choose a side from which the path passes behind no
+        obstacle that it flies beside.
 
     Returns
     -------
     FuncAnimation
         Its figure stays open; :func:`animation_html` closes it for you.
     """
-    return _animation(result, frames, dpi)[1]
+    return _animation(result, frames, dpi, view)[1]
 
 
-def _animation(result: SimResult, frames: int, dpi: int) -> tuple[Figure, FuncAnimation]:
-    frames = integer("frames", frames, minimum=2)
-    dpi = positive("dpi", dpi)
-    fig = plt.figure(figsize=(5.0, 4.0), dpi=dpi)
-    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92)
-    ax = fig.add_subplot(projection="3d")
+def _animation_scene(ax, result: SimResult) -> None:
+    """What every frame shows: the obstacles, a ground outline, the path's shadow and faint
+    line, and the target. Without the panes, grid and ticks a frame renders about three times
+    faster and compresses better; the outline, the shadow and a drop line keep the depth."""
     _setup_3d(ax, result)
-    # Without the panes, grid and ticks a frame renders about three times faster and its PNG is
-    # half the size; a ground outline and the path's shadow keep the sense of depth.
     ax.set_axis_off()
+    # Flat, opaque greys of the GIF's palette: a shaded translucent surface would stripe in
+    # its few colours. The sides are darker than the caps, which keeps the shape.
+    flat = {GID_CYLINDER: "0.66", GID_CYLINDER_CAP: "0.84", GID_BOX: "0.75"}
+    for surface in ax.collections:
+        grey = flat.get(surface.get_gid())
+        if grey is not None:
+            surface.set_facecolor(grey)
+            surface.set_edgecolor(grey)
+            surface.set_alpha(1.0)
+            surface.set_linewidth(0.5)
     lo, hi = _scene_limits(result)
     ground = np.array([[lo[X], lo[Y]], [hi[X], lo[Y]], [hi[X], hi[Y]], [lo[X], hi[Y]],
                        [lo[X], lo[Y]]])
     ax.plot(ground[:, 0], ground[:, 1], 0.0, color="0.6", lw=0.8)
-    ax.plot(result.states[:, X], result.states[:, Y], 0.0, color="0.75", lw=0.8)
+    ax.plot(result.states[:, X], result.states[:, Y], 0.0, color="0.8", lw=0.8)
     ax.plot(*result.states[:, POS].T, color="C0", lw=0.6, alpha=0.3)
-    ax.scatter(*result.target[POS], color="C3", s=60, marker="*", gid=GID_TARGET)
-    (flown,) = ax.plot([], [], [], color="C0", lw=2, label="flown")
-    (predicted,) = ax.plot([], [], [], color=_PREDICTION_COLOUR, lw=1.2, label="prediction")
-    arm_lines = [ax.plot([], [], [], color="k", lw=2.5)[0] for _ in range(2)]
-    (thrust_axis,) = ax.plot([], [], [], color="C3", lw=1.5)
-    ax.legend(loc="upper left", fontsize="x-small")
-    title = ax.set_title("")
-    size = 0.06 * float(np.max(hi - lo))  # drawn larger than the real 0.25 m arm to be visible
-    steps = np.linspace(0, len(result.t) - 1, frames).round().astype(int)
+    ax.scatter(*result.target[POS], color="C3", s=90, marker="*", gid=GID_TARGET)
+
+
+def _animation(result: SimResult, frames: int | None, dpi: int,
+               view=_ANIMATION_VIEW) -> tuple[Figure, FuncAnimation]:
+    fig, draw, count = _animation_frames(result, frames, dpi, view)
+    return fig, FuncAnimation(fig, draw, frames=count, interval=100, blit=False)
+
+
+def _animation_frames(result: SimResult, frames: int | None, dpi: int, view):
+    """The animation's figure, the function that draws frame i into it, and the number of
+    frames."""
+    steps = _frame_steps(result, frames)
+    dpi = positive("dpi", dpi)
+    view = _view_angles(view)
+    fig = plt.figure(figsize=_ANIMATION_SIZE, dpi=dpi)
+    # A 3D axes fits its scene into a square; a square as wide as the figure, reaching past
+    # its top and bottom (where a low, wide scene leaves nothing), lets the scene fill it.
+    width, height = _ANIMATION_SIZE
+    ax = fig.add_axes((0.0, 0.5 - 0.5 * width / height, 1.0, width / height), projection="3d")
+    _animation_scene(ax, result)
+    lo, hi = _scene_limits(result)
+    ax.view_init(*view)
+    (flown,) = ax.plot([], [], [], color="C0", lw=2.2, label="flown")
+    (predicted,) = ax.plot([], [], [], color=_PREDICTION_COLOUR, lw=1.6,
+                           label="current prediction")
+    (drop,) = ax.plot([], [], [], color="0.45", lw=0.8, ls=":")
+    (shadow,) = ax.plot([], [], [], "o", color="0.45", ms=4)
+    arm_lines = [ax.plot([], [], [], color="k", lw=3.0, solid_capstyle="round")[0]
+                 for _ in range(2)]
+    rotors = [ax.plot([], [], [], color=colour, lw=1.8)[0]
+              for colour in ("C3", "C3", "k", "k")]  # rotors 1 and 2 in front: red
+    (thrust_axis,) = ax.plot([], [], [], color="C3", lw=2.0)
+    ax.plot([], [], [], color="k", lw=3.0, label="vehicle (arms; front rotors red)")
+    fig.legend(loc="upper left", fontsize="small", frameon=False)
+    title = fig.suptitle("", fontsize="medium")
+    size = 0.07 * float(np.max(hi - lo))  # far larger than the real arm, to be seen
     solve_of_step = np.searchsorted(result.solve_t, result.t, side="right") - 1
 
     def draw(frame: int):
@@ -565,24 +857,29 @@ def _animation(result: SimResult, frames: int, dpi: int) -> tuple[Figure, FuncAn
         m = solve_of_step[k]
         if m >= 0 and len(result.predictions):
             predicted.set_data_3d(*result.predictions[m][:, POS].T)
+        drop.set_data_3d([s[X], s[X]], [s[Y], s[Y]], [0.0, s[Z]])
+        shadow.set_data_3d([s[X]], [s[Y]], [0.0])
         arms, axis = _body_cross(s, size)
         for line, arm in zip(arm_lines, arms, strict=True):
             line.set_data_3d(*arm.T)
+        for line, ring in zip(rotors, _rotor_rings(s, size), strict=True):
+            line.set_data_3d(*ring.T)
         thrust_axis.set_data_3d(*axis.T)
         title.set_text(f"{result.scenario}   t = {result.t[k]:4.1f} s   z = {s[Z]:4.2f} m")
-        return [flown, predicted, *arm_lines, thrust_axis, title]
+        return [flown, predicted, drop, shadow, *arm_lines, *rotors, thrust_axis, title]
 
-    return fig, FuncAnimation(fig, draw, frames=frames, interval=100, blit=False)
+    return fig, draw, len(steps)
 
 
-def animation_html(result: SimResult, frames: int = 60, dpi: int = 60) -> str:
+def animation_html(result: SimResult, frames: int | None = 60, dpi: int = 60,
+                   view=_ANIMATION_VIEW) -> str:
     """The animation of :func:`animate_flight` as HTML and JavaScript (no ffmpeg).
 
     Display it with ``IPython.display.HTML``. The figure is closed, so it is not shown twice.
     Its player loads its button icons from a CDN, so offline the buttons are blank: for a
     notebook that must read offline, use :func:`animation_gif`.
     """
-    fig, anim = _animation(result, frames, dpi)
+    fig, anim = _animation(result, frames, dpi, view)
     try:
         return anim.to_jshtml()
     finally:
@@ -637,8 +934,34 @@ def plot_solve_times(result: BenchResult, budget: float = 0.1) -> Figure:
     return fig
 
 
+TYPICAL_BAND = (40.0, 60.0)
+"""The percentiles of the wall time between which :func:`plot_time_breakdown` takes a
+configuration's samples as typical."""
+
+
+def _typical_parts(row) -> tuple[float, float, float]:
+    """The mean function evaluations, solver work and Python [s] of a row's typical samples,
+    those whose wall time lies within :data:`TYPICAL_BAND`: they add up to the mean of those
+    samples, close to the median sample. A row without its solves' parts gives its medians."""
+    if not len(row.parts):
+        return tuple(0.0 if not np.isfinite(v) else v for v in
+                     (row.functions_median, row.solver_median, row.python_median))
+    functions, solve, wall = np.asarray(row.parts, dtype=float).T
+    lo, hi = np.percentile(wall, TYPICAL_BAND)
+    typical = (lo <= wall) & (wall <= hi)
+    functions = np.nan_to_num(functions[typical])
+    solve, wall = solve[typical], wall[typical]
+    return float(functions.mean()), float((solve - functions).mean()), float((wall - solve).mean())
+
+
 def plot_time_breakdown(result: BenchResult) -> Figure:
-    """Where a median solve's wall time goes, per configuration (all scenarios pooled).
+    """Where a typical sample's wall time goes, per configuration (all scenarios pooled).
+
+    Medians do not add: the median of each part, taken on its own, sums to more or less than
+    the median sample; and means are the slow solves' (a cold first solve, a failing one). The
+    bars stack the parts' means over the **typical** samples, those whose wall time lies between
+    the percentiles :data:`TYPICAL_BAND` (40 and 60): they add up to those samples' mean wall
+    time, next to which a tick marks the median sample.
 
     Parameters
     ----------
@@ -648,69 +971,96 @@ def plot_time_breakdown(result: BenchResult) -> Figure:
     Returns
     -------
     Figure
-        Horizontal stacked bars [ms], one per configuration: the median of the NLP's function
-        evaluations (the RTI: all of its fused step but the QP solver's iterations), of the
-        solver's own work and of the Python around the call (``BenchRow.functions_median``,
-        ``solver_median``, ``python_median``).
+        Horizontal stacked bars [ms], one per configuration: over its typical samples
+        (``BenchRow.parts``; a row without them stacks its medians), the mean of the NLP's
+        function evaluations (nothing where the solver does not time them, as the RTI's
+        buffered step), of the solver's own work and of the Python around the call; a black
+        tick at the median sample (``BenchRow.sample_median``, gid ``GID_MEDIAN``).
     """
     names = [c for c in result.configs if result.row(c).n_solves]
-    parts = (("functions", "functions_median", "tab:blue"),
-             ("solver", "solver_median", "tab:orange"),
-             ("python", "python_median", "tab:green"))
-    fig = Figure(figsize=(8, 0.6 * max(len(names), 1) + 1.2), dpi=80, layout="constrained")
+    parts = (("functions", "tab:blue"), ("solver", "tab:orange"), ("python", "tab:green"))
+    fig = Figure(figsize=(8, 0.6 * max(len(names), 1) + 1.4), dpi=80, layout="constrained")
     ax = fig.subplots()
+    split = np.array([[1e3 * v for v in _typical_parts(result.row(c))] for c in names])
     left = np.zeros(len(names))
-    for label, field_name, colour in parts:
-        ms = np.array([1e3 * getattr(result.row(c), field_name) for c in names])
-        ms = np.where(np.isfinite(ms), ms, 0.0)
+    for j, (label, colour) in enumerate(parts):
+        ms = split[:, j] if len(names) else np.zeros(0)
         ax.barh(names, ms, left=left, color=colour, label=label)
         left += ms
+    medians = [1e3 * result.row(c).sample_median for c in names]
+    ax.plot(medians, range(len(names)), "|", color="k", ms=18, mew=2.0, gid=GID_MEDIAN,
+            label="median sample")
     ax.invert_yaxis()
-    ax.set_xlabel("median time per solve [ms]")
-    ax.set_title("where a solve's time goes (each part's median)")
+    ax.set_xlabel("time per sample [ms]")
+    lo, hi = TYPICAL_BAND
+    ax.set_title(f"where a typical sample's time goes: the mean of each part over the samples "
+                 f"between the {lo:.0f}th and {hi:.0f}th percentiles", fontsize="small")
     ax.grid(True, axis="x", alpha=0.3)
     ax.legend(loc="lower right")
     return fig
 
 
 def plot_disturbance_estimate(
-    results: Mapping[str, SimResult], truth: tuple[np.ndarray, np.ndarray] | None = None
+    results: Mapping[str, SimResult],
+    truth: tuple[np.ndarray, np.ndarray] | None = None,
+    difference: bool = False,
 ) -> Figure:
     """The disturbance force each flight's estimator handed the controller, per axis.
 
     Parameters
     ----------
     results : mapping of label to SimResult
-        Flights flown with an estimator (their ``disturbance`` is logged).
+        Flights flown with an estimator (their ``disturbance`` is logged), on the same sample
+        times when ``difference`` is True.
     truth : (t (K,), F (K, 3)), optional
         The force that really acted [N] (``Plant.disturbance(t)``), drawn as a step line.
+    difference : bool
+        Add a row that shows each later flight's estimate minus the first's [mN]: estimates
+        that agree to a few mN overlap in the upper row.
 
     Returns
     -------
     Figure
-        Three panels, d_x, d_y, d_z [N] over t [s].
+        Three panels, d_x, d_y, d_z [N] over t [s] (and below them, the differences). The
+        first flight is a wide light line, the others thin and dashed over it, so that
+        estimates that lie on top of each other all show.
     """
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2), sharex=True, sharey=True)
-    for i, ax in enumerate(axes):
+    difference = boolean("difference", difference)
+    rows = 2 if difference and len(results) > 1 else 1
+    fig, axes = plt.subplots(rows, 3, figsize=(12, 3.2 * rows), sharex=True, sharey="row",
+                             squeeze=False)
+    first = next(iter(results.values()))
+    for i, ax in enumerate(axes[0]):
         if truth is not None:
             ax.step(truth[0], truth[1][:, i], where="post", color="k", lw=1.0, label="true")
         for j, (label, r) in enumerate(results.items()):
-            ax.step(r.solve_t, r.disturbance[:, i], where="post", color=f"C{j}", lw=1.0,
-                    alpha=0.8, label=label)
+            style = ({"lw": 3.0, "alpha": 0.45} if j == 0 else
+                     {"lw": 1.0, "ls": ("--", ":", "-.")[(j - 1) % 3]})
+            ax.step(r.solve_t, r.disturbance[:, i], where="post", color=f"C{j}", label=label,
+                    **style)
         ax.set_title(f"$d_{'xyz'[i]}$")
-        ax.set_xlabel("t [s]")
-    axes[0].set_ylabel("force [N]")
-    axes[0].legend(fontsize="x-small")
+        if rows == 2:
+            for j, r in list(enumerate(results.values()))[1:]:
+                gap = 1e3 * (r.disturbance[:, i] - first.disturbance[:, i])
+                axes[1, i].step(r.solve_t, gap, where="post", color=f"C{j}", lw=1.0)
+            axes[1, i].axhline(0.0, color="k", lw=0.6)
+        axes[-1, i].set_xlabel("t [s]")
+    axes[0, 0].set_ylabel("force [N]")
+    if rows == 2:
+        axes[1, 0].set_ylabel(f"minus {next(iter(results))} [mN]")
+    axes[0, 0].legend(fontsize="x-small")
     fig.tight_layout()
     return fig
 
 
 def plot_position_error(results: Mapping[str, SimResult], log: bool = True) -> Figure:
-    """Distance to the target [m] over time for several flights, on a log scale by default."""
+    """Distance to the target [m] over time for several flights, on a log scale by default;
+    each flight in its own colour and dashes, so that flights that coincide all show."""
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for j, (label, r) in enumerate(results.items()):
         err = np.linalg.norm(r.states[:, POS] - r.target[POS], axis=1)
-        ax.plot(r.t, err, color=f"C{j}", lw=1.2, label=label)
+        ax.plot(r.t, err, color=f"C{j}", lw=2.2 if j == 0 else 1.3,
+                ls=("-", "--", ":", "-.")[j % 4], label=label)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
@@ -873,7 +1223,7 @@ GID_FLOWN_SAMPLE = "flown-sample"
 
 
 def _plan_colours(times: np.ndarray):
-    """The colour map and its norm over the solve times [s] of the plans drawn."""
+    """The colour map and its norm over the times [s] at which the plans drawn were made."""
     from matplotlib.colors import Normalize
 
     lo, hi = (float(times.min()), float(times.max())) if times.size else (0.0, 1.0)
@@ -883,12 +1233,11 @@ def _plan_colours(times: np.ndarray):
 def _plan_colourbar(fig, cmap, norm, **where):
     from matplotlib.cm import ScalarMappable
 
-    return fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), label="solve time of the plan [s]",
-                        **where)
+    return fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), label=PLAN_TIME_LABEL, **where)
 
 
 def _draw_predictions_3d(ax, result: SimResult, every: int) -> None:
-    """Every ``every``-th prediction over the path, coloured by its solve time, its last node
+    """Every ``every``-th prediction over the path, coloured by the time it was made, its last node
     ringed (the reach of that horizon)."""
     chosen = np.arange(0, len(result.solve_t), every)
     if not chosen.size:
@@ -1018,11 +1367,12 @@ def plot_receding_horizon(
         Left, the top view: the obstacles shaded (gid ``GID_CYLINDER``, ``GID_BOX``), grown by
         ``buffer_xy`` dashed (gid ``GID_BUFFER``), numbered cylinders first; the flown path a
         wide grey band; each plan a line (gid ``GID_PREDICTION``) with a ring at its last node.
-        Right, above: the same as z(t), each plan from its solve time to the end of its
+        Right, above: the same as z(t), each plan from the time it was made to the end of its
         horizon; where the flown path is over an obstacle's grown footprint, that obstacle is
         shaded from its bottom to its top, and lighter to both grown by ``buffer_z`` (gid
         ``GID_BUFFER``). Right, below: one bar per plan over the time it covers, dark over the
-        sample it flies (gid ``GID_FLOWN_SAMPLE``). A colour bar gives the solve times.
+        sample it flies (gid ``GID_FLOWN_SAMPLE``). A colour bar gives the times the plans
+        were made.
     """
     config = MPCConfig() if config is None else config
     every = integer("every", every, minimum=1)
@@ -1051,42 +1401,100 @@ def plot_receding_horizon(
 # -- an animation that plays offline -------------------------------------------------------------
 
 
-def animation_gif(result: SimResult, frames: int = 40, dpi: int = 60, fps: float = 8.0) -> bytes:
+def animation_gif(
+    result: SimResult, frames: int | None = None, dpi: int = 80, fps: float = 10.0,
+    colours: int = 16, view=_ANIMATION_VIEW,
+) -> bytes:
     """The animation of :func:`animate_flight` as an animated GIF, written by Pillow.
 
     A GIF plays wherever an image shows, offline and without a kernel, and loads nothing from
     the network (the HTML of :func:`animation_html` fetches its buttons' icons). Show it with
     ``IPython.display.Image(data=..., format="gif")``. The figure is closed.
 
+    The file is kept small for a notebook: every frame shares one palette of a few colours
+    (no dithering), and a frame stores only the pixels that changed since the last one, the
+    rest transparent, which the GIF's compression packs into almost nothing.
+
     Parameters
     ----------
     result : SimResult
-    frames : int
-        Number of frames, >= 2, spread evenly over the flight.
+    frames : int or None
+        None (default): one frame per sample of the controller, and one at the end; else that
+        many frames, >= 2, spread evenly over the flight.
     dpi : int
-        Resolution [dots per inch], > 0; the figure is 5 x 4 inches.
+        Resolution [dots per inch], > 0; the figure is 7.5 x 5 inches, 600 x 400 pixels at the
+        default 80.
     fps : float
-        Frames per second, > 0; the GIF loops.
+        Frames per second, > 0; the GIF loops. At one frame per sample, ``1 / dt`` plays the
+        flight in real time (the default 10 for dt = 0.1 s).
+    colours : int
+        The palette's colours, 4 to 255.
+    view : (float, float)
+        The camera's elevation and azimuth [deg], as in :func:`animate_flight`.
 
     Returns
     -------
     bytes
         The GIF file.
     """
-    import tempfile
-    from pathlib import Path
-
-    from matplotlib.animation import PillowWriter
-
     fps = positive("fps", fps)
-    fig, anim = _animation(result, frames, dpi)
+    colours = integer("colours", colours, minimum=4)
+    if colours > 255:
+        raise ValueError(f"colours must be at most 255 (one index is transparent), got {colours}")
+    fig, draw, count = _animation_frames(result, frames, dpi, view)
     try:
-        with tempfile.TemporaryDirectory() as folder:
-            path = Path(folder) / "flight.gif"
-            anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
-            return path.read_bytes()
+        images = []
+        for frame in range(count):
+            draw(frame)
+            fig.canvas.draw()
+            images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     finally:
         plt.close(fig)
+    return _gif_bytes(images, fps, colours)
+
+
+def _gif_palette(colours: int) -> list[int]:
+    """The animation's palette, RGB flat: white, black, the colours the frames draw in (and
+    their blends with white, which anti-aliased edges and translucent surfaces make), then
+    greys for the shaded obstacles, ``colours`` entries in all."""
+    from matplotlib.colors import to_rgb
+
+    named = ["w", "k", "C0", _PREDICTION_COLOUR, "C3", "C2"]
+    rgb = [np.array(to_rgb(c)) for c in named]
+    rgb += [0.5 * (c + 1.0) for c in rgb[2:]]  # half-way to white
+    rgb += [np.full(3, g) for g in (0.66, 0.84, 0.75, 0.3, 0.45)]  # obstacles, dots, lines
+    greys = max(colours - len(rgb), 0)
+    rgb += [np.full(3, g) for g in np.linspace(0.55, 0.95, greys)]
+    return [round(255 * float(v)) for c in rgb[:colours] for v in c]
+
+
+def _gif_bytes(images: list[np.ndarray], fps: float, colours: int) -> bytes:
+    """An animated GIF of RGB frames (H, W, 3): one shared palette of ``colours`` colours plus
+    a transparent index, which marks every pixel that did not change since the last frame."""
+    import io
+
+    from PIL import Image
+
+    rgb = _gif_palette(colours)
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(rgb + rgb[:3] * (256 - colours))  # unused entries repeat white
+    indices = [np.asarray(Image.fromarray(image).quantize(palette=palette,
+                                                          dither=Image.Dither.NONE))
+               for image in images]
+    clear = colours  # an index no pixel of a frame's own takes
+    full = rgb + [255, 0, 255] * (256 - colours)
+    frames = []
+    for i, index in enumerate(indices):
+        shown = index.copy()
+        if i:
+            shown[index == indices[i - 1]] = clear
+        image = Image.fromarray(shown.astype(np.uint8), mode="P")
+        image.putpalette(full)
+        frames.append(image)
+    out = io.BytesIO()
+    frames[0].save(out, format="GIF", save_all=True, append_images=frames[1:], loop=0,
+                   duration=round(1000 / fps), disposal=1, transparency=clear, optimize=False)
+    return out.getvalue()
 
 
 __all__ += ["GID_FLOWN_SAMPLE", "animation_gif", "plot_receding_horizon"]

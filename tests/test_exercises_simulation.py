@@ -12,11 +12,15 @@ from quadlab import MPCConfig, QuadParams, exercises
 from quadlab.dynamics import hover_state, hover_thrust, make_dynamics
 from quadlab.exercises import (
     Feedback,
+    check_closed_loop_sample,
     check_plant_steps_per_solve,
     check_shift_index,
     check_solves_per_flight,
     check_substep_error_ratio,
+    check_warm_start_shift,
 )
+from quadlab.exercises import simulation as sim
+from quadlab.exercises._feedback import RTOL, is_right
 from quadlab.integrators import make_rk4
 from quadlab.nmpc import NMPC
 from quadlab.scenarios import Scenario
@@ -181,7 +185,7 @@ def test_shift_index_wrong_answers(answer, keyword):
 
 
 # ---------------------------------------------------------------------------------------------
-# RK4 substeps: the ratio is about 10**4, measured on a manoeuvre
+# RK4 substeps: the order predicts 10**4; a measurement scatters round it
 # ---------------------------------------------------------------------------------------------
 
 
@@ -199,24 +203,36 @@ def measured_substep_ratio(dt: float) -> float:
     return float(e1 / e10)
 
 
-def test_substep_error_ratio_matches_a_measurement():
-    measured = measured_substep_ratio(0.1)
-    assert 1e4 / 2 < measured < 1e4 * 2  # 10 substeps of an order-4 method: 10**4
-    assert_right(check_substep_error_ratio(measured))
-    assert_right(check_substep_error_ratio(1e4))
-
-
 def test_measured_substep_ratio_tends_to_ten_to_the_order():
     # The local error of one step is C h**5: one step of dt against ten of dt/10 gives
-    # 10**5 / 10 = 10**4 as dt -> 0, the centre of the check's window.
+    # 10**5 / 10 = 10**4 as dt -> 0, the one right answer of the check.
     ratios = [measured_substep_ratio(dt) for dt in (0.1, 0.05, 0.025, 0.0125)]
     gaps = np.abs(np.log10(ratios) - 4)
     assert np.all(np.diff(gaps) < 0) and gaps[-1] < 0.01
+    assert_right(check_substep_error_ratio(10 ** round(np.log10(ratios[-1]))))
 
 
-@pytest.mark.parametrize("answer", [1e4, 10_000, np.float64(1e4), 1.5e4, 6e3, 1.9e4])
+def test_a_ratio_measured_at_the_notebooks_step_is_not_the_answer_and_is_named():
+    measured = measured_substep_ratio(0.1)
+    assert 1e4 / 2 < measured < 1e4 * 2 and not is_right(measured, 1e4)
+    fb = check_substep_error_ratio(measured)
+    assert_hint_hides(fb, 1e4, 10000)
+    assert "measured" in fb.message
+
+
+@pytest.mark.parametrize("answer", [1e4, 10_000, np.float64(1e4), 1e4 * (1 + 0.99 * RTOL),
+                                    1e4 * (1 - 0.99 * RTOL)])
 def test_substep_error_ratio_right_answers_pass(answer):
     assert_right(check_substep_error_ratio(answer))
+
+
+@pytest.mark.parametrize("answer", [1e4 * (1 + 1.2 * RTOL), 1e4 * (1 - 1.2 * RTOL), 9900,
+                                    10_100, 5000, 20_000, 1.5e4, 6e3])
+def test_substep_error_ratio_neighbours_fail(answer):
+    # One tolerance, RTOL: a factor-2 window would let 5000 and 20000 pass.
+    fb = check_substep_error_ratio(answer)
+    assert_hint_hides(fb, 1e4, 10000)
+    assert "measured" in fb.message
 
 
 @pytest.mark.parametrize(
@@ -229,14 +245,14 @@ def test_substep_error_ratio_right_answers_pass(answer):
         (1e5, "add up"),
         # Confusions of the order with the gain, and of ten substeps with halving, 2**p.
         (4, "order itself"),
-        (40, "exponent"),
+        (40, "multiplies"),
         (16, "halved"),
         (2, "halving"),
         (8, "halving"),
         (32, "halving"),
         # Neither: the generic hint.
-        (3e3, "h**p"),
-        (4e4, "h**p"),
+        (3e3, "no order's gain"),
+        (4e4, "no order's gain"),
         (1e-4, "Upside down"),
         (0, "positive"),
         (-1e4, "positive"),
@@ -246,6 +262,14 @@ def test_substep_error_ratio_wrong_answers(answer, keyword):
     fb = check_substep_error_ratio(answer)
     assert_hint_hides(fb, 1e4, 10000)
     assert keyword in fb.message
+
+
+@pytest.mark.parametrize("answer", [10, 100, 1000, 1e5, 4, 40, 16, 2, 3e3, 4e4, 1.5e4, 1e-4])
+def test_substep_ratio_hints_name_the_slip_not_the_formula_or_the_direction(answer):
+    text = check_substep_error_ratio(answer).message.lower()
+    for giveaway in ("**", "h^", "too ", "larger", "smaller", "bigger", "more than",
+                     "less than", "faster"):
+        assert giveaway not in text, (answer, text)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,6 +305,19 @@ def rolled(U, X):
     return np.roll(U, -1, axis=0), np.roll(X, -1, axis=0)
 
 
+def hover_padded(U, X):
+    # U padded with the hover thrust, X with its last node: the pad of U is the slip.
+    return np.vstack([U[1:], np.full((1, 4), hover_thrust())]), np.vstack([X[1:], X[-1:]])
+
+
+def second_last_padded(U, X):
+    return np.vstack([U[1:], U[-2:-1]]), np.vstack([X[1:], X[-2:-1]])
+
+
+def hover_state_padded(U, X):
+    return np.vstack([U[1:], U[-1:]]), np.vstack([X[1:], hover_state(*X[-1, :3])])
+
+
 @pytest.mark.parametrize(
     ("fn", "keyword"),
     [
@@ -288,16 +325,68 @@ def rolled(U, X):
         (drop_last, "dropped the last row"),
         (zero_padded, "zeros"),
         (rolled, "np.roll"),
+        (hover_padded, "U: the rest is shifted right, but you pad the end with one thrust"),
+        (second_last_padded, "X[-2]"),
+        (hover_state_padded, "X: the rest is shifted right, but you pad the end with a hover "
+                             "state"),
         (lambda U, X: (U[1:], X[1:]), "one row short"),
         (lambda U, X: (my_shift(U, X)[0], X), "X: nothing shifted"),
         (lambda U, X: my_shift(U, X)[::-1], "U_next first"),
-        (lambda U, X: my_shift(U, X)[0], "pair"),
+        (lambda U, X: my_shift(U, X)[0], "returned a ndarray"),
+        (lambda U, X: {"U": U, "X": X}, "returned a dict"),
+        (lambda U, X: (U, X, U), "returned a tuple of length 3"),
+        (lambda U, X: ([*U.tolist(), ["a", 1, 2, 3]], X), "numbers"),
     ],
 )
 def test_warm_start_shift_rejects_plausible_slips_with_a_hint(fn, keyword):
     fb = exercises.check_warm_start_shift(fn)
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
+
+
+@pytest.mark.parametrize("fn", [hover_padded, second_last_padded, zero_padded, rolled])
+def test_a_shift_with_the_right_length_but_a_wrong_pad_hears_of_the_pad_not_the_length(fn):
+    text = exercises.check_warm_start_shift(fn).message
+    assert "pad" in text or "np.roll" in text
+    for about_length in ("short", "length", "shape"):
+        assert about_length not in text
+
+
+def uses_shift_rows(U, X):
+    from quadlab.ocp import shift_rows
+
+    return shift_rows(U), shift_rows(X)
+
+
+def uses_the_layouts_shift(U, X):
+    from quadlab.ocp import DecisionLayout
+
+    layout = DecisionLayout.build(len(U))
+    U_next, X_next = layout.unpack(layout.shift(layout.pack(U, X)))
+    return U_next, X_next
+
+
+@pytest.mark.parametrize(("fn", "piece"), [(uses_shift_rows, "shift_rows"),
+                                           (uses_the_layouts_shift, "DecisionLayout.shift")])
+def test_the_packages_shift_is_unavailable_while_the_learners_shift_runs(fn, piece):
+    fb = exercises.check_warm_start_shift(fn)
+    assert not fb.ok and f"calls quadlab's own {piece}" in fb.message
+    # ... and only while it runs: afterwards the package's shifts work again.
+    from quadlab.ocp import DecisionLayout, shift_rows
+
+    U, X = np.ones((3, 4)), np.arange(48.0).reshape(4, 12)
+    np.testing.assert_array_equal(shift_rows(X)[-1], X[-1])
+    layout = DecisionLayout.build(3)
+    assert layout.shift(layout.pack(U, X)).shape == (layout.size,)
+
+
+def test_an_error_of_the_checks_own_is_raised_not_blamed_on_the_learner(monkeypatch):
+    def broken(values):
+        raise RuntimeError("the check's own reference broke")
+
+    monkeypatch.setattr(sim, "shift_rows", broken)
+    with pytest.raises(RuntimeError, match="check's own"):
+        check_warm_start_shift(my_shift)
 
 
 def test_warm_start_shift_placeholders_and_broken_functions():
@@ -380,6 +469,26 @@ def solves_twice(controller, s, target, warm):
     return my_sample(controller, s, target, warm)
 
 
+def steps_the_controller(controller, s, target, warm):
+    plan = controller.step(s, target)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def own_warm_start(controller, s, target, warm):
+    plan = controller.solve(s, target, warm_start=controller.warm_start)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
+def odd_control(controller, s, target, warm):
+    _, plan, warm_next = my_sample(controller, s, target, warm)
+    return ["up", [1, 2]], plan, warm_next
+
+
+def ragged_state(controller, s, target, warm):
+    plan = controller.solve([s[:3], s[3:]], target, warm_start=warm)
+    return plan.U[0], plan, controller.next_warm_start(plan)
+
+
 def flies_the_whole_plan(controller, s, target, warm):
     _, plan, warm_next = my_sample(controller, s, target, warm)
     return plan.U, plan, warm_next
@@ -394,11 +503,15 @@ def flies_the_whole_plan(controller, s, target, warm):
         (cold_solve, "hand solve the warm start"),
         (warm_start_as_the_third_argument, "hand solve the warm start"),
         (swapped_arguments, "measured state first"),
-        (hovers_when_the_solve_fails, "first control of the plan"),
+        (hovers_when_the_solve_fails, "flies a failed plan too"),
         (no_warm_start_after_a_failure, "next_warm_start(plan)"),
         (solves_twice, "solve once"),
         (flies_the_whole_plan, "not the whole plan"),
-        (lambda c, s, t, w: my_sample(c, s, t, w)[::2], "triple"),
+        (lambda c, s, t, w: my_sample(c, s, t, w)[::2], "returned a tuple of length 2"),
+        (steps_the_controller, "calls quadlab's own NMPC.step"),
+        (own_warm_start, "controller's own warm_start"),
+        (odd_control, "numbers"),
+        (ragged_state, "measured state s"),
     ],
 )
 def test_closed_loop_sample_rejects_plausible_slips_with_a_hint(fn, keyword):
@@ -429,3 +542,36 @@ def test_closed_loop_sample_placeholders_and_broken_functions():
     assert "TypeError" in check(lambda c, s, t, p, w: my_sample(c, s, t, w)).message
     with pytest.raises(ValueError, match="fn"):
         check("plan.U[0]")
+
+
+def test_the_packages_samples_are_unavailable_with_a_real_nmpc_too():
+    def steps_a_real_nmpc(controller, s, target, warm):
+        if isinstance(controller, NMPC):
+            plan = controller.step(s, target)
+            return plan.U[0], plan, controller.next_warm_start(plan)
+        return my_sample(controller, s, target, warm)
+
+    step = NMPC.step
+    fb = check_closed_loop_sample(steps_a_real_nmpc)
+    assert not fb.ok and "calls quadlab's own NMPC.step" in fb.message
+    assert NMPC.step is step  # restored once the learner's function has run
+
+
+def test_the_loop_itself_is_unavailable_to_the_learners_sample():
+    def flies_the_loop(controller, s, target, warm):
+        closed_loop(controller, Scenario("hop", (), s, target, 0.1))
+
+    fb = check_closed_loop_sample(flies_the_loop)
+    assert not fb.ok and "calls quadlab's own closed_loop" in fb.message
+
+
+def test_an_error_of_the_checks_own_real_solve_is_raised_not_blamed_on_the_learner(monkeypatch):
+    class Broken:
+        params, config, dt = QuadParams(), MPCConfig(N=5), 0.1
+
+        def solve(self, *args, **kwargs):
+            raise RuntimeError("the check's own solve broke")
+
+    monkeypatch.setattr(sim, "_tiny_nmpc", Broken)
+    with pytest.raises(RuntimeError, match="check's own"):
+        check_closed_loop_sample(my_sample)

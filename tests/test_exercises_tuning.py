@@ -89,3 +89,13 @@ def test_a_flight_that_never_settles_says_so():
 def test_hints_never_name_a_weight_value(default_verdict):
     for value in ("q_vel=", "q_pos=", "WeightGroups("):
         assert value not in default_verdict.message
+
+
+@pytest.mark.parametrize(
+    "weights", [WeightGroups(), WeightGroups(r=100.0, control_cost="absolute")]
+)
+def test_hints_name_what_went_wrong_not_which_way_to_turn_a_weight(weights):
+    text = check_forest_weights(weights).message.lower()
+    for direction in ("less ", "more ", "lower", "higher", "raise", "reduce", "increase",
+                      "decrease", "holds the vehicle back"):
+        assert direction not in text, text

@@ -262,6 +262,28 @@ def test_animation_rejects_bad_arguments(pillars, frames, dpi):
         plotting.animate_flight(pillars, frames=frames, dpi=dpi)
 
 
+@pytest.mark.parametrize("view", [(20,), "side", (20, float("nan")), (True, 30)])
+def test_animation_rejects_a_bad_view(pillars, view):
+    with pytest.raises(ValueError, match="view"):
+        plotting.animate_flight(pillars, frames=2, dpi=20, view=view)
+
+
+def test_the_vehicle_is_drawn_with_its_arms_rotors_and_thrust_axis(pillars):
+    state = pillars.states[40]
+    size = 0.5
+    arms, axis = plotting._body_cross(state, size)
+    rings = plotting._rotor_rings(state, size)
+    assert arms.shape == (2, 2, 3) and rings.shape[0] == 4
+    # Each rotor's rim is a circle round an end of an arm, in the plane of the arms.
+    ends = arms.reshape(4, 3)
+    for ring in rings:
+        centre = ring[:-1].mean(axis=0)
+        assert np.min(np.linalg.norm(ends - centre, axis=1)) < 1e-9
+        np.testing.assert_allclose(np.linalg.norm(ring - centre, axis=1), 0.32 * size)
+    normal = axis[1] - axis[0]
+    assert abs(np.dot(rings[0][3] - rings[0][0], normal)) < 1e-9
+
+
 # ---------------------------------------------------------------------------------------------
 # Benchmark solve times
 # ---------------------------------------------------------------------------------------------
@@ -306,11 +328,20 @@ def test_solve_times_default_budget_is_the_sampling_time(bench_run):
     assert float(level.get_ydata()[0]) == pytest.approx(1e3 * MPCConfig().dt)
 
 
-def test_time_breakdown_stacks_each_part_per_flown_configuration():
-    # Medians [s] of functions, solver and Python; fatrop's functions are not timed (NaN).
-    parts = {"default": (0.002, 0.004, 0.0005), "fatrop": (float("nan"), 0.003, 0.0004)}
-    rows = [BenchRow(name, "all", n_solves=3, functions_median=f, solver_median=q,
-                     python_median=p) for name, (f, q, p) in parts.items()]
+def test_time_breakdown_stacks_the_split_of_the_typical_samples_which_adds_up():
+    # Per solve: (function time, solve time, wall time of the sample) [s]; fatrop's functions
+    # are not timed (NaN). The medians of the parts do not add up to the median sample, and
+    # the means are the slow solve's; the bars are the means over the samples between the
+    # 40th and 60th percentiles of the wall time, which add up to those samples' mean.
+    rng = np.random.default_rng(1)
+    wall = np.concatenate([rng.uniform(0.005, 0.007, 20), [0.5]])  # one slow solve
+    default = np.column_stack([0.3 * wall, 0.9 * wall, wall])
+    default[-1, 1] = 0.1  # the slow solve is mostly Python: the mean alone would say so
+    fatrop = np.column_stack([np.full(11, np.nan), 0.8 * wall[:11], wall[:11]])
+    parts = {"default": default, "fatrop": fatrop}
+    rows = [BenchRow(name, "all", n_solves=len(p), parts=tuple(map(tuple, p)),
+                     sample_median=float(np.median(p[:, 2])))
+            for name, p in parts.items()]
     rows.append(BenchRow("default:compiled", "all", note="skipped: no gcc on the PATH"))
     run = BenchResult(rows=tuple(rows), configs=("default", "default:compiled", "fatrop"),
                       scenarios=("two-pillars",), memory=None, peak_rss_mb=1.0, nproc=2,
@@ -321,11 +352,35 @@ def test_time_breakdown_stacks_each_part_per_flown_configuration():
         bars[container.get_label()] = [(b.get_x(), b.get_width()) for b in container]
     assert set(bars) == {"functions", "solver", "python"}
     assert [t.get_text() for t in ax.get_yticklabels()] == ["default", "fatrop"]
-    for i, (f, q, p) in enumerate(parts.values()):
-        f = 0.0 if np.isnan(f) else f
-        assert bars["functions"][i] == pytest.approx((0.0, 1e3 * f))
-        assert bars["solver"][i] == pytest.approx((1e3 * f, 1e3 * q))  # stacked, in ms
-        assert bars["python"][i] == pytest.approx((1e3 * (f + q), 1e3 * p))
+    for i, p in enumerate(parts.values()):
+        lo, hi = np.percentile(p[:, 2], plotting.TYPICAL_BAND)
+        typical = p[(lo <= p[:, 2]) & (p[:, 2] <= hi)]
+        f, q, w = typical.T
+        f = np.nan_to_num(f)
+        functions, solver, python = f.mean(), (q - f).mean(), (w - q).mean()
+        assert bars["functions"][i] == pytest.approx((0.0, 1e3 * functions))
+        assert bars["solver"][i] == pytest.approx((1e3 * functions, 1e3 * solver))  # in ms
+        assert bars["python"][i] == pytest.approx((1e3 * (functions + solver), 1e3 * python))
+        end = sum(bars[k][i][1] for k in bars)
+        assert end == pytest.approx(1e3 * w.mean())  # the parts add up
+        assert 1e3 * lo <= end <= 1e3 * hi  # to a typical sample, not the slow one
+    (tick,) = with_gid(ax, plotting.GID_MEDIAN)
+    np.testing.assert_allclose(tick.get_xdata(), [1e3 * r.sample_median for r in rows[:2]])
+    medians = (np.median(default[:, 0]) + np.median(default[:, 1] - default[:, 0])
+               + np.median(default[:, 2] - default[:, 1]))
+    means = default[:, 2].mean()
+    assert medians != pytest.approx(rows[0].sample_median, rel=1e-3)  # why not medians
+    assert means > 3 * rows[0].sample_median  # why not means
+
+
+def test_time_breakdown_of_a_row_without_its_solves_stacks_its_medians():
+    row = BenchRow("default", "all", n_solves=3, functions_median=0.002, solver_median=0.004,
+                   python_median=0.0005, sample_median=0.0066)
+    run = BenchResult(rows=(row,), configs=("default",), scenarios=("two-pillars",),
+                      memory=None, peak_rss_mb=1.0, nproc=2, wall_time=1.0)
+    (ax,) = plotting.plot_time_breakdown(run).axes
+    widths = [c[0].get_width() for c in ax.containers]
+    assert widths == pytest.approx([2.0, 4.0, 0.5])
 
 
 @pytest.mark.parametrize("budget", [0.0, -1.0, float("inf")])

@@ -1,5 +1,6 @@
 """Tests of the course's flight figures in quadlab.plotting: predictions drawn over the path,
-the receding horizon, the thrusts' first second, and an animation that plays offline."""
+the flights from above and from the side, the receding horizon, the thrusts' first second, and
+an animation that plays offline."""
 
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def flight():
 # ---------------------------------------------------------------------------------------------
 
 
-def test_predictions_on_top_are_drawn_after_the_path_coloured_by_solve_time(flight):
+def test_predictions_on_top_are_drawn_after_the_path_coloured_by_the_time_made(flight):
     every = 3
     fig = plotting.plot_flight_3d(flight, every=every, predictions_on_top=True)
     ax = fig.axes[0]
@@ -56,8 +57,8 @@ def test_predictions_on_top_are_drawn_after_the_path_coloured_by_solve_time(flig
     t = flight.solve_t[chosen]
     np.testing.assert_allclose(colours, cmap((t - t[0]) / (t[-1] - t[0])), atol=1e-12)
     assert not np.allclose(colours[0], colours[-1])
-    assert len(fig.axes) == 2  # the colour bar
-    assert "solve time" in fig.axes[1].get_ylabel()
+    assert len(fig.axes) == 2  # the colour bar: when each plan was made, not how long it took
+    assert fig.axes[1].get_ylabel() == plotting.PLAN_TIME_LABEL == "time the plan was made [s]"
 
 
 def test_predictions_on_top_ring_the_last_node_of_every_horizon(flight):
@@ -83,6 +84,123 @@ def test_by_default_the_predictions_stay_under_the_path_and_no_colour_bar(flight
 def test_predictions_on_top_must_be_a_bool(flight, value):
     with pytest.raises(ValueError, match="predictions_on_top"):
         plotting.plot_flight_3d(flight, predictions_on_top=value)
+
+
+# ---------------------------------------------------------------------------------------------
+# plot_flight_views: from above and from the side
+# ---------------------------------------------------------------------------------------------
+
+
+def along_the_way(result, xy):
+    """Distance along the line from the start towards the target [m] of points (K, 2)."""
+    start, target = result.states[0, X:Y + 1], result.target[X:Y + 1]
+    return (xy - start) @ ((target - start) / np.linalg.norm(target - start))
+
+
+def test_the_top_view_holds_each_obstacle_its_grown_outline_and_the_path(flight):
+    config = MPCConfig(buffer_xy=0.12)
+    fig = plotting.plot_flight_views(flight, config)
+    ax_top = fig.axes[0]
+    circles = with_gid(ax_top, plotting.GID_CYLINDER)
+    np.testing.assert_allclose(sorted(c.get_radius() for c in circles),
+                               sorted(flight.cylinders[:, 2]))
+    grown = with_gid(ax_top, plotting.GID_BUFFER)
+    np.testing.assert_allclose(sorted(c.get_radius() for c in grown),
+                               sorted(flight.cylinders[:, 2] + 0.12))
+    (path,) = [ln for ln in ax_top.get_lines() if ln.get_label() == "flown path"]
+    np.testing.assert_allclose(np.column_stack(path.get_data()), flight.states[:, X:Y + 1])
+    assert ax_top.get_aspect() == 1.0  # equal scale: round obstacles look round
+    assert len(with_gid(ax_top, plotting.GID_TARGET)) == 1
+
+
+def test_the_side_view_is_height_over_the_way_with_every_obstacle_outlined(flight):
+    fig = plotting.plot_flight_views(flight)
+    ax_side = fig.axes[1]
+    (path,) = [ln for ln in ax_side.get_lines() if ln.get_label() == "flown path"]
+    u, z = path.get_data()
+    np.testing.assert_allclose(u, along_the_way(flight, flight.states[:, X:Y + 1]))
+    np.testing.assert_allclose(z, flight.states[:, Z])
+    outlines = with_gid(ax_side, plotting.GID_OUTLINE)
+    assert len(outlines) == len(flight.cylinders)
+    for box, (cx, cy, r, z0, z1) in zip(outlines, flight.cylinders, strict=True):
+        centre = along_the_way(flight, np.array([[cx, cy]]))[0]
+        np.testing.assert_allclose((box.get_x(), box.get_width()), (centre - r, 2 * r))
+        np.testing.assert_allclose((box.get_y(), box.get_y() + box.get_height()), (z0, z1))
+    assert not with_gid(ax_side, plotting.GID_UNDER_PATH)  # this second flies over nothing
+
+
+def test_the_side_view_shades_an_obstacle_exactly_where_the_path_is_over_it(flight):
+    # A made-up path along y = 2 at z = 1.5 over the first cylinder, (2, 2), r = 0.25, 1 m tall:
+    # x = 1 + 2 t is inside the grown radius 0.25 + 0.1 from t = 0.325 s to t = 0.675 s.
+    states = flight.states.copy()
+    states[:, X], states[:, Y], states[:, Z] = 1.0 + 2.0 * flight.t, 2.0, 1.5
+    over = replace(flight, states=states)
+    fig = plotting.plot_flight_views(over, MPCConfig(buffer_xy=0.1, buffer_z=0.05))
+    ax_side = fig.axes[1]
+    (solid,) = with_gid(ax_side, plotting.GID_UNDER_PATH)
+    (grown,) = with_gid(ax_side, plotting.GID_BUFFER)
+    dt_plant = flight.t[1] - flight.t[0]
+    for band, top in ((grown, 1.05), (solid, 1.0)):
+        v = np.concatenate([p.vertices for p in band.get_paths()])
+        u = along_the_way(over, np.array([[1.0 + 2.0 * 0.325, 2.0], [1.0 + 2.0 * 0.675, 2.0]]))
+        step = 2.0 * dt_plant  # the path's x moves 2 dt_plant per plant step
+        assert abs(v[:, 0].min() - u[0]) <= step and abs(v[:, 0].max() - u[1]) <= step
+        np.testing.assert_allclose((v[:, 1].min(), v[:, 1].max()), (0.0, top))  # from the ground
+
+
+def test_several_flights_are_drawn_in_colours_and_dashes_of_their_own(flight):
+    other = replace(flight, states=flight.states + np.array([0, 0, 0.1] + [0] * 9))
+    fig = plotting.plot_flight_views({"a": flight, "b": other})
+    for ax in fig.axes[:2]:
+        lines = {ln.get_label(): ln for ln in ax.get_lines() if ln.get_label() in "ab"}
+        assert set(lines) == {"a", "b"}
+        assert lines["a"].get_color() != lines["b"].get_color()
+        assert lines["a"].get_linestyle() != lines["b"].get_linestyle()
+    np.testing.assert_allclose(
+        next(ln for ln in fig.axes[1].get_lines() if ln.get_label() == "b").get_ydata(),
+        other.states[:, Z])
+
+
+def test_the_plans_are_drawn_in_both_views_coloured_by_the_time_they_were_made(flight):
+    every = 3
+    fig = plotting.plot_flight_views(flight, every=every)
+    ax_top, ax_side, bar = fig.axes
+    chosen = np.arange(0, len(flight.solve_t), every)
+    top = with_gid(ax_top, plotting.GID_PREDICTION)
+    side = with_gid(ax_side, plotting.GID_PREDICTION)
+    assert len(top) == len(side) == len(chosen)
+    for line_top, line_side, m in zip(top, side, chosen, strict=True):
+        plan = flight.predictions[m]
+        np.testing.assert_allclose(np.column_stack(line_top.get_data()), plan[:, X:Y + 1])
+        np.testing.assert_allclose(line_side.get_xdata(), along_the_way(flight, plan[:, X:Y + 1]))
+        np.testing.assert_allclose(line_side.get_ydata(), plan[:, Z])
+        np.testing.assert_array_equal(line_top.get_color(), line_side.get_color())
+    assert bar.get_ylabel() == plotting.PLAN_TIME_LABEL
+
+
+def test_plot_flight_views_draws_into_given_axes(flight):
+    fig, axes = plt.subplots(1, 2)
+    assert plotting.plot_flight_views(flight, axes=axes, legend=False) is fig
+    assert axes[0].get_legend() is None and axes[1].get_legend() is None
+
+
+@pytest.mark.parametrize(("args", "kwargs", "field"), [
+    ((), {"every": -1}, "every"), ((), {"every": 1.5}, "every"), ((), {"legend": 1}, "legend"),
+])
+def test_plot_flight_views_refuses_bad_input(flight, args, kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        plotting.plot_flight_views(flight, *args, **kwargs)
+
+
+def test_plot_flight_views_refuses_what_it_cannot_draw(flight):
+    with pytest.raises(ValueError, match="SimResult"):
+        plotting.plot_flight_views({})
+    with pytest.raises(ValueError, match="one flight"):
+        plotting.plot_flight_views({"a": flight, "b": flight}, every=2)
+    fig = plt.figure()
+    ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+    with pytest.raises(ValueError, match="2D"):
+        plotting.plot_flight_views(flight, axes=(ax3d, fig.add_subplot(1, 2, 2)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -215,19 +333,64 @@ def test_a_flight_without_a_plan_before_t_max_is_refused(flight):
 
 def test_the_animation_is_a_looping_gif_with_one_image_per_frame(flight):
     open_before = plt.get_fignums()
-    data = plotting.animation_gif(flight, frames=5, dpi=30, fps=4)
+    data = plotting.animation_gif(flight, frames=5, dpi=20, fps=4)
     assert data[:6] == b"GIF89a"
     gif = Image.open(io.BytesIO(data))
     assert gif.n_frames == 5
-    assert gif.size == (150, 120)  # 5 x 4 inches at 30 dpi
+    assert gif.size == (150, 100)  # 7.5 x 5 inches at 20 dpi
     assert gif.info["duration"] == 250  # ms per frame at 4 frames per second
     assert gif.info["loop"] == 0  # loops forever
     assert plt.get_fignums() == open_before  # its figure is closed
     assert b"http" not in data
 
 
+def test_by_default_every_sample_is_a_frame_600_pixels_wide_in_real_time(flight):
+    data = plotting.animation_gif(flight)
+    gif = Image.open(io.BytesIO(data))
+    assert gif.n_frames == len(flight.solve_t) + 1  # each sample, and the end
+    assert gif.size[0] >= 600
+    assert gif.info["duration"] == round(1000 * flight.dt)  # one sample per dt: real time
+
+
+def test_the_gif_frames_are_the_drawn_frames_in_a_few_colours(flight):
+    # Decoded, every frame is what the figure showed, in the palette's colours: the frames
+    # store only the pixels that changed (the rest transparent), and replaying them rebuilds
+    # each picture.
+    colours = 12
+    fig, draw, count = plotting._animation_frames(flight, None, 20, (24.0, -62.0))
+    drawn = []
+    try:
+        for i in range(count):
+            draw(i)
+            fig.canvas.draw()
+            drawn.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    finally:
+        plt.close(fig)
+    data = plotting._gif_bytes(drawn, fps=10.0, colours=colours)
+    gif = Image.open(io.BytesIO(data))
+    rgb = plotting._gif_palette(colours)
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(rgb + rgb[:3] * (256 - colours))
+    colour_table = np.array(rgb).reshape(-1, 3)
+    moved = 0
+    for i, picture in enumerate(drawn):
+        gif.seek(i)
+        shown = np.asarray(gif.convert("RGB")).astype(int)
+        assert len(np.unique(shown.reshape(-1, 3), axis=0)) <= colours
+        # The replayed frame is the drawn picture in the palette, pixel for pixel ...
+        want = Image.fromarray(picture).quantize(palette=palette, dither=Image.Dither.NONE)
+        np.testing.assert_array_equal(shown, np.asarray(want.convert("RGB")))
+        # ... and nearly every pixel is the palette's colour nearest to what was drawn.
+        nearest = colour_table[np.argmin(
+            ((picture[:, :, None, :].astype(int) - colour_table) ** 2).sum(axis=-1), axis=-1)]
+        assert np.mean(np.all(shown == nearest, axis=-1)) > 0.99
+        moved += i and not np.array_equal(drawn[i], drawn[i - 1])
+    assert moved > count // 2  # the vehicle moves: most frames differ from the last
+
+
 @pytest.mark.parametrize(("kwargs", "field"), [
     ({"frames": 1}, "frames"), ({"dpi": 0}, "dpi"), ({"fps": 0.0}, "fps"),
+    ({"colours": 3}, "colours"), ({"colours": 256}, "colours"), ({"view": (1, 2, 3)}, "view"),
 ])
 def test_animation_gif_refuses_bad_input(flight, kwargs, field):
     with pytest.raises(ValueError, match=field):

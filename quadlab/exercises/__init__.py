@@ -46,7 +46,12 @@ from .offset_free import (
     check_mhe_cost,
     check_observable_sensors,
 )
-from .realtime import check_budget_fraction, check_stage_sizes, check_which_is_fastest
+from .realtime import (
+    check_budget_fraction,
+    check_rti_step,
+    check_stage_sizes,
+    check_which_is_fastest,
+)
 from .robustness import (
     BOUND_STATES,
     MISMATCH_MASS,
@@ -115,6 +120,7 @@ __all__ = [
     "check_riccati_step",
     "check_rim_radius",
     "check_rk4_order",
+    "check_rti_step",
     "check_sdf_corner_excess",
     "check_seed_box_margin",
     "check_shift_index",

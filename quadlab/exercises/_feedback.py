@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,3 +173,40 @@ def returned(out, expected: str) -> Feedback:
     kind = type(out).__name__
     size = f" of length {len(out)}" if isinstance(out, (tuple, list)) else ""
     return verdict(False, f"your function returned a {kind}{size}; return {expected}.")
+
+
+# ---------------------------------------------------------------------------------------------
+# The package's pieces made unavailable: methods too
+# ---------------------------------------------------------------------------------------------
+
+
+def _method_tripwire(name: str):
+    def unavailable(*args, **kwargs):
+        raise PackageCalled(name)
+
+    unavailable.__qualname__ = name
+    return unavailable
+
+
+@contextlib.contextmanager
+def methods_unavailable(methods: Iterable[tuple[type, str]]):
+    """A context in which each method ``(cls, name)`` of the package raises
+    :class:`PackageCalled` naming ``cls.name``: what :func:`without` does for functions and
+    module attributes, for the methods a learner's function might call on an object it is
+    handed."""
+    undo = []
+    try:
+        for cls, name in methods:
+            undo.append((cls, name, cls.__dict__[name]))
+            setattr(cls, name, _method_tripwire(f"{cls.__name__}.{name}"))
+        yield
+    finally:
+        for cls, name, original in reversed(undo):
+            setattr(cls, name, original)
+
+
+@contextlib.contextmanager
+def unavailable(fn: Callable, pieces: Iterable = (), methods: Iterable[tuple[type, str]] = ()):
+    """``without(fn, *pieces)`` and :func:`methods_unavailable` together."""
+    with without(fn, *pieces), methods_unavailable(methods):
+        yield

@@ -9,11 +9,15 @@ answer, and an answer of the wrong kind (a string, a bool, NaN) raises ``ValueEr
 Two checks are build-it: :func:`check_warm_start_shift` runs the learner's receding-horizon shift
 on random plans against :func:`quadlab.ocp.shift_rows`, and :func:`check_closed_loop_sample`
 runs the learner's controller sample with a scripted controller whose solves sometimes fail, and
-with a real :class:`quadlab.nmpc.NMPC`.
+with a real :class:`quadlab.nmpc.NMPC`. While the learner's function runs, the package's own
+version of the piece it builds is unavailable (:func:`~quadlab.exercises._feedback.without`, and
+:func:`~quadlab.exercises._feedback.methods_unavailable` for methods); calling it gets a hint
+that says so.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from collections.abc import Callable
@@ -22,18 +26,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import instance, positive
-from ..dynamics import hover_state, make_dynamics
+from ..dynamics import hover_state, hover_thrust, make_dynamics
 from ..integrators import make_rk4
-from ..nmpc import NMPC
-from ..ocp import shift_rows
+from ..nmpc import NMPC, MPCSolution
+from ..ocp import ConstraintLayout, DecisionLayout, shift_rows
 from ..params import MPCConfig, QuadParams
-from ..simulate import Plant
+from ..rti import RTIController, shift_index
+from ..safety import Supervisor
+from ..simulate import Plant, closed_loop
 from ..sizes import N_INPUTS, N_STATES
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    PackageCalled,
+    is_right,
     learner_function,
     raised,
+    returned,
+    unavailable,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -210,49 +220,44 @@ _SUBSTEPS = 10
 
 _RK4_ORDER = 4
 
-# A measured ratio scatters around the asymptotic one (notebook 05 measures it on a flight); a
-# factor of 2 either way keeps the neighbouring orders, a decade away, out.
-_RATIO_FACTOR = 2.0
+# A ratio measured at a finite step scatters round the one the order predicts (notebook 05
+# measures it on a flight); within this factor of it, the hint says so.
+_MEASURED_FACTOR = 2.0
 
 
 def _ratio_traps() -> list[tuple[float, str]]:
-    """(wrong ratio, hint) pairs: the factors of other orders, and of halving the step."""
+    """(wrong ratio, hint) pairs: the gains of other orders, and of halving the step."""
     traps = [
-        (
-            _SUBSTEPS,
-            "That would hold for a first-order method. RK4's error shrinks far faster "
-            "than the step.",
-        ),
-        (_SUBSTEPS**2, "That is a second-order method's gain, like the midpoint rule's."),
-        (_SUBSTEPS**3, "That is a third-order method's gain: one power of the step short."),
+        (_SUBSTEPS, "That is the gain of a first-order method."),
+        (_SUBSTEPS**2, "That is the gain of a second-order method, such as the midpoint rule."),
+        (_SUBSTEPS**3, "That is the gain of a third-order method."),
         (
             _SUBSTEPS ** (_RK4_ORDER + 1),
-            "Each substep's local error is that much smaller, but "
-            "the plant takes ten substeps, and their errors add up.",
+            "That is the gain of each substep's local error alone; the plant takes ten "
+            "substeps, and their errors add up over the interval.",
         ),
-        (
-            _SUBSTEPS * _RK4_ORDER,
-            "The order is an exponent, not a factor: the error goes like h**p.",
-        ),
-        (_RK4_ORDER, "That is the order itself; the question asks how much smaller the error is."),
+        (_SUBSTEPS * _RK4_ORDER, "That multiplies the number of substeps by the order."),
+        (_RK4_ORDER, "That is the order itself, not the factor it gives."),
         (
             2**_RK4_ORDER,
             "That is RK4's gain when the step is halved; here the substeps are ten times shorter.",
         ),
     ]
-    halving = "That is 2**p, the gain of halving the step; here the substeps are ten times shorter."
+    halving = "That is the gain of halving the step; here the substeps are ten times shorter."
     traps += [(2**p, halving) for p in (1, 3, 5)]
     return traps
 
 
 def check_substep_error_ratio(answer) -> Feedback:
-    """Check the factor by which 10 RK4 substeps of dt/10 shrink the error of one RK4 step of dt.
+    """Check the factor by which 10 RK4 substeps of dt/10 shrink the error of one RK4 step of
+    dt, as RK4's order predicts it for small dt.
 
     The NMPC predicts with one RK4 step of dt = 0.1 s; the plant takes ten of 0.01 s. The
-    question asks for the ratio (one-step error) / (ten-substep error) over one interval, for
-    small dt. An answer within a factor of 2 of the asymptotic ratio passes, since a measured
-    ratio scatters around it; the ratios of the neighbouring orders lie a decade away and get a
-    hint, as do the gains of halving the step (2**p).
+    question asks for the ratio (one-step error) / (ten-substep error) over one interval that
+    the order of the method gives as dt shrinks: one number, right within
+    :data:`~quadlab.exercises._feedback.RTOL`. A ratio measured at a finite step (within a
+    factor of 2 of it) gets a hint that it is a measurement; the gains of the other orders and
+    of halving the step get hints that name them.
 
     Parameters
     ----------
@@ -268,17 +273,23 @@ def check_substep_error_ratio(answer) -> Feedback:
     if value <= 0:
         return verdict(False, "A ratio of two error sizes is positive.")
     (right,) = _right_substep_error_ratio()
-    if abs(math.log(value / right)) <= math.log(_RATIO_FACTOR):
+    if is_right(value, right):
         return verdict(True, "")
     if value < 1:
-        return verdict(False, "Upside down: the one-step error is the larger of the two.")
+        return verdict(False, "Upside down: that is the ten substeps' error over the one step's.")
     for trap, hint in _ratio_traps():
-        if abs(value - trap) <= 0.05 * trap:
+        if is_right(value, trap):
             return verdict(False, hint)
+    if abs(math.log(value / right)) <= math.log(_MEASURED_FACTOR):
+        return verdict(
+            False,
+            "That looks like a ratio measured at one step size, which scatters round the "
+            "factor the order predicts; the question asks for that factor, as dt shrinks.",
+        )
     return verdict(
         False,
-        "RK4's error over a fixed interval scales like h**p for its order p; "
-        "the substeps are ten times shorter.",
+        "That is no order's gain over ten substeps. How does RK4's error over a fixed interval "
+        "depend on its step?",
     )
 
 
@@ -286,44 +297,88 @@ def check_substep_error_ratio(answer) -> Feedback:
 # Build it: the warm-start shift
 # ---------------------------------------------------------------------------------------------
 
+_SHIFT_PIECES = (shift_rows, shift_index)
+_SHIFT_METHODS = ((DecisionLayout, "shift"), (ConstraintLayout, "shift"),
+                  (MPCSolution, "shifted"), (MPCSolution, "advanced"))
+"""The package's shifts, unavailable while the learner's shift runs."""
+
 
 def _shift_slips():
-    """(hint, the slip) for each plausible way to get the shift of one (n, m) array wrong."""
+    """(hint, the slip) for each plausible way to get the rows of the shift of one (n, m)
+    array wrong, other than its last row (:func:`_pad_hint` names those)."""
     return (
         ("nothing shifted: time has moved on one sample since the plan was made.",
          lambda A: A),
-        ("shifted the wrong way: row k of the new plan is row k + 1 of the old one.",
+        ("shifted the wrong way: the row flown last sample is still first.",
          lambda A: np.concatenate([A[:1], A[:-1]])),
-        ("you dropped the last row; drop the first, which was flown during the last sample.",
+        ("you dropped the last row; drop the one flown during the last sample.",
          lambda A: np.concatenate([A[:-1], A[-2:-1]])),
-        ("padding with zeros: zero thrust, or a state at the origin, is a poor guess for the "
-         "end of the plan; repeat the last row.",
-         lambda A: np.concatenate([A[1:], np.zeros_like(A[:1])])),
-        ("that wraps the flown row round to the end (np.roll); repeat the last row instead.",
-         lambda A: np.concatenate([A[1:], A[:1]])),
         ("shift by one sample, not two.", lambda A: np.concatenate([A[2:], A[-1:], A[-1:]])),
-        ("the shifted plan is one row short: it keeps its length, with the last row repeated.",
+        ("the shifted plan is one row short: keep the length, and fill the end.",
          lambda A: A[1:]),
-        ("you dropped the last row, and the plan is one row short: drop the first and repeat "
-         "the last.", lambda A: A[:-1]),
+        ("you dropped the last row, and the plan is one row short.", lambda A: A[:-1]),
     )
 
 
-def _shift_hint(got, A: np.ndarray) -> str:
-    """'' when ``got`` is the shift of ``A``; else a hint."""
+def _pad_hint(got: np.ndarray, A: np.ndarray) -> str:
+    """What the end of a shift whose other rows are right is padded with ('' when right)."""
+    last = got[-1]
+    if np.array_equal(last, A[-1]):
+        return ""
+    if np.array_equal(last, A[-2]):
+        return ("the rest is shifted right, but you pad the end with the row before the plan's "
+                "last one (X[-2] for X).")
+    if np.array_equal(last, A[0]):
+        return ("the rest is shifted right, but the end is the flown row, wrapped round "
+                "(np.roll).")
+    if not np.any(last):
+        return ("the rest is shifted right, but you pad the end with zeros: zero thrust, or a "
+                "state at the origin, at rest and level.")
+    if last.size == N_INPUTS and (np.allclose(last, hover_thrust(QuadParams()))
+                                  or np.allclose(last, last[0])):
+        return ("the rest is shifted right, but you pad the end with one thrust for every "
+                "rotor (the hover thrust?), a guess that ignores where the plan ends.")
+    if np.allclose(last[:3], A[-1, :3]) and not np.any(last[3:]):
+        return ("the rest is shifted right, but you pad the end with a hover state at the last "
+                "position, which drops the plan's last attitude and speeds.")
+    return "the rest is shifted right, but the row you pad the end with is none of the plan's."
+
+
+def _shift_hint(got, A: np.ndarray, want: np.ndarray) -> str:
+    """'' when ``got`` is ``want``, the shift of ``A``; else a hint."""
     try:
         got = np.asarray(got, dtype=float)
     except (TypeError, ValueError):
         return "return arrays of numbers."
-    if got.shape == A.shape and np.array_equal(got, shift_rows(A)):
+    if got.shape == A.shape and np.array_equal(got, want):
         return ""
+    if got.shape == A.shape and np.array_equal(got[:-1], want[:-1]):
+        return _pad_hint(got, A)
     for hint, slip in _shift_slips():
         wanted = slip(A)
         if got.shape == wanted.shape and np.array_equal(got, wanted):
             return hint
     if got.shape != A.shape:
         return "keep the shape; the shift moves rows, it does not add or remove any."
-    return "drop the first row and fill the end so that the length stays the same."
+    return "drop the row flown during the last sample and fill the end, keeping the length."
+
+
+def _shift_verdict(out, U: np.ndarray, X: np.ndarray) -> Feedback | None:
+    """None when ``out`` is the shift of the plan (U, X); else the verdict."""
+    if out is None:
+        return _FILL_IN
+    if not isinstance(out, (tuple, list)) or len(out) != 2:
+        return returned(out, "the pair (U_next, X_next)")
+    if np.shape(out[0]) == X.shape and np.shape(out[1]) == U.shape:
+        return verdict(False, "return U_next first, then X_next.")
+    hint_u = _shift_hint(out[0], U, shift_rows(U))
+    hint_x = _shift_hint(out[1], X, shift_rows(X))
+    if hint_u and hint_u == hint_x:
+        return verdict(False, f"U and X: {hint_u}")
+    if hint_u or hint_x:
+        hints = [f"{name}: {h}" for name, h in (("U", hint_u), ("X", hint_x)) if h]
+        return verdict(False, " ".join(hints))
+    return None
 
 
 def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feedback:
@@ -343,7 +398,9 @@ def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feed
     -------
     Feedback
         "Right." when ``fn`` agrees with :func:`quadlab.ocp.shift_rows` on U and X;
-        otherwise a hint.
+        otherwise a hint. The package's shifts (``shift_rows``, ``rti.shift_index``,
+        ``DecisionLayout.shift``, ``ConstraintLayout.shift``, ``MPCSolution.shifted`` and
+        ``.advanced``) are unavailable to ``fn`` while it runs.
 
     Raises
     ------
@@ -357,21 +414,13 @@ def check_warm_start_shift(fn: Callable, trials: int = 3, seed: int = 0) -> Feed
         N = (MPCConfig().N, 7)[trial % 2]
         U, X = rng.uniform(0.5, 2.5, (N, N_INPUTS)), rng.normal(0, 1, (N + 1, N_STATES))
         try:
-            out = fn(U.copy(), X.copy())
+            with unavailable(fn, _SHIFT_PIECES, _SHIFT_METHODS):
+                out = fn(U.copy(), X.copy())
         except Exception as exc:  # the learner's code: any error becomes a hint
             return raised(exc)
-        if out is None:
-            return _FILL_IN
-        if not isinstance(out, (tuple, list)) or len(out) != 2:
-            return verdict(False, "return the pair (U_next, X_next).")
-        if np.shape(out[0]) == X.shape and np.shape(out[1]) == U.shape:
-            return verdict(False, "return U_next first, then X_next.")
-        hint_u, hint_x = _shift_hint(out[0], U), _shift_hint(out[1], X)
-        if hint_u and hint_u == hint_x:
-            return verdict(False, f"U and X: {hint_u}")
-        if hint_u or hint_x:
-            hints = [f"{name}: {h}" for name, h in (("U", hint_u), ("X", hint_x)) if h]
-            return verdict(False, " ".join(hints))
+        feedback = _shift_verdict(out, U, X)
+        if feedback is not None:
+            return feedback
     return verdict(True, "")
 
 
@@ -398,23 +447,34 @@ class _Warm:
     plan: _Plan
 
 
+_NOT_HANDED = object()
+"""The scripted controller's own ``warm_start``: not the warm start the sample is handed."""
+
+
 class _ScriptedController:
     """A stand-in for :class:`quadlab.nmpc.NMPC` whose solves succeed or fail as told, and that
-    records every call of the current sample."""
+    records every call of the current sample. Its ``step`` is NMPC's, unavailable: the sample
+    is what the learner builds."""
+
+    warm_start = _NOT_HANDED
 
     def __init__(self, rng: np.random.Generator, N: int = 6) -> None:
         self.N, self.dt, self._rng = N, MPCConfig().dt, rng
         self.succeeds, self.calls = True, []
 
+    def step(self, *args, **kwargs):
+        raise PackageCalled("NMPC.step")
+
     def _plan(self, s0, success: bool) -> _Plan:
         U = self._rng.uniform(0.5, 2.5, (self.N, N_INPUTS))
-        X = np.vstack([np.asarray(s0, dtype=float), self._rng.normal(0, 1, (self.N, N_STATES))])
+        X = self._rng.normal(0, 1, (self.N + 1, N_STATES))
+        with contextlib.suppress(TypeError, ValueError):  # a bad s0 is graded, not raised
+            X[0] = np.asarray(s0, dtype=float)
         return _Plan(U, X, success, "nmpc", "Solve_Succeeded" if success else "Infeasible")
 
     def solve(self, s0, reference, d=None, warm_start=None) -> _Plan:
         plan = self._plan(s0, self.succeeds)
-        self.calls.append(("solve", (np.array(s0, dtype=float), np.array(reference, dtype=float),
-                                     warm_start), plan))
+        self.calls.append(("solve", (s0, reference, warm_start), plan))
         return plan
 
     def next_warm_start(self, plan) -> _Warm:
@@ -430,17 +490,32 @@ _SCRIPT = (False, True, True, False, False, True)
 """Which solves of the scripted run succeed: the plain loop flies a failed solve's plan too."""
 
 
+_SAMPLE_PIECES = (closed_loop,)
+_SAMPLE_METHODS = ((NMPC, "step"), (RTIController, "step"), (Supervisor, "step"))
+"""The package's samples, unavailable while the learner's sample runs."""
+
+
 def _run_sample(fn: Callable, controller, s, target, warm):
     """The learner's (a, plan, warm_next), or the verdict on a function that cannot give it."""
     try:
-        out = fn(controller, s.copy(), target.copy(), warm)
+        with unavailable(fn, _SAMPLE_PIECES, _SAMPLE_METHODS):
+            out = fn(controller, s.copy(), target.copy(), warm)
     except Exception as exc:  # the learner's code: any error becomes a hint
         return raised(exc)
     if out is None:
         return _FILL_IN
     if not isinstance(out, (tuple, list)) or len(out) != 3:
-        return verdict(False, "return the triple (a, plan, warm_next).")
+        return returned(out, "the triple (a, plan, warm_next)")
     return out
+
+
+def _same(a, b) -> bool:
+    """Whether two arrays have one shape and equal entries (never raises on odd input)."""
+    try:
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == b.shape and bool(np.allclose(a, b, atol=1e-8))
 
 
 def _solve_hint(ctrl: _ScriptedController, s, target, warm) -> tuple[str, _Plan | None]:
@@ -452,10 +527,13 @@ def _solve_hint(ctrl: _ScriptedController, s, target, warm) -> tuple[str, _Plan 
     if len(solves) > 1:
         return "solve once per sample: a second solve costs a second time budget.", None
     (s0, s_ref, warm_start), sol = solves[0]
-    if np.allclose(s0, target) and np.allclose(s_ref, s):
+    if _same(s0, target) and _same(s_ref, s):
         return "solve's arguments: the measured state first, then the target.", None
-    if not (np.allclose(s0, s) and np.allclose(s_ref, target)):
+    if not (_same(s0, s) and _same(s_ref, target)):
         return "solve from the measured state s towards the target.", None
+    if warm_start is _NOT_HANDED:
+        return ("you handed solve the controller's own warm_start; hand it the warm start the "
+                "sample is given, warm.", None)
     if warm_start is not warm:
         return "hand solve the warm start you were given: it starts from the last plan.", None
     return "", sol
@@ -468,16 +546,19 @@ def _control_hint(a, plan: _Plan) -> str:
     except (TypeError, ValueError):
         return "return the four thrusts to apply now as numbers, shape (4,)."
     if a.shape == plan.U.shape:
-        return "return one control (4,), the first row of the plan, not the whole plan."
+        return "return one control (4,), the one to apply now, not the whole plan."
     if a.shape != (N_INPUTS,):
         return "return the four thrusts to apply now, shape (4,)."
-    if np.allclose(a, plan.U[0]):
+    if _same(a, plan.U[0]):
         return ""
-    if np.allclose(a, plan.U[-1]):
-        return "that is the plan's last control; the vehicle flies its first row now."
-    if np.allclose(a, plan.U[1]):
-        return "U[1] is planned for the next sample; the vehicle flies the first row now."
-    return "apply the first control of the plan."
+    if _same(a, plan.U[-1]):
+        return "that is the plan's last control, planned for the end of the horizon."
+    if _same(a, plan.U[1]):
+        return "U[1] is planned for the next sample, not for now."
+    if not plan.success:
+        return ("after a failed solve you fly something other than its plan; the plain loop "
+                "flies a failed plan too (a fallback is the safety net's job).")
+    return "the control you return is none of the plan's: the plain loop flies the plan."
 
 
 def _warm_hint(warm_next, warm, plan: _Plan) -> str:
@@ -534,7 +615,7 @@ def _same_warm(got, want) -> bool:
         return False
     for p in parts:
         g, w = getattr(got, p), getattr(want, p)
-        if (g is None) != (w is None) or (w is not None and not np.allclose(g, w, atol=1e-8)):
+        if (g is None) != (w is None) or (w is not None and not _same(g, w)):
             return False
     return True
 
@@ -550,8 +631,8 @@ def _real_hint(fn: Callable, samples: int = 3) -> str | Feedback:
         out = _run_sample(fn, ctrl, s, target, warm)
         if isinstance(out, Feedback):
             return out
-        if np.shape(out[0]) != (N_INPUTS,) or not np.allclose(out[0], plan.U[0], atol=1e-8):
-            return "with a real NMPC your control is not the first row of its plan."
+        if not _same(out[0], plan.U[0]):
+            return "with a real NMPC your control is not the one its plan applies now."
         if not _same_warm(out[2], want_warm):
             return ("with a real NMPC your next warm start differs from "
                     "controller.next_warm_start(plan).")
@@ -583,7 +664,8 @@ def check_closed_loop_sample(fn: Callable, seed: int = 0) -> Feedback:
     Feedback
         "Right." when ``fn`` does what the controller's ``step`` does, both with a scripted
         controller whose solves sometimes fail and with a real :class:`~quadlab.nmpc.NMPC`;
-        otherwise a hint.
+        otherwise a hint. The package's own samples (``NMPC.step``, ``RTIController.step``,
+        ``Supervisor.step``, ``closed_loop``) are unavailable to ``fn`` while it runs.
 
     Raises
     ------

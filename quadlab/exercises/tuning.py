@@ -1,7 +1,8 @@
 """Self-checks for notebook 06, tuning the NMPC.
 
-The check flies the answer and says what went wrong (too slow, too close, never settled) with the
-measured numbers, never with the weights that would do.
+The check flies the answer and says what went wrong (settled after the limit, came inside the
+margin, never settled) with the measured numbers, never with the weights that would do nor the
+way to move them.
 """
 
 from __future__ import annotations
@@ -87,8 +88,8 @@ def _clearance_problems(m: FlightMetrics, result: SimResult, buffer_xy: float) -
     if m.min_clearance <= 0 and m.success_rate < 1:
         return [
             f"The vehicle hit a pillar (clearance {m.min_clearance:.3f} m). Only "
-            f"{100 * m.success_rate:.0f} % of the solves succeeded, and a failed solve flies "
-            "an old plan: weights that ask for less violent moves keep the NLP solvable."
+            f"{100 * m.success_rate:.0f} % of the solves succeeded, and a sample whose solve "
+            "fails flies the last plan, shifted, and then an LQR at hover, not a new plan."
         ]
     if m.min_clearance <= 0:
         return [
@@ -113,13 +114,12 @@ def _settling_problems(m: FlightMetrics, result: SimResult, t_limit: float) -> l
         final = result.summary()
         return [
             f"The vehicle did not settle on the target by the end of the flight (final error "
-            f"{final.final_error:.2f} m, speed {final.final_speed:.2f} m/s). Look at what R "
-            "weighs, and at the weights that pull towards the target."
+            f"{final.final_error:.2f} m, speed {final.final_speed:.2f} m/s). Section 1's table "
+            "says what each weight asks of the flight, and the mode what R weighs."
         ]
     if m.t_reach > t_limit:
         return [
-            f"It settled at {m.t_reach:.1f} s, later than the {t_limit:.1f} s limit. Which "
-            "weights pull towards the target, and which one holds the vehicle back whenever it "
-            "moves?"
+            f"It settled at {m.t_reach:.1f} s, later than the {t_limit:.1f} s limit. Section 1's "
+            "table says what each weight asks of the flight."
         ]
     return []
