@@ -5,14 +5,22 @@ leaves unbalanced. The prediction model is augmented with it as a random walk,
 
     s_{k+1} = F_rk4(s_k, a_k, d_k),        d_{k+1} = d_k + w_k,
 
-and the full state is measured with noise, y_k = s_k + v_k. The pair (A, C) of the augmented
-model is observable: d enters the velocity equations through d / m, and the velocity is
-measured, so one sample of velocity change reveals it. Two estimators of it live here:
+and the sensor measures some of the states with noise, y_k = H z_k + v_k: by default all twelve
+(H = [I 0]), or the rows ``measured`` picks (:func:`measurement_matrix`; position and attitude
+alone, say). With every state measured the augmented pair is observable: d enters the velocity
+equations through d / m, and the velocity is measured, so one sample of velocity change reveals
+it. With fewer rows it may not be: a tilt and a horizontal force both accelerate the vehicle
+sideways, so a sensor without the attitude cannot tell them apart. Whether a choice of rows
+sees every direction of [s; d] is the rank test of the observability matrix of the model
+linearised at hover (notebook 09). Two estimators live here:
 
-- :class:`EKF`, the extended Kalman filter; its Jacobians come from CasADi;
-- :class:`MHE`, a moving-horizon estimator: a least-squares NLP over the last M samples.
+- :class:`EKF`, the extended Kalman filter; its Jacobians come from CasADi, its measurement
+  update is :func:`kalman_correct`;
+- :class:`MHE`, a moving-horizon estimator: a least-squares NLP over the last M samples, whose
+  objective is :func:`window_cost`.
 
-Both have the same interface: ``update(y, a_applied) -> Estimate``. From the estimate,
+Both have the same interface: ``update(y, a_applied) -> Estimate``, where y is the plant's
+measurement (12,) of which the estimator reads the rows it was told are measured. From the estimate,
 :func:`steady_target` computes the pair (s_ref, a_ref) that holds the vehicle still at the
 target under d: the offset-free target correction.
 """
@@ -20,6 +28,7 @@ target under d: the offset-free target correction.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -42,8 +51,12 @@ __all__ = [
     "EstimatorKind",
     "EstimatorTuning",
     "augmented_model",
+    "kalman_correct",
     "make_estimator",
+    "measured_states",
+    "measurement_matrix",
     "steady_target",
+    "window_cost",
 ]
 
 N_DISTURBANCE = 3
@@ -59,13 +72,117 @@ EstimatorKind = Literal["ekf", "mhe"]
 _MEASUREMENT_STD = np.repeat([0.01, 0.01, 0.05, 0.05], 3)
 
 
+def measured_states(measured: Iterable[int | slice] | None = None) -> tuple[int, ...]:
+    """The indices (sorted, each once) of the states a sensor measures.
+
+    Parameters
+    ----------
+    measured : iterable of int or slice, optional
+        State indices or slices of them, e.g. ``(POS, ANG)`` for position and attitude (the
+        named constants of :mod:`quadlab.dynamics`). None: all twelve.
+
+    Raises
+    ------
+    ValueError
+        For an empty choice, an index outside 0..11, or one given twice.
+    """
+    if measured is None:
+        return tuple(range(N_STATES))
+    if isinstance(measured, (int, slice)):
+        measured = (measured,)
+    rows: list[int] = []
+    for item in measured:
+        if isinstance(item, slice):
+            rows.extend(range(N_STATES)[item])
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool):
+            rows.append(int(item))
+        else:
+            raise ValueError(f"measured must hold state indices or slices, got {item!r}")
+    if not rows:
+        raise ValueError("measured must name at least one state")
+    if any(not 0 <= i < N_STATES for i in rows) or len(set(rows)) != len(rows):
+        raise ValueError(f"measured must name distinct states 0..{N_STATES - 1}, got {rows}")
+    return tuple(sorted(rows))
+
+
+def measurement_matrix(measured: Iterable[int | slice] | None = None) -> np.ndarray:
+    """H (m, 15): the rows of the identity that pick the measured states out of z = [s; d].
+
+    The disturbance is never measured: its columns are zero. ``measured`` as in
+    :func:`measured_states`; None gives H = [I 0] (12, 15).
+    """
+    return np.eye(N_AUGMENTED)[list(measured_states(measured))]
+
+
+def kalman_correct(z, P, y, H, R) -> tuple[np.ndarray, np.ndarray]:
+    """The Kalman filter's measurement update of the estimate z (n,) and its covariance P (n, n)
+    by the measurement y = H z + v (m,), v ~ N(0, R).
+
+    The gain is K = P H' S^-1 with S = H P H' + R, the estimate z + K (y - H z), and the
+    covariance in Joseph form, (I - K H) P (I - K H)' + K R K': for this K it equals
+    (I - K H) P, and it stays symmetric and positive definite under rounding.
+    """
+    z, P, y, H, R = (np.asarray(v, dtype=float) for v in (z, P, y, H, R))
+    S = H @ P @ H.T + R
+    K = np.linalg.solve(S, H @ P).T
+    I_KH = np.eye(len(z)) - K @ H
+    return z + K @ (y - H @ z), I_KH @ P @ I_KH.T + K @ R @ K.T
+
+
+def window_cost(Z, Y, A, z_bar, f: Callable, H, P0, R, Q):
+    """The moving-horizon estimator's objective over one window of M samples:
+
+        |z_0 - z_bar|^2_{P0^-1} + sum_{j=0}^{M} |y_j - H z_j|^2_{R^-1}
+                               + sum_{j=0}^{M-1} |z_{j+1} - f(z_j, a_j)|^2_{Q^-1},
+
+    with |e|^2_W = e' W e: the arrival cost, the measurement residuals and the process
+    residuals (the model error on s and the random-walk step of d), each weighted by its
+    inverse covariance. Written once for numbers and CasADi symbols alike (the MHE builds its
+    NLP from it).
+
+    Parameters
+    ----------
+    Z : (M+1, n) array, or a sequence of M+1 CasADi columns
+        The window's augmented states z_0..z_M.
+    Y : (M+1, m) array_like, or a sequence of M+1 columns
+        The measurements y_0..y_M.
+    A : (M, 4) array_like, or a sequence of M columns
+        The thrusts applied between them.
+    z_bar : (n,)
+        The arrival prior of z_0.
+    f : callable
+        The model ``f(z, a) -> z_next``.
+    H : (m, n) array_like
+        The measurement matrix.
+    P0, R, Q : (n, n), (m, m), (n, n) array_like
+        The covariances of the prior, of the measurement noise and of the process noise.
+
+    Returns
+    -------
+    float for numbers, a CasADi expression for symbols.
+    """
+    # Sparse weights: a diagonal covariance gives the NLP a diagonal Hessian block.
+    H = ca.sparsify(ca.DM(np.asarray(H, dtype=float)))
+    W0, WR, WQ = (ca.sparsify(ca.DM(np.linalg.inv(np.asarray(C, dtype=float))))
+                  for C in (P0, R, Q))
+    e0 = Z[0] - z_bar
+    J = ca.bilin(W0, e0, e0)
+    for j in range(len(Y)):
+        e = Y[j] - ca.mtimes(H, Z[j])
+        J += ca.bilin(WR, e, e)
+    for j in range(len(A)):
+        gap = Z[j + 1] - f(Z[j], A[j])
+        J += ca.bilin(WQ, gap, gap)
+    return float(J) if isinstance(J, (ca.DM, float, np.floating)) else J
+
+
 @dataclass(frozen=True, eq=False)
 class EstimationLayout:
     """Index arrays of the moving-horizon estimator's NLP (see :class:`quadlab.estimation.MHE`).
 
     Its decision vector holds the augmented states ``z_j = [s_j; d_j]`` of the window nodes
-    j = 0..M; its parameter vector holds the measurements y_0..y_M, the applied thrusts
-    a_0..a_{M-1} and the arrival prior z_bar.
+    j = 0..M; its parameter vector holds the measurements y_0..y_M (the measured rows only),
+    the applied thrusts a_0..a_{M-1} and the arrival prior z_bar.
 
     Attributes
     ----------
@@ -73,7 +190,7 @@ class EstimationLayout:
         Window length [samples].
     z : (M+1, n_z) int ndarray
         Positions of z_j in the decision vector.
-    y : (M+1, n_s) int ndarray
+    y : (M+1, n_y) int ndarray
         Positions of the measurements in the parameter vector.
     a : (M, n_a) int ndarray
         Positions of the applied thrusts in the parameter vector.
@@ -93,12 +210,15 @@ class EstimationLayout:
 
     @classmethod
     def build(
-        cls, M: int, n_s: int = N_STATES, n_d: int = 3, n_a: int = N_INPUTS
+        cls, M: int, n_s: int = N_STATES, n_d: int = 3, n_a: int = N_INPUTS,
+        n_y: int | None = None,
     ) -> EstimationLayout:
-        """Lay out a window of M samples for n_s states, n_d disturbances and n_a inputs."""
+        """Lay out a window of M samples for n_s states, n_d disturbances, n_a inputs and n_y
+        measured rows (default n_s: every state measured)."""
         n_z = n_s + n_d
+        n_y = n_s if n_y is None else n_y
         z = np.arange((M + 1) * n_z).reshape(M + 1, n_z)
-        y = np.arange((M + 1) * n_s).reshape(M + 1, n_s)
+        y = np.arange((M + 1) * n_y).reshape(M + 1, n_y)
         a = y.size + np.arange(M * n_a).reshape(M, n_a)
         prior = y.size + a.size + np.arange(n_z)
         return cls(M, z, y, a, prior, z.size, y.size + a.size + n_z)
@@ -110,7 +230,7 @@ class EstimationLayout:
         return w
 
     def pack_params(self, Y, A, prior) -> np.ndarray:
-        """The parameter vector from Y (M+1, n_s), A (M, n_a) and the prior (n_z,)."""
+        """The parameter vector from Y (M+1, n_y), A (M, n_a) and the prior (n_z,)."""
         p = np.zeros(self.param_size)
         p[self.y], p[self.a], p[self.prior] = Y, A, prior
         return p
@@ -164,9 +284,10 @@ class EstimatorTuning:
             np.concatenate([np.square(self.state_std), np.full(3, self.disturbance_std**2)])
         )
 
-    def measurement_covariance(self) -> np.ndarray:
-        """R (12, 12) of the full-state measurement."""
-        return np.diag(np.square(self.measurement_std))
+    def measurement_covariance(self, measured: Iterable[int | slice] | None = None) -> np.ndarray:
+        """R (m, m) of the measured rows (:func:`measured_states`; default all: (12, 12))."""
+        std = np.asarray(self.measurement_std)[list(measured_states(measured))]
+        return np.diag(np.square(std))
 
     def initial_covariance(self) -> np.ndarray:
         """P0 (15, 15): the measurement noise on s, the prior on d."""
@@ -229,6 +350,17 @@ class EKF:
         Sample time [s] between updates.
     tuning : EstimatorTuning, optional
     euler_rates : {"full", "small_angle"}
+    measured : iterable of int or slice, optional
+        The states the sensor measures (:func:`measured_states`), e.g. ``(POS, ANG)``; the
+        filter reads only these rows of each measurement and estimates the others. Default:
+        all twelve. Unmeasured states start at 0 (the vehicle at rest, level), with the prior
+        covariance of :meth:`EstimatorTuning.initial_covariance`.
+
+    Attributes
+    ----------
+    measured : tuple of int
+    H : (m, 15) ndarray
+        The measurement matrix :func:`measurement_matrix`.
     """
 
     kind: EstimatorKind = "ekf"
@@ -239,15 +371,17 @@ class EKF:
         dt: float = 0.1,
         tuning: EstimatorTuning | None = None,
         euler_rates: EulerRates = "full",
+        measured: Iterable[int | slice] | None = None,
     ) -> None:
         self.params = QuadParams() if params is None else params
         self.dt = _validate.positive("EKF.dt", dt)
         self.tuning = EstimatorTuning() if tuning is None else tuning
         _validate.instance("EKF.tuning", self.tuning, EstimatorTuning)
+        self.measured = measured_states(measured)
+        self.H = measurement_matrix(self.measured)
         self.model = augmented_model(self.params, self.dt, euler_rates)
         self._Q = self.tuning.process_covariance()
-        self._R = self.tuning.measurement_covariance()
-        self._H = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, N_DISTURBANCE))])
+        self._R = self.tuning.measurement_covariance(self.measured)
         self.reset()
 
     def reset(self) -> None:
@@ -273,23 +407,28 @@ class EKF:
         return np.asarray(z_next).ravel(), A @ P @ A.T + self._Q
 
     def correct(self, z: np.ndarray, P: np.ndarray, y) -> tuple[np.ndarray, np.ndarray]:
-        """The posterior after measuring ``y = s + v`` (Joseph form, which stays symmetric)."""
-        H = self._H
-        S = H @ P @ H.T + self._R
-        K = np.linalg.solve(S, H @ P).T
-        z = z + K @ (np.asarray(y) - z[:N_STATES])
-        I_KH = np.eye(N_AUGMENTED) - K @ H
-        return z, I_KH @ P @ I_KH.T + K @ self._R @ K.T
+        """The posterior after measuring the plant's ``y`` (12,), of which the rows
+        ``measured`` are read: :func:`kalman_correct` with this filter's H and R."""
+        return kalman_correct(z, P, np.asarray(y)[list(self.measured)], self.H, self._R)
+
+    def start(self, y) -> np.ndarray:
+        """The first estimate from the plant's measurement ``y`` (12,): the measured rows of
+        y, 0 for the unmeasured states and for d."""
+        z = np.zeros(N_AUGMENTED)
+        rows = list(self.measured)
+        z[rows] = np.asarray(y, dtype=float)[rows]
+        return z
 
     def update(self, y, a_applied=None) -> Estimate:
         """Fuse the measurement ``y`` (12,) taken after ``a_applied`` (4,) was held for dt.
 
-        The first call (or a call with ``a_applied=None``) starts from ``s = y`` and ``d = 0``.
+        The first call (or a call with ``a_applied=None``) starts from :meth:`start`: with
+        every state measured, ``s = y`` and ``d = 0``.
         """
         t0 = time.perf_counter()
         y = _validate.state("y", y)
         if self._z is None or a_applied is None:
-            self._z = np.concatenate([y, np.zeros(N_DISTURBANCE)])
+            self._z = self.start(y)
             self._P = self.tuning.initial_covariance()
         else:
             a = _validate.vector("a_applied", a_applied, N_INPUTS)
@@ -307,9 +446,9 @@ class MHE:
     """Moving-horizon estimator over the last M samples: a least-squares NLP.
 
     Over the window j = 0..M it estimates the states s_j and a disturbance d_j that follows a
-    random walk, by minimising
+    random walk, by minimising :func:`window_cost`,
 
-        |z_0 - z_bar|^2_{P0^-1} + sum_j |y_j - s_j|^2_{R^-1}
+        |z_0 - z_bar|^2_{P0^-1} + sum_j |y_j - H z_j|^2_{R^-1}
         + sum_j |s_{j+1} - F(s_j, a_j, d_j)|^2_{Qs^-1} + |d_{j+1} - d_j|^2_{Qd^-1},
 
     with the arrival prior z_bar from the previous window's estimate of its second node. The
@@ -327,6 +466,8 @@ class MHE:
         Window length M in samples, >= 1.
     tuning : EstimatorTuning, optional
     euler_rates : {"full", "small_angle"}
+    measured : iterable of int or slice, optional
+        The states the sensor measures, as for :class:`EKF`. Default: all twelve.
     """
 
     kind: EstimatorKind = "mhe"
@@ -338,19 +479,35 @@ class MHE:
         horizon: int = 10,
         tuning: EstimatorTuning | None = None,
         euler_rates: EulerRates = "full",
+        measured: Iterable[int | slice] | None = None,
     ) -> None:
         self.params = QuadParams() if params is None else params
         self.dt = _validate.positive("MHE.dt", dt)
         self.M = _validate.integer("MHE.horizon", horizon, minimum=1)
         self.tuning = EstimatorTuning() if tuning is None else tuning
         _validate.instance("MHE.tuning", self.tuning, EstimatorTuning)
-        self.layout = EstimationLayout.build(self.M, N_STATES, N_DISTURBANCE, N_INPUTS)
-        self._ekf = EKF(self.params, self.dt, self.tuning, euler_rates)
-        problem = self._problem(augmented_model(self.params, self.dt, euler_rates))
-        self.solver = ca.nlpsol("mhe", "ipopt", problem, default_solver_options("ipopt"))
+        self._ekf = EKF(self.params, self.dt, self.tuning, euler_rates, measured)
+        self.measured, self.H = self._ekf.measured, self._ekf.H
+        self.layout = EstimationLayout.build(self.M, N_STATES, N_DISTURBANCE, N_INPUTS,
+                                             len(self.measured))
+        self._model = augmented_model(self.params, self.dt, euler_rates)
+        self.solver = ca.nlpsol("mhe", "ipopt", self._problem(), default_solver_options("ipopt"))
         self.reset()
 
-    def _problem(self, model: ca.Function) -> dict:
+    def _model_step(self, z, a):
+        return self._model(z, a)[0]
+
+    def cost(self, Z, Y, A, z_bar) -> float:
+        """The objective of the window Z (M+1, 15) for the measured rows Y (M+1, m), the
+        thrusts A (M, 4) and the prior z_bar (15,): :func:`window_cost` with this estimator's
+        model and covariances, the function its NLP minimises."""
+        tun = self.tuning
+        return window_cost(np.asarray(Z, float), np.asarray(Y, float), np.asarray(A, float),
+                           np.asarray(z_bar, float), self._model_step, self.H,
+                           tun.initial_covariance(), tun.measurement_covariance(self.measured),
+                           tun.process_covariance())
+
+    def _problem(self) -> dict:
         lay, tun = self.layout, self.tuning
         w = ca.SX.sym("w", lay.size)
         p = ca.SX.sym("p", lay.param_size)
@@ -358,16 +515,8 @@ class MHE:
         Y = [p[lay.y[j].tolist()] for j in range(self.M + 1)]
         A = [p[lay.a[j].tolist()] for j in range(self.M)]
         z_bar = p[lay.prior.tolist()]
-        w_prior = 1.0 / np.diag(tun.initial_covariance())
-        w_meas = 1.0 / np.square(tun.measurement_std)
-        w_proc = 1.0 / np.diag(tun.process_covariance())
-        J = ca.dot(w_prior * (Z[0] - z_bar), Z[0] - z_bar)
-        for j in range(self.M + 1):
-            e = Y[j] - Z[j][:N_STATES]
-            J += ca.dot(w_meas * e, e)
-        for j in range(self.M):
-            gap = Z[j + 1] - model(Z[j], A[j])[0]
-            J += ca.dot(w_proc * gap, gap)
+        J = window_cost(Z, Y, A, z_bar, self._model_step, self.H, tun.initial_covariance(),
+                        tun.measurement_covariance(self.measured), tun.process_covariance())
         return {"x": w, "p": p, "f": J}
 
     def reset(self) -> None:
@@ -391,7 +540,7 @@ class MHE:
             self._ys, self._as = [], []
         else:
             self._as.append(_validate.vector("a_applied", a_applied, N_INPUTS))
-        self._ys.append(y)
+        self._ys.append(y[list(self.measured)])
         self._ys, self._as = self._ys[-(self.M + 1):], self._as[-self.M:]
         if len(self._ys) < self.M + 1:
             self._prior = np.concatenate([ekf.s, ekf.d]) if len(self._ys) == 1 else self._prior
@@ -422,14 +571,19 @@ class MHE:
         self._w = lay.shift(W)
         return Z[-1]
 
+    def _embedded(self, y) -> np.ndarray:
+        """z with the measured rows y, 0 elsewhere (d included)."""
+        z = np.zeros(N_AUGMENTED)
+        z[list(self.measured)] = y
+        return z
+
     def _window_prior(self) -> np.ndarray:
         if self._prior is None:
-            return np.concatenate([self._ys[0], np.zeros(N_DISTURBANCE)])
+            return self._embedded(self._ys[0])
         return self._prior
 
     def _initial_window(self) -> np.ndarray:
-        Z = np.hstack([np.array(self._ys), np.zeros((self.M + 1, N_DISTURBANCE))])
-        return self.layout.pack(Z)
+        return self.layout.pack(np.array([self._embedded(y) for y in self._ys]))
 
 
 def make_estimator(

@@ -11,7 +11,8 @@ the minimum is one of the cost, not of the horizon. This module gives the NMPC a
    buffered shape. The planner keeps a further ``margin`` from that, and flies above a floor.
 2. **A global planner** (:func:`plan_path`): the shortest path on a 26-connected occupancy grid,
    searched with :func:`scipy.sparse.csgraph.dijkstra`, then shortened by line-of-sight
-   shortcuts checked with the exact clearance :func:`quadlab.obstacles.min_clearance`. It is
+   shortcuts (:func:`shortcut`) checked with the exact clearance
+   :func:`quadlab.obstacles.min_clearance`. It is
    deterministic, bounded in time (the grid is capped in size), and says so when no path exists.
 3. **A time law** (:func:`trapezoid`, :class:`TimeLaw`): arc length over time with a
    trapezoidal speed profile: accelerate, cruise, brake to rest at the end, within the speed
@@ -75,6 +76,7 @@ __all__ = [
     "keep_out_margin",
     "needs_guidance",
     "plan_path",
+    "shortcut",
     "tracking_error",
     "trapezoid",
 ]
@@ -321,12 +323,27 @@ def _connect(point: np.ndarray, grid: _Grid, keep: tuple, settings: GuidanceConf
     return None
 
 
-def _shortcut(points: np.ndarray, keep: tuple, margin: float, step: float) -> np.ndarray:
-    """Line-of-sight shortening: from each kept vertex, jump to the farthest one it sees."""
+def shortcut(points, visible: Callable[[np.ndarray, np.ndarray], bool]) -> np.ndarray:
+    """Line-of-sight shortening of a polyline: from each kept vertex, jump to the farthest
+    later vertex it sees.
+
+    Parameters
+    ----------
+    points : (P, 3) array_like
+        The path's vertices, start first; each one sees the next.
+    visible : callable
+        ``visible(a, b) -> bool``: whether the straight segment from a to b is free.
+
+    Returns
+    -------
+    (K, 3) ndarray
+        The kept vertices, the first and the last among them, in order.
+    """
+    points = np.asarray(points, dtype=float)
     kept, i = [0], 0
     while i < len(points) - 1:
         j = len(points) - 1
-        while j > i + 1 and not _visible(points[i], points[j], keep, margin, step):
+        while j > i + 1 and not visible(points[i], points[j]):
             j -= 1
         kept.append(j)
         i = j
@@ -383,7 +400,7 @@ def plan_path(
         chain.append(int(pred[chain[-1]]))
     nodes = grid.point(chain[::-1])
     raw = np.concatenate([a[None], nodes, b[None]])
-    points = _shortcut(raw, keep, settings.margin, 0.25 * grid.h)
+    points = shortcut(raw, lambda p, q: _visible(p, q, keep, settings.margin, 0.25 * grid.h))
     length = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
     return PlannedPath(points, True, f"a path of {length:.2f} m", nodes,
                        time.perf_counter() - t0, grid.h)
