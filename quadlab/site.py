@@ -546,14 +546,25 @@ def _widget_note(stem: str, drawn: bool) -> str:
     )
 
 
+def _inline_attachments(cell: Any) -> None:
+    """Put a markdown cell's attached images into its text as data URIs: the notebook renderer
+    does not resolve ``attachment:NAME`` links, and a data URI needs no request."""
+    for name, bundle in (cell.pop("attachments", None) or {}).items():
+        for mime, data in bundle.items():
+            if mime.startswith("image/"):
+                uri = f"data:{mime};base64,{''.join(data) if isinstance(data, list) else data}"
+                cell.source = cell.source.replace(f"attachment:{name}", uri)
+                break
+
+
 def static_notebook(nb: Any, stem: str = "") -> Any:
     """A copy of a notebook that renders without a kernel or a widget manager.
 
     Each widget output is replaced by what the widget showed when the notebook was saved (its
     Output widgets' figures, else its text), the notebook's saved widget state is dropped (a
     page that carries it loads the widgets' JavaScript from a CDN), nbval's ``# NBVAL_...``
-    markers are taken out of the code, and a note follows each cell with an interactive widget
-    saying that it needs a kernel. The notebook is not run.
+    markers are taken out of the code, attached images are inlined, and a note follows each cell
+    with an interactive widget saying that it needs a kernel. The notebook is not run.
 
     Parameters
     ----------
@@ -575,6 +586,8 @@ def static_notebook(nb: Any, stem: str = "") -> Any:
     cells = []
     for cell in nb.cells:
         cells.append(cell)
+        if cell.cell_type == "markdown":
+            _inline_attachments(cell)
         if cell.cell_type != "code":
             continue
         lines = cell.source.splitlines()

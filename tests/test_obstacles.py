@@ -434,7 +434,8 @@ def test_open_loop_path_under_the_crossing_walls_keeps_the_buffer(form):
     config = MPCConfig(N=60, box_form=form)
     controller = NMPC(QuadParams(), config, scenario.obstacles)
     under = [(0, 0, 0), (1, 1, 0.3), (5.5, 5.5, 0.3), tuple(scenario.target[POS])]
-    sol = controller.solve(scenario.start, scenario.target, route_guess(controller, under))
+    guess = route_guess(controller, under)
+    sol = controller.solve(scenario.start, scenario.target, warm_start=guess)
     assert_safe_progress(sol, scenario.start, scenario.target, config, scenario.obstacles)
     below = np.all(np.abs(sol.X[:, [X, Y]] - 4.0) < 0.2, axis=1)  # where the walls cross
     assert np.any(below) and np.all(sol.X[below, Z] < 1.4)
