@@ -1,10 +1,10 @@
 """Every number the notebooks' prose quotes is printed by a cell of the same notebook."""
 
+import json
 from pathlib import Path
 
 import pytest
-
-from prose import checked_numbers, unprinted_claims
+from prose import checked_numbers, unprinted_claims  # tests/prose.py
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
@@ -18,8 +18,6 @@ def test_the_prose_quotes_only_numbers_its_cells_print(path):
 
 def test_the_check_catches_a_number_no_cell_prints(tmp_path):
     # A notebook whose prose quotes 1150 while its table prints 1167.
-    import json
-
     nb = {"cells": [
         {"cell_type": "markdown", "source": ["IPOPT needs 1150 iterations, and 33 at most."],
          "metadata": {}},
@@ -34,8 +32,6 @@ def test_the_check_catches_a_number_no_cell_prints(tmp_path):
 
 
 def test_rounding_counts_as_printed_but_a_neighbour_does_not(tmp_path):
-    import json
-
     nb = {"cells": [
         {"cell_type": "markdown", "source": ["about 29 %, 1.3 times, not 30 % nor 1.4 times"],
          "metadata": {}},
