@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _validate, presets, scenarios
+from . import _validate, fallbacks, presets, robustness, scenarios
 
 __all__ = ["build_parser", "main"]
 
@@ -47,6 +47,10 @@ def _argument(option: str, parse: Callable[[str], object], kind: str, check: Cal
 _t_end = _argument("--t-end", float, "a number of seconds", _validate.positive)
 _config = _argument("--configs", str, "NAME or NAME:compiled",
                     lambda option, label: _check_config(label))
+_duration = _argument("--durations", float, "a number of seconds", _validate.positive)
+_wind = _argument("--winds", float, "a force in N", _validate.nonnegative)
+_jobs = _argument("--jobs", int, "an integer",
+                  lambda option, n: _validate.integer(option, n, minimum=1))
 _memory_flights = _argument(
     "--memory-flights", int, "an integer", lambda option, n: _validate.integer(option, n, minimum=0)
 )
@@ -123,9 +127,32 @@ def _robustness_parser(sub) -> None:
                    help="the disturbance estimator (none: the nominal NMPC; default ekf)")
     r.add_argument("--config", choices=presets.names(), default="default", metavar="NAME",
                    help="the controller's preset (default: default)")
-    r.add_argument("--json", type=Path, default=Path("figures/robustness.json"), metavar="PATH",
-                   help="where to write the rows (default: figures/robustness.json)")
+    r.add_argument("--json", type=Path, default=None, metavar="PATH",
+                   help="where to write the rows (default: figures/robustness.json, or "
+                   "figures/outages.json with --outages)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o = r.add_argument_group(
+        "the outage set", "--outages flies every scenario with the solver out for a while "
+        "(every solve of those samples fails), under steady winds, and prints the true "
+        "clearance to the obstacles and the floor")
+    o.add_argument("--outages", action="store_true", help="fly the outage set")
+    o.add_argument("--fallback", nargs="+", choices=fallbacks.names(), default=None,
+                   metavar="NAME", help="the fallbacks to fly, each on the same outages "
+                   f"(default: the full stack's, {presets.FULL_STACK_FALLBACK}; one of: "
+                   f"{', '.join(fallbacks.names())})")
+    o.add_argument("--durations", nargs="+", type=_duration, default=None, metavar="S",
+                   help="outage lengths [s] (default: "
+                   f"{' '.join(f'{t:g}' for t in robustness.OUTAGE_DURATIONS)})")
+    o.add_argument("--starts", nargs="+", choices=_validate.choices(robustness.OutageStart),
+                   default=None, help="where each outage starts (default: "
+                   f"{' '.join(robustness.OUTAGE_STARTS)})")
+    o.add_argument("--winds", nargs="+", type=_wind, default=None, metavar="N",
+                   help="steady wind forces [N], each from "
+                   f"{len(robustness.OUTAGE_DIRECTIONS)} directions (default: "
+                   f"{' '.join(f'{w:g}' for w in robustness.OUTAGE_WINDS)})")
+    o.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                   help="worker processes (default: every core; the rows are the same "
+                   "whatever N)")
 
 
 def _plural(noun: str, n: int) -> str:
@@ -234,18 +261,37 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from . import robustness
-
     # Failed solves and fallbacks are what the sweep counts; their log lines are noise here.
     logging.getLogger("quadlab").setLevel(logging.CRITICAL)
-    steady = {"all": None, "gusty": False, "steady": True}[args.set]
     estimator = None if args.estimator == "none" else args.estimator
+    if args.outages:
+        return _cmd_outages(args, estimator)
+    steady = {"all": None, "gusty": False, "steady": True}[args.set]
     rows = robustness.run_sweep(
         args.scenarios, steady, not args.no_progress, estimator, config=args.config
     )
     print(robustness.format_table(rows))
-    if args.json is not None:
-        print(f"rows written to {robustness.write_json(rows, args.json)}")
+    path = Path("figures/robustness.json") if args.json is None else args.json
+    print(f"rows written to {robustness.write_json(rows, path)}")
+    return 0 if all(r.passed for r in rows) else 1
+
+
+def _cmd_outages(args: argparse.Namespace, estimator) -> int:
+    """``robustness --outages``: the outage set, timed; 0 if every flight met its targets."""
+    import time
+
+    chosen = {"winds": args.winds, "durations": args.durations, "starts": args.starts}
+    cases = robustness.outage_cases(
+        args.scenarios, fallback_names=args.fallback or (presets.FULL_STACK_FALLBACK,),
+        **{k: v for k, v in chosen.items() if v is not None},
+    )
+    t0 = time.perf_counter()
+    rows = robustness.run_outages(cases, args.jobs, not args.no_progress, estimator,
+                                  config=args.config)
+    print(robustness.format_outage_table(rows))
+    print(f"{len(rows)} flights in {time.perf_counter() - t0:.0f} s")
+    path = Path("figures/outages.json") if args.json is None else args.json
+    print(f"rows written to {robustness.write_json(rows, path)}")
     return 0 if all(r.passed for r in rows) else 1
 
 

@@ -40,9 +40,11 @@ log = logging.getLogger(__name__)
 
 WarmStartMode = Literal["shift", "previous", "none"]
 ColdGuess = Literal["hover", "zeros"]
-ControlLaw = Literal["nmpc", "nmpc-soft", "shifted", "lqr"]
+ControlLaw = Literal["nmpc", "nmpc-soft", "shifted", "lqr", "cbf", "brake", "short-nmpc"]
 """Which law made a plan: a solve, a solve of the soft-obstacle twin, the previous plan advanced
-one sample, or the LQR at hover (see :mod:`quadlab.safety`)."""
+one sample, or the LQR at hover (see :mod:`quadlab.safety`); or a fallback that knows the
+obstacles (:mod:`quadlab.fallbacks`): the old fallback's command changed by the barrier filter,
+the LQR along a backup plan that brakes to a hover, or the short soft NMPC."""
 
 __all__ = [
     "NMPC",
@@ -103,8 +105,8 @@ class MPCSolution:
     function_time : float
         The part of ``solve_time`` spent evaluating the NLP's functions and derivatives [s];
         NaN where the solver does not report it.
-    law : {"nmpc", "nmpc-soft", "shifted", "lqr"}
-        Which law made this plan.
+    law : {"nmpc", "nmpc-soft", "shifted", "lqr", "cbf", "brake", "short-nmpc"}
+        Which law made this plan (:data:`ControlLaw`).
     age : int
         Samples since the plan was made (each :meth:`advanced` adds 1).
     """

@@ -21,8 +21,9 @@ sqp            a converged SQP: the RTI's step repeated until it is below 1e-4, 
 disk (:mod:`quadlab.codegen`).
 
 The full stack (:func:`full_stack`, flown by :func:`fly`) is what ``python -m quadlab run`` and
-``robustness`` fly: the default NMPC supervised by its soft twins and the shift-then-LQR
-fallback, an EKF on [s; d], and the guided, corrected reference with the hold weights.
+``robustness`` fly: the default NMPC supervised by its soft twins and a fallback that knows the
+obstacles (:data:`FULL_STACK_FALLBACK`, from :mod:`quadlab.fallbacks`), an EKF on [s; d], and
+the guided, corrected reference with the hold weights.
 
     from quadlab import presets
     controller = presets.build("seed-like", scenario.obstacles)
@@ -35,7 +36,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal
 
-from . import guidance, scenarios
+from . import fallbacks, guidance, scenarios
 from ._validate import boolean, choice, choices
 from .estimation import EstimatorKind, make_estimator
 from .nmpc import NMPC
@@ -49,6 +50,7 @@ from .solvers import SEED_IPOPT_OPTIONS
 
 __all__ = [
     "COMPARED",
+    "FULL_STACK_FALLBACK",
     "SQP_FIRST_ITERATIONS",
     "SQP_ITERATIONS",
     "Preset",
@@ -67,6 +69,11 @@ PresetName = Literal["seed-like", "seed-free-s0", "default", "fatrop", "rti", "s
 
 COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti", "sqp")
 """The presets compared side by side unless told otherwise (:func:`quadlab.bench.run_bench`)."""
+
+FULL_STACK_FALLBACK = "short-nmpc"
+"""The full stack's fallback (:func:`quadlab.fallbacks.make`): of the fallbacks flown on the same
+forced outages next to the pillars, the one that kept every flight clear. It acts only on
+samples whose solves all failed, so a flight without failures is the same with any."""
 
 # The converged SQP's step caps: with an obstacle constraint active, the curvature that the
 # Gauss-Newton Hessian leaves out slows the iteration, and a cold first solve from the hover
@@ -210,6 +217,7 @@ def full_stack(
     preset: str = "default",
     estimator: EstimatorKind | None = "ekf",
     controller=None,
+    fallback: str | None = None,
 ) -> Stack:
     """The course's full stack for a scenario.
 
@@ -221,13 +229,17 @@ def full_stack(
     config : MPCConfig, optional
     preset : str
         The controller's recipe; a plain controller is supervised by its soft twins (an NMPC)
-        and the shift-then-LQR fallback; a preset that brings a supervisor keeps it.
+        and the fallback; a preset that brings a supervisor keeps it (and its fallback, unless
+        ``fallback`` is given).
     estimator : {"ekf", "mhe"} or None
         The disturbance estimator on [s; d], on the controller's model; None plans from the
         measurement (and flies without the hold weights).
     controller : optional
         A controller of an earlier stack for the same obstacles, to fly again (a sweep flies
-        many plants with one).
+        many plants with one); it is flown as it is.
+    fallback : str, optional
+        The fallback's name (:func:`quadlab.fallbacks.names`); default
+        :data:`FULL_STACK_FALLBACK`.
 
     Returns
     -------
@@ -237,11 +249,17 @@ def full_stack(
         weights near the target when there is an estimator.
     """
     sc = scenarios.get(scenario)
+    if fallback is not None:
+        choice("fallback", fallback, fallbacks.FallbackName)
     if controller is None:
         controller = build(preset, sc.obstacles, params, config)
         if not isinstance(controller, Supervisor):
             twins = SoftTwins() if isinstance(controller, NMPC) else None
-            controller = Supervisor(controller, twins, ShiftThenLQR(3))
+            controller = Supervisor(controller, twins,
+                                    fallbacks.make(fallback or FULL_STACK_FALLBACK))
+        elif fallback is not None:
+            controller = Supervisor(controller.controller, controller.retries,
+                                    fallbacks.make(fallback))
     if estimator is None:
         return Stack(controller, None, guidance.guide(sc, controller))
     kind = choice("estimator", estimator, EstimatorKind)

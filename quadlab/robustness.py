@@ -11,30 +11,56 @@ controller, the disturbance estimator and the target correction) against one pla
 A flight passes when the vehicle is not lost, never touches an obstacle or the floor, ends
 within 5 cm of its target with a mean error over the last 2 s under 2 cm (5 mm for the steady
 set), and the fallback flew no more than 1 % of the samples.
+
+``python -m quadlab robustness --outages`` flies the **outage set** instead (:func:`outage_cases`,
+:func:`run_outages`): every scenario under a steady wind of 0.5 N and of 1 N from 4 directions,
+with the solver out (:class:`quadlab.safety.Outage`: every solve of those samples fails) for
+0.5, 1, 2 or 3 s, starting at the sample of a nominal flight's smallest clearance to the
+obstacles or at a seeded random sample; each flight lasts the scenario's time plus the outage.
+A flight passes when it never touches an obstacle or the floor (true clearance > 0 at every
+plant step), is not lost, and reaches its target. The flights run in worker processes
+(joblib), with the same rows whatever their number.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
+import os
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
+from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from . import _validate, presets, scenarios
+from . import _validate, fallbacks, presets, safety, scenarios
 from .dynamics import POS, Z
 from .estimation import EstimatorKind
 from .params import QuadParams
 from .simulate import TAKE_OFF_HEIGHT, Plant, SimResult, Wind, closed_loop
 
 __all__ = [
+    "LEAD_TIME",
     "NOISE_STD",
+    "OUTAGE_DIRECTIONS",
+    "OUTAGE_DURATIONS",
+    "OUTAGE_STARTS",
+    "OUTAGE_WINDS",
     "Disturbance",
+    "OutageCase",
+    "OutageRow",
+    "OutageStart",
     "SweepRow",
     "disturbances",
+    "format_outage_table",
     "format_table",
+    "outage_cases",
+    "run_outages",
     "run_sweep",
     "write_json",
 ]
@@ -205,3 +231,264 @@ def write_json(rows: Sequence[SweepRow], path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps([asdict(r) for r in rows], indent=1))
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# The outage set: the solver out for a while, next to the obstacles
+# ---------------------------------------------------------------------------------------------
+
+OUTAGE_DURATIONS = (0.5, 1.0, 2.0, 3.0)
+"""How long each outage lasts [s]."""
+OUTAGE_WINDS = (0.5, 1.0)
+"""The steady winds of the outage set [N]."""
+OUTAGE_DIRECTIONS = (0.0, 90.0, 180.0, 270.0)
+"""Where the wind blows to [deg from +x]."""
+OutageStart = Literal["closest", "before", "random"]
+"""Where an outage starts: at the sample of the nominal flight's smallest clearance to the
+obstacles, :data:`LEAD_TIME` before it (the outage spans the closest approach), or at a seeded
+random sample."""
+OUTAGE_STARTS: tuple[str, ...] = ("closest", "random")
+"""The starts of the outage set unless told otherwise."""
+LEAD_TIME = 1.0
+"""How long before the closest approach a ``"before"`` outage starts [s]."""
+RANDOM_START_WINDOW = (1.0, 2.0)
+"""A random outage starts at least the first [s] after take-off and at least the second [s]
+before the nominal flight ends."""
+
+
+@dataclass(frozen=True)
+class OutageCase:
+    """One flight of the outage set: a scenario, a steady wind, an outage and a fallback.
+
+    Parameters
+    ----------
+    scenario : str
+    wind : float
+        Steady wind force [N], >= 0.
+    direction : float
+        Where it blows to [deg from +x].
+    duration : float
+        How long the solver is out [s], > 0.
+    start : {"closest", "before", "random"}
+        See :data:`OutageStart`.
+    fallback : str
+        A name of :func:`quadlab.fallbacks.names`.
+    """
+
+    scenario: str
+    wind: float
+    direction: float
+    duration: float
+    start: OutageStart
+    fallback: str
+
+    def plant(self) -> Plant:
+        """The plant: the steady wind, no gusts, no noise, no mismatch."""
+        a = np.deg2rad(self.direction)
+        return Plant(wind=Wind(mean=(self.wind * np.cos(a), self.wind * np.sin(a), 0.0)))
+
+    def seed(self) -> int:
+        """The seed of the random start, the same for every fallback of this outage."""
+        key = f"{self.scenario}|{self.wind:g}|{self.direction:g}|{self.duration:g}"
+        return int.from_bytes(hashlib.sha256(key.encode()).digest()[:4], "little")
+
+
+@dataclass(frozen=True)
+class OutageRow:
+    """One flight of the outage set, with its verdict.
+
+    ``min_clearance`` is the true clearance to the obstacles over every plant step [m],
+    ``floor_clearance`` the lowest height after take-off [m]; ``t_start`` [s] and ``samples``
+    place the outage; ``fallback_samples`` counts the samples the fallback flew and
+    ``fallback_time`` is the mean wall time of its plan per such sample [s]. ``passed``: no
+    contact with an obstacle or the floor, not lost, and the target reached at the end.
+    """
+
+    scenario: str
+    wind: float
+    direction: float
+    duration: float
+    start: str
+    fallback: str
+    t_start: float
+    samples: int
+    min_clearance: float
+    floor_clearance: float
+    collided: bool
+    lost: bool
+    reached: bool
+    final_error: float
+    fallback_samples: int
+    fallback_time: float
+    laws: str
+    passed: bool
+
+
+class _Timed:
+    """A fallback whose plans are timed (wall time per plan [s])."""
+
+    def __init__(self, fallback) -> None:
+        self.fallback, self.times = fallback, []
+
+    def plan(self, *args) -> object:
+        t0 = time.perf_counter()
+        plan = self.fallback.plan(*args)
+        self.times.append(time.perf_counter() - t0)
+        return plan
+
+    def reset(self) -> None:
+        self.fallback.reset()
+
+
+def outage_cases(
+    scenario_names: Sequence[str] | None = None,
+    winds: Sequence[float] = OUTAGE_WINDS,
+    directions: Sequence[float] = OUTAGE_DIRECTIONS,
+    durations: Sequence[float] = OUTAGE_DURATIONS,
+    starts: Sequence[str] = OUTAGE_STARTS,
+    fallback_names: Sequence[str] = ("shift-then-lqr",),
+) -> list[OutageCase]:
+    """Every combination, in this order of nesting (scenario outermost, fallback innermost)."""
+    names = scenarios.names() if scenario_names is None else tuple(scenario_names)
+    for name in names:
+        scenarios.get(name)
+    for start in starts:
+        _validate.choice("start", start, OutageStart)
+    for name in fallback_names:
+        _validate.choice("fallback", name, fallbacks.FallbackName)
+    winds = [_validate.nonnegative("wind", w) for w in winds]
+    durations = [_validate.positive("duration", t) for t in durations]
+    return [
+        OutageCase(n, w, float(a), t, s, f)
+        for n in names for w in winds for a in directions for t in durations for s in starts
+        for f in fallback_names
+    ]
+
+
+def _closest_sample(result: SimResult) -> int:
+    """The sample of the flight's smallest true clearance to the obstacles."""
+    k = int(np.argmin(result.clearance()))
+    return int(np.searchsorted(result.solve_t, result.t[k], side="right") - 1)
+
+
+def _start_sample(case: OutageCase, nominal: SimResult, n_out: int) -> int:
+    if case.start == "closest":
+        return _closest_sample(nominal)
+    if case.start == "before":
+        return max(0, _closest_sample(nominal) - round(LEAD_TIME / nominal.dt))
+    dt = nominal.dt
+    flown = np.flatnonzero(nominal.states[:, Z] > TAKE_OFF_HEIGHT)
+    t_air = nominal.t[flown[0]] if flown.size else 0.0
+    first = int(np.ceil((t_air + RANDOM_START_WINDOW[0]) / dt - 1e-9))
+    last = max(first, int((nominal.t[-1] - RANDOM_START_WINDOW[1]) / dt + 1e-9))
+    return safety.Outage.seeded(None, n_out, first, last, case.seed()).start
+
+
+def _fly_group(cases: Sequence[OutageCase], estimator, config: str, log_level: int):
+    """The outage flights of one scenario under one wind: a nominal flight first (it places
+    the outages), then each case with a stack of its own. Runs in a worker process."""
+    logging.getLogger("quadlab").setLevel(log_level)
+    sc = scenarios.get(cases[0].scenario)
+    plant = cases[0].plant()
+    stack = presets.full_stack(sc, preset=config, estimator=estimator)
+    nominal = closed_loop(stack.controller, sc, plant, stack.estimator, stack.reference)
+    safe = stack.controller
+    rows = []
+    for case in cases:
+        n_out = max(1, round(case.duration / nominal.dt))
+        start = _start_sample(case, nominal, n_out)
+        timed = _Timed(fallbacks.make(case.fallback))
+        outage = safety.Outage(safe.retries, start, n_out)
+        flown = presets.full_stack(sc, preset=config, estimator=estimator,
+                                   controller=safety.Supervisor(safe.controller, outage, timed))
+        result = closed_loop(flown.controller, sc, plant, flown.estimator, flown.reference,
+                             t_end=sc.t_end + case.duration)
+        rows.append(_outage_row(case, result, start, n_out, timed.times))
+    return rows
+
+
+def _outage_row(case: OutageCase, result: SimResult, start: int, n_out: int,
+                times: Sequence[float]) -> OutageRow:
+    summary = result.summary()
+    floor = floor_clearance(result)
+    laws = ", ".join(f"{law} {n}" for law, n in zip(*np.unique(result.law, return_counts=True),
+                                                     strict=True))
+    collided = summary.collided or not floor > 0
+    return OutageRow(
+        case.scenario, case.wind, case.direction, case.duration, case.start, case.fallback,
+        float(result.solve_t[min(start, len(result.solve_t) - 1)]), n_out,
+        summary.min_clearance, floor, collided, summary.lost, summary.reached,
+        summary.final_error, int(np.sum(result.fallback)),
+        float(np.mean(times)) if len(times) else 0.0, laws,
+        not collided and not summary.lost and summary.reached,
+    )
+
+
+def run_outages(
+    cases: Sequence[OutageCase],
+    jobs: int | None = None,
+    progress: bool = True,
+    estimator: str | None = "ekf",
+    config: str = "default",
+) -> list[OutageRow]:
+    """Fly the outage cases (:func:`outage_cases`) with the full stack, in worker processes.
+
+    Parameters
+    ----------
+    cases : sequence of OutageCase
+    jobs : int, optional
+        Worker processes (None: one per core; 1: in this process). The flights of one
+        scenario under one wind go to one worker, each with controllers of its own, so the
+        rows are the same, bit for bit, whatever the number of workers.
+    progress : bool
+    estimator : {"ekf", "mhe"} or None
+    config : str
+        The controller's preset.
+
+    Returns
+    -------
+    list of OutageRow
+        In the order of ``cases``.
+    """
+    presets.get(config)
+    if estimator is not None:
+        _validate.choice("estimator", estimator, EstimatorKind)
+    jobs = (os.cpu_count() or 1) if jobs is None else _validate.integer("jobs", jobs, minimum=1)
+    groups: dict[tuple, list[OutageCase]] = {}
+    for case in cases:
+        groups.setdefault((case.scenario, case.wind, case.direction), []).append(case)
+    level = logging.getLogger("quadlab").getEffectiveLevel()
+    tasks = (delayed(_fly_group)(g, estimator, config, level) for g in groups.values())
+    out = Parallel(n_jobs=jobs, return_as="generator")(tasks)
+    rows = []
+    for group_rows in tqdm(out, total=len(groups), disable=not progress, desc="outages",
+                           unit="wind"):
+        rows.extend(group_rows)
+    order = {case: i for i, case in enumerate(cases)}
+    return sorted(rows, key=lambda r: order[OutageCase(r.scenario, r.wind, r.direction,
+                                                        r.duration, r.start, r.fallback)])
+
+
+def format_outage_table(rows: Sequence[OutageRow]) -> str:
+    """The outage set as a text table, with a count per fallback at the end."""
+    head = (f"{'scenario':18} {'wind':>4} {'deg':>3} {'out s':>5} {'start':7} {'t0 s':>5} "
+            f"{'fallback':14} {'pass':4} {'reach':5} {'clear m':>7} {'floor m':>7} "
+            f"{'fb ms':>6}  laws")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r.scenario:18} {r.wind:4.1f} {r.direction:3.0f} {r.duration:5.1f} {r.start:7} "
+            f"{r.t_start:5.1f} {r.fallback:14} {'yes' if r.passed else 'NO':4} "
+            f"{'yes' if r.reached else 'no':5} {r.min_clearance:7.3f} {r.floor_clearance:7.3f} "
+            f"{1e3 * r.fallback_time:6.2f}  {r.laws}"
+        )
+    for name in dict.fromkeys(r.fallback for r in rows):
+        mine = [r for r in rows if r.fallback == name]
+        lines.append(
+            f"{name}: {sum(r.passed for r in mine)} of {len(mine)} flights meet every target; "
+            f"{sum(r.collided for r in mine)} collided, {sum(r.lost for r in mine)} lost, "
+            f"{sum(not r.reached for r in mine)} missed the target; min clearance "
+            f"{min(r.min_clearance for r in mine):.3f} m (floor "
+            f"{min(r.floor_clearance for r in mine):.3f} m)"
+        )
+    return "\n".join(lines)

@@ -7,12 +7,17 @@ every sample with its own solve, failed or not. The :class:`Supervisor` stands a
    (:class:`SoftTwins`: exact-penalty copies with soft state bounds, and with soft obstacles too),
    or a rescue controller for a fast solver (:class:`Rescue`);
 2. when no solve can be flown, its **fallback** flies instead (:class:`ShiftThenLQR`: the last
-   good plan advanced for a few samples, then an LQR at hover);
+   good plan advanced for a few samples, then an LQR at hover; :mod:`quadlab.fallbacks` holds
+   fallbacks that know the obstacles);
 3. it keeps the controller's warm start in step with the plan that flew, translated between the
    layouts of the twins, and records which law flew in each plan's ``law``.
 
     safe = Supervisor(NMPC(params, config, obstacles), SoftTwins(), ShiftThenLQR(3))
     result = closed_loop(safe, scenario)
+
+An :class:`Outage` in place of the retries (wrapping them) forces the solver out for chosen
+samples, to test a fallback: ``Supervisor(nmpc, Outage(SoftTwins(), start=40, duration=10),
+fallback)``.
 """
 
 from __future__ import annotations
@@ -35,8 +40,8 @@ from .sizes import N_INPUTS
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "Rescue", "ShiftThenLQR", "SoftTwins", "Supervisor", "bound_excess", "carried_over",
-    "translate", "usable",
+    "OUTAGE_STATUS", "ROLLOUT_LAWS", "Outage", "Rescue", "ShiftThenLQR", "SoftTwins", "Supervisor",
+    "bound_excess", "carried_over", "translate", "usable",
 ]
 
 # How far outside a state bound [the state's unit: m, rad, m/s, rad/s] a measured s0 may lie and
@@ -48,6 +53,11 @@ STATE_BOUND_TOLERANCE = 0.01
 # up before it can slow down needs some; far more buys a flip to keep an obstacle hard.
 STATE_SLACK_ALLOWANCE = 0.1
 _SHIFTABLE = ("nmpc", "nmpc-soft", "shifted")
+# The laws whose plan is a fallback's rollout from s0 on the model, without multipliers to
+# carry: the next solve starts from its primal point (quadlab.fallbacks holds the last three).
+ROLLOUT_LAWS = ("lqr", "cbf", "brake", "short-nmpc")
+OUTAGE_STATUS = "outage"
+"""The status of a solve that an :class:`Outage` failed without calling the solver."""
 
 
 def usable(plan: MPCSolution) -> bool:
@@ -135,7 +145,7 @@ def translate(
 def carried_over(plan: MPCSolution, nlp: NLP, rho: float) -> WarmStart:
     """The warm start that ``plan`` (any layout of the same horizon) gives an NLP: the plan's
     point in the NLP's layout, multipliers translated (:func:`translate`)."""
-    if plan.law == "lqr" or nlp.transcription != "multiple":
+    if plan.law in ROLLOUT_LAWS or nlp.transcription != "multiple":
         X = plan.X[:, :0] if nlp.transcription == "single" else plan.X
         return WarmStart(nlp.layout.pack(plan.U, X))
     return WarmStart(*translate(plan.W, plan.lam_x, plan.lam_g, (plan.layout, plan.glayout),
@@ -264,6 +274,84 @@ class Rescue:
         return _with_totals(rescued, [sol, rescued])
 
 
+class Outage:
+    """A forced solver outage, for tests and sweeps: every solve of the chosen samples fails.
+
+    Placed as a supervisor's retries around the real ones, ``Supervisor(nmpc, Outage(SoftTwins(),
+    start=40, duration=10), fallback)``, it fails the solves of samples ``start`` to
+    ``start + duration - 1`` without calling any solver (status :data:`OUTAGE_STATUS`), so the
+    whole retry ladder is out, as when the solver stalls; every other sample goes to the
+    wrapped retries (or to the controller's own attempt) untouched. The n-th call of
+    :meth:`solve` since the last :meth:`reset` is sample n: :meth:`Supervisor.step` solves
+    once per sample.
+
+    Parameters
+    ----------
+    retries : SoftTwins or Rescue, optional
+        The retries to wrap (None: the controller's own attempt only).
+    start : int
+        The first failing sample, >= 0.
+    duration : int
+        How many samples in a row fail, >= 0.
+    """
+
+    def __init__(self, retries: Retry | None = None, start: int = 0, duration: int = 1) -> None:
+        self.retries = retries
+        self.start = _validate.integer("Outage.start", start, minimum=0)
+        self.duration = _validate.integer("Outage.duration", duration, minimum=0)
+        self.sample = 0
+
+    @classmethod
+    def seeded(cls, retries: Retry | None, duration: int, first: int, last: int,
+               seed: int) -> Outage:
+        """An outage of ``duration`` samples whose start is drawn uniformly from the samples
+        ``first`` to ``last`` (both included) by ``numpy.random.default_rng(seed)``."""
+        first = _validate.integer("Outage.seeded: first", first, minimum=0)
+        last = _validate.integer("Outage.seeded: last", last, minimum=first)
+        rng = np.random.default_rng(_validate.seed("Outage.seeded: seed", seed))
+        return cls(retries, int(rng.integers(first, last + 1)), duration)
+
+    @property
+    def samples(self) -> range:
+        """The failing samples."""
+        return range(self.start, self.start + self.duration)
+
+    def reset(self) -> None:
+        """A new flight: count the samples from 0 again."""
+        self.sample = 0
+
+    def solve(self, controller, s0, reference, d, warm_start, attempt) -> MPCSolution:
+        """A failed solve during the outage (the guess, unsolved), else the wrapped retries'."""
+        sample, self.sample = self.sample, self.sample + 1
+        if sample not in self.samples:
+            if self.retries is None:
+                return attempt()
+            return self.retries.solve(controller, s0, reference, d, warm_start, attempt)
+        return _unsolved(controller, _validate.state("s0", s0), warm_start)
+
+
+def _unsolved(controller, s0: np.ndarray, warm_start: WarmStart | None) -> MPCSolution:
+    """A failed solution that is the guess the solver would have started from, never called."""
+    nlp, N = controller.nlp, controller.N
+    if warm_start is None:  # a cold start: hover at s0
+        U, X = np.full((N, N_INPUTS), dynamics.hover_thrust(controller.params)), np.tile(s0, (
+            N + 1, 1))
+        W = nlp.layout.pack(U, X[:, :0] if nlp.transcription == "single" else X)
+        lam_x, lam_g = np.zeros(nlp.n_w), np.zeros(nlp.n_g)
+    else:
+        W = np.asarray(warm_start.W, dtype=float).ravel()
+        lam_x = np.zeros(nlp.n_w) if warm_start.lam_x is None else warm_start.lam_x
+        lam_g = np.zeros(nlp.n_g) if warm_start.lam_g is None else warm_start.lam_g
+    U, X = nlp.layout.unpack(W)
+    if X.shape[1] == 0:  # single shooting keeps no states in W
+        X = np.tile(s0, (N + 1, 1))
+    X = np.array(X, dtype=float)
+    X[0] = s0
+    return MPCSolution(np.array(U, dtype=float), X, float("nan"), OUTAGE_STATUS, False, 0, 0.0,
+                       W, np.asarray(lam_x, dtype=float), np.asarray(lam_g, dtype=float),
+                       nlp.layout, nlp.glayout)
+
+
 class ShiftThenLQR:
     """The fallback: the last good plan advanced for a few samples, then an LQR at hover.
 
@@ -361,9 +449,9 @@ class Supervisor:
     controller : NMPC or RTIController
     retries : SoftTwins or Rescue, optional
         Who solves a sample the controller fails (None: nobody).
-    fallback : ShiftThenLQR, optional
+    fallback : ShiftThenLQR or a fallback of quadlab.fallbacks, optional
         What flies when no solve is usable (None: the failed plan flies, as the plain loop
-        does).
+        does): anything with ``plan(controller, previous, s0, d, reference)`` and ``reset()``.
     """
 
     def __init__(self, controller, retries: Retry | None = None,
@@ -412,13 +500,16 @@ class Supervisor:
             return carried_over(advanced, ctrl.nlp, ctrl.config.soft_penalty)
         if plan.law == "shifted":
             return WarmStart(plan.W, plan.lam_x, plan.lam_g)
-        if plan.law == "lqr":
+        if plan.law in ROLLOUT_LAWS:
             return WarmStart(plan.W)
         return ctrl.next_warm_start(plan)
 
     def reset(self) -> None:
-        """A new flight: the controller starts cold, the fallback forgets its hold point."""
+        """A new flight: the controller starts cold, the fallback forgets its hold point, and
+        retries that count samples (an :class:`Outage`) start counting again."""
         self.controller.reset()
         self._previous = None
         if self.fallback is not None:
             self.fallback.reset()
+        if hasattr(self.retries, "reset"):
+            self.retries.reset()

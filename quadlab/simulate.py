@@ -263,7 +263,7 @@ class SimResult:
         Solver status of each solve.
     success, fallback : (M,) bool ndarray
         Whether the solve succeeded, and whether the controller's fallback flew instead of it
-        (``law != "nmpc"``).
+        (``law`` neither ``"nmpc"`` nor ``"nmpc-soft"``).
     iterations : (M,) int ndarray
     solve_time : (M,) ndarray
         Wall time of each solve [s].
@@ -285,8 +285,12 @@ class SimResult:
     law : (M,) str ndarray or None
         The control law that flew each sample: ``"nmpc"`` (the solve, failed or not, in the
         plain loop), ``"nmpc-soft"`` (a soft-obstacle twin's solve), ``"shifted"`` (the
-        previous plan advanced one sample) or ``"lqr"`` (the LQR at hover): the last three
-        come from a supervisor (:mod:`quadlab.safety`). None for a result built without it.
+        previous plan advanced one sample) or ``"lqr"`` (the LQR at hover), which come from a
+        supervisor (:mod:`quadlab.safety`); or one of the fallbacks that know the obstacles
+        (:mod:`quadlab.fallbacks`): ``"cbf"`` (the old fallback's command changed by the
+        barrier filter), ``"brake"`` (the LQR along a backup plan that brakes to a hover) or
+        ``"short-nmpc"`` (the short soft NMPC's plan). Every law but the first two is a
+        fallback. None for a result built without it.
     estimated : (M, 12) ndarray or None
         The state the controller planned from: the estimator's estimate, or the measurement
         without one. None for a result built without it.

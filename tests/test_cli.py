@@ -202,3 +202,40 @@ def test_bench_writes_json_and_figure(tmp_path, capsys):
     assert {r["config"] for r in data["rows"]} == {"seed-like", "default"}
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert "peak RSS" in capsys.readouterr().out
+
+
+def test_robustness_outages_flies_the_chosen_outage_set(monkeypatch, capsys, tmp_path):
+    from quadlab import robustness
+
+    calls = []
+
+    def run_outages(cases, jobs, progress, estimator, config):
+        calls.append((cases, jobs, progress, estimator, config))
+        return []
+
+    monkeypatch.setattr(robustness, "run_outages", run_outages)
+    out = ["--json", str(tmp_path / "rows.json"), "--no-progress"]
+    argv = ["robustness", "--outages", "--scenarios", "forest", "--durations", "1", "3",
+            "--starts", "closest", "--winds", "0.5", "--fallback", "shift-then-lqr",
+            "short-nmpc", "--jobs", "2", *out]
+    assert main(argv) == 0
+    cases, jobs, progress, estimator, config = calls[0]
+    assert (jobs, progress, estimator, config) == (2, False, "ekf", "default")
+    assert cases == robustness.outage_cases(
+        ["forest"], winds=(0.5,), durations=(1.0, 3.0), starts=("closest",),
+        fallback_names=("shift-then-lqr", "short-nmpc"))
+    # By default: the full set, with the full stack's fallback, on every core.
+    main(["robustness", "--outages", *out])
+    cases, jobs = calls[1][:2]
+    assert jobs is None and cases == robustness.outage_cases(
+        fallback_names=(presets.FULL_STACK_FALLBACK,))
+    assert json.loads((tmp_path / "rows.json").read_text()) == []
+
+
+@pytest.mark.parametrize(("option", "value"), [("--jobs", "0"), ("--jobs", "two"),
+                                               ("--durations", "-1"), ("--fallback", "hope")])
+def test_robustness_outages_refuses_bad_options(option, value, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["robustness", "--outages", option, value])
+    assert exc.value.code == 2
+    assert option in capsys.readouterr().err

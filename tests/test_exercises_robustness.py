@@ -28,6 +28,7 @@ from quadlab.exercises import (
     check_wind_tilt,
 )
 from quadlab.exercises import robustness as rob
+from quadlab.exercises._feedback import RTOL
 from quadlab.nmpc import NMPC
 from quadlab.params import MPCConfig, QuadParams
 
@@ -239,24 +240,108 @@ def test_infeasible_states_of_the_wrong_kind_raise(bad):
 
 
 def test_stored_threshold_matches_a_fresh_solve(penalty_threshold):
-    assert rob._PENALTY_MULTIPLIER == pytest.approx(penalty_threshold, rel=0.01)
+    assert rob._PENALTY_MULTIPLIER == pytest.approx(penalty_threshold, rel=1e-4)
 
 
-def test_exact_penalty_right(penalty_threshold):
-    for factor in (1.0, 1.05, 0.95):
+def test_exact_penalty_right_by_the_one_tolerance(penalty_threshold):
+    for factor in (1.0, 1 + 0.9 * RTOL, 1 - 0.9 * RTOL):
         assert check_exact_penalty(factor * penalty_threshold).ok
+    assert check_exact_penalty(round(penalty_threshold))  # three digits, as elsewhere
+    for factor in (1 + 1.1 * RTOL, 1 - 1.1 * RTOL):
+        assert not check_exact_penalty(factor * penalty_threshold).ok
+
+
+def test_a_penalty_that_still_buys_slack_is_not_right(penalty_threshold):
+    # 520 used to pass (a 10 % window); the soft plan at 520 buys slack, so it is no threshold.
+    soft_config = MPCConfig(soft_obstacles=True, soft_states=True)
+    soft = NMPC(config=soft_config, obstacles=(PENALTY_PILLAR,))
+    soft.retune(soft_penalty=520.0)
+    assert soft.solve(PENALTY_START, PENALTY_TARGET).max_slack > 0.01
+    assert not check_exact_penalty(520.0).ok
+    soft.retune(soft_penalty=1.01 * penalty_threshold)
+    assert soft.solve(PENALTY_START, PENALTY_TARGET).max_slack < 1e-5
 
 
 @pytest.mark.parametrize(
-    ("factor", "keyword"), [(3.0, "Too high"), (0.3, "Too low"), (-1.0, "positive")]
+    ("factor", "keyword"),
+    [(3.0, "not this plan's threshold"), (0.3, "not this plan's threshold"),
+     (0.9, "not this plan's threshold"), (1.1, "not this plan's threshold"),
+     (-1.0, "positive"), (0.0, "positive")],
 )
-def test_exact_penalty_wrong_gets_a_hint(penalty_threshold, factor, keyword):
+def test_exact_penalty_wrong_gets_a_hint_with_no_direction(penalty_threshold, factor, keyword):
     fb = check_exact_penalty(factor * penalty_threshold)
     assert not fb.ok and fb.message.startswith("Not yet. Hint:")
     assert keyword in fb.message
     assert_hides(fb, penalty_threshold, round(penalty_threshold))
+    for word in ("too high", "too low", "smaller", "larger", "lower", "higher", "below", "above"):
+        assert word not in fb.message.lower()
+
+
+@pytest.fixture(scope="module")
+def other_multipliers() -> tuple[float, float]:
+    """The largest multiplier of every row of g and of the bounds, of the same hard plan."""
+    hard = NMPC(obstacles=(PENALTY_PILLAR,))
+    sol = hard.solve(PENALTY_START, PENALTY_TARGET)
+    return float(np.abs(sol.lam_g).max()), float(np.abs(sol.lam_x).max())
+
+
+def test_exact_penalty_names_the_wrong_multiplier(penalty_threshold, other_multipliers):
+    all_rows, bounds = other_multipliers
+    assert rob._PENALTY_ALL_ROWS == pytest.approx(all_rows, rel=1e-3)
+    assert rob._PENALTY_BOUNDS == pytest.approx(bounds, rel=1e-3)
+    assert "dynamics row" in check_exact_penalty(all_rows).message
+    assert "lam_x" in check_exact_penalty(bounds).message
+    for rho in (100.0, 300.0, 1000.0, 3000.0):  # the penalties notebook 08 flies
+        assert "flown above" in check_exact_penalty(rho).message
+    # CasADi's multipliers of g >= 0 are negative: the signed largest is no price.
+    assert "positive" in check_exact_penalty(-penalty_threshold).message
 
 
 def test_exact_penalty_default_is_named():
     fb = check_exact_penalty(MPCConfig().soft_penalty)
     assert not fb.ok and "default" in fb.message
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the barrier condition of one cylinder
+# ---------------------------------------------------------------------------------------------
+
+
+def barrier_by_hand(p, v, acc, cylinder, rate, margin):
+    """The side's clearance h = |p_xy - c| - r, differentiated by hand along the motion."""
+    rel = np.asarray(p[:2]) - np.array([cylinder.cx, cylinder.cy])
+    rho = np.linalg.norm(rel)
+    n = rel / rho
+    h1 = n @ v[:2]
+    h2 = n @ acc[:2] + (v[:2] @ v[:2] - h1**2) / rho
+    return h2 + 2 * rate * h1 + rate**2 * (rho - cylinder.r - margin)
+
+
+def test_the_barrier_condition_by_hand_is_right():
+    assert rob.check_cylinder_barrier(barrier_by_hand).ok
+    assert rob.check_cylinder_barrier(None).message == rob._FILL_IN.message
+
+
+@pytest.mark.parametrize(("wrong", "keyword"), [
+    (lambda p, v, a, c, k, m: barrier_by_hand(p, v, a, c, k, m)
+     - (v[:2] @ v[:2] - ((p[:2] - [c.cx, c.cy]) @ v[:2]) ** 2
+        / np.sum((p[:2] - [c.cx, c.cy]) ** 2)) / np.linalg.norm(p[:2] - [c.cx, c.cy]),
+     "curved"),
+    (lambda p, v, a, c, k, m: barrier_by_hand(p, v, a, c, k, m) + k**2 * m, "margin"),
+    (lambda p, v, a, c, k, m: -barrier_by_hand(p, v, a, c, k, m), "sign"),
+    (lambda p, v, a, c, k, m: barrier_by_hand(p, v, a, c, k, m) + 1.0, "axis"),
+])
+def test_a_wrong_barrier_gets_a_hint_without_the_answer(wrong, keyword):
+    fb = rob.check_cylinder_barrier(wrong)
+    assert not fb.ok and keyword in fb.message
+
+
+def test_the_barrier_exercise_may_not_call_the_package():
+    from quadlab import fallbacks
+
+    def lazy(p, v, a, c, k, m):
+        G, b = fallbacks.barrier_rows(p, v, (c,), fallbacks.Barrier(k, m), False)
+        return float(G[0] @ a - b[0])
+
+    fb = rob.check_cylinder_barrier(lazy)
+    assert not fb.ok and "quadlab's own" in fb.message

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import quadlab
-from quadlab import codegen, guidance, presets, scenarios
+from quadlab import codegen, fallbacks, guidance, presets, scenarios
 from quadlab._validate import choices
 from quadlab.dynamics import POS, VX, Z, hover_state, hover_thrust
 from quadlab.estimation import EKF, MHE, steady_target
@@ -238,22 +238,24 @@ def test_the_full_stack_supervises_a_plain_nmpc_with_its_twins_and_the_fallback(
     stack = presets.full_stack(HOP)
     safe = stack.controller
     assert isinstance(safe, Supervisor) and isinstance(safe.controller, NMPC)
-    assert isinstance(safe.retries, SoftTwins) and isinstance(safe.fallback, ShiftThenLQR)
+    chosen = type(fallbacks.make(presets.FULL_STACK_FALLBACK))
+    assert isinstance(safe.retries, SoftTwins) and isinstance(safe.fallback, chosen)
     assert safe.controller.obstacles == HOP.obstacles
     # The estimator runs on the controller's model and sampling time.
     assert isinstance(stack.estimator, EKF)
     assert stack.estimator.params == safe.params and stack.estimator.dt == safe.dt
 
 
-@pytest.mark.parametrize(("preset", "inner", "retries"), [
-    ("rti", RTIController, type(None)), ("sqp", RTIController, Rescue),
-    ("seed-like", NMPC, type(None)),
+@pytest.mark.parametrize(("preset", "inner", "retries", "own"), [
+    ("rti", RTIController, type(None), False), ("sqp", RTIController, Rescue, True),
+    ("seed-like", NMPC, type(None), True),
 ])
 def test_a_preset_keeps_its_own_supervisor_and_a_bare_one_gets_the_fallback(preset, inner,
-                                                                            retries):
+                                                                            retries, own):
     safe = presets.full_stack(HOP, preset=preset).controller
     assert isinstance(safe, Supervisor) and isinstance(safe.controller, inner)
-    assert isinstance(safe.retries, retries) and isinstance(safe.fallback, ShiftThenLQR)
+    fallback = ShiftThenLQR if own else type(fallbacks.make(presets.FULL_STACK_FALLBACK))
+    assert isinstance(safe.retries, retries) and isinstance(safe.fallback, fallback)
 
 
 def test_the_stack_guides_where_the_line_is_blocked_and_holds_near_the_target():

@@ -294,3 +294,100 @@ def test_the_rows_go_to_json_and_back(rows, tmp_path):
     path = robustness.write_json(rows, tmp_path / "sub" / "rows.json")
     assert json.loads(path.read_text()) == [asdict(r) for r in rows]
 
+
+
+# ---------------------------------------------------------------------------------------------
+# The outage set
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_outage_set_is_every_combination_in_order():
+    cases = robustness.outage_cases(["two-pillars", "forest"], winds=(0.5, 1.0),
+                                    durations=(1.0, 3.0), fallback_names=("shift-then-lqr",
+                                                                          "short-nmpc"))
+    assert len(cases) == 2 * 2 * len(robustness.OUTAGE_DIRECTIONS) * 2 * 2 * 2
+    assert len(set(cases)) == len(cases)
+    assert [c.fallback for c in cases[:2]] == ["shift-then-lqr", "short-nmpc"]
+    assert {c.scenario for c in cases[: len(cases) // 2]} == {"two-pillars"}
+    # The full set: 4 lengths, 2 starts, 2 winds from 4 directions, every scenario.
+    full = robustness.outage_cases()
+    assert len(full) == 4 * 2 * 2 * 4 * len(robustness.scenarios.names())
+    for case in full[:8]:
+        wind = np.array(case.plant().wind.mean)
+        assert np.linalg.norm(wind) == pytest.approx(case.wind)
+        assert math.degrees(math.atan2(wind[1], wind[0])) % 360 == pytest.approx(case.direction)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"scenario_names": ["nowhere"]}, "scenario"),
+    ({"starts": ("soon",)}, r"start must be one of 'closest', 'before', 'random'"),
+    ({"fallback_names": ("hope",)}, r"fallback must be one of 'shift-then-lqr'"),
+    ({"durations": (0.0,)}, r"duration must be"),
+])
+def test_a_bad_outage_set_is_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        robustness.outage_cases(**kwargs)
+
+
+def closest_at(result, t_close: float):
+    """The flight displaced along +x, towards the pillar, furthest at t_close [s]: there it
+    passes closest."""
+    return by_distance(result, lambda t: np.maximum(0.0, 1.0 - np.abs(t - t_close)))
+
+
+def test_an_outage_starts_at_the_closest_approach_before_it_or_at_random(hovering):
+    flight = closest_at(hovering, 1.2)
+    sample = int(np.argmin(np.abs(flight.solve_t - 1.2)))
+    case = robustness.OutageCase("hover", 0.5, 0.0, 1.0, "closest", "shift-then-lqr")
+    assert robustness._start_sample(case, flight, 10) == sample
+    before = replace(case, start="before")
+    assert robustness._start_sample(before, flight, 10) == sample - round(
+        robustness.LEAD_TIME / flight.dt)
+    starts = set()
+    for direction in range(0, 360, 10):
+        rand = replace(case, start="random", direction=float(direction))
+        k = robustness._start_sample(rand, flight, 10)
+        # The same outage for every fallback; inside the window.
+        assert k == robustness._start_sample(replace(rand, fallback="short-nmpc"), flight, 10)
+        t = flight.solve_t[k]
+        assert robustness.RANDOM_START_WINDOW[0] <= t + 1e-9
+        assert t <= flight.t[-1] - robustness.RANDOM_START_WINDOW[1] + 1e-9
+        starts.add(k)
+    # 3 s airborne from the start: the window, from 1 s in to 2 s before the end, is one sample.
+    assert starts == {round(robustness.RANDOM_START_WINDOW[0] / flight.dt)}
+
+
+def test_an_outage_row_fails_a_touch_of_the_pillar_or_the_floor(hovering):
+    case = robustness.OutageCase("hover", 0.5, 0.0, 1.0, "closest", "shift-then-lqr")
+    row = robustness._outage_row(case, hovering, 5, 10, [1e-3, 3e-3])
+    assert row.passed and not row.collided and row.fallback_time == pytest.approx(2e-3)
+    assert row.t_start == hovering.solve_t[5] and row.samples == 10
+    inside = np.zeros((len(hovering.t), 3))
+    inside[len(inside) // 2, :2] = np.array([PILLAR.cx, PILLAR.cy]) - hovering.target[:2]
+    touched = robustness._outage_row(case, with_positions(hovering, inside), 5, 10, [])
+    assert touched.collided and touched.min_clearance < 0 and not touched.passed
+    states = hovering.states.copy()
+    states[len(states) // 2, Z] = 0.0  # down on the floor in mid-flight
+    floored = robustness._outage_row(case, replace(hovering, states=states), 5, 10, [])
+    assert floored.floor_clearance == 0.0 and floored.collided and not floored.passed
+
+
+@pytest.fixture(scope="module")
+def two_winds():
+    """Two groups of one outage each: the shortest outage at the closest approach."""
+    return robustness.outage_cases(["two-pillars"], winds=(0.5,), directions=(0.0, 90.0),
+                                   durations=(0.5,), starts=("closest",))
+
+
+def timeless(rows):
+    return [{k: v for k, v in asdict(r).items() if k != "fallback_time"} for r in rows]
+
+
+def test_the_outage_set_in_worker_processes_is_the_serial_one_bit_for_bit(two_winds):
+    serial = robustness.run_outages(two_winds, jobs=1, progress=False)
+    parallel = robustness.run_outages(two_winds, jobs=2, progress=False)
+    assert timeless(serial) == timeless(parallel)
+    assert [(r.scenario, r.direction) for r in serial] == [(c.scenario, c.direction)
+                                                          for c in two_winds]
+    for row in serial:
+        assert row.samples == 5 and row.fallback_samples == 5 and row.passed, row

@@ -26,16 +26,36 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from quadlab.dynamics import PHI, POS, VEL, VX, Z, hover_state, hover_thrust, make_dynamics
+from quadlab.dynamics import (
+    PHI,
+    POS,
+    VEL,
+    VX,
+    Z,
+    hover_state,
+    hover_thrust,
+    make_dynamics,
+    rotation_matrix,
+)
 from quadlab.estimation import steady_target
+from quadlab.fallbacks import (
+    Barrier,
+    attitude_for,
+    barrier_rows,
+    clearance_derivatives,
+    make,
+    nearest_feasible,
+)
 from quadlab.integrators import make_rk4
 from quadlab.nmpc import NMPC, MPCSolution, WarmStart, build_count
-from quadlab.obstacles import Cylinder
+from quadlab.obstacles import Cylinder, clearance
 from quadlab.ocp import ConstraintLayout, DecisionLayout, StageReference, shift_rows
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.safety import (
+    OUTAGE_STATUS,
     STATE_BOUND_TOLERANCE,
     STATE_SLACK_ALLOWANCE,
+    Outage,
     Rescue,
     ShiftThenLQR,
     SoftTwins,
@@ -726,3 +746,222 @@ def test_without_the_twins_the_same_wind_makes_the_nlp_infeasible(windy):
     assert set(result.status[failed]) == {"Infeasible_Problem_Detected"}
     assert result.law[3:].tolist() == ["shifted"] * 3 + ["lqr"]
     assert not result.summary().lost
+
+
+# ---------------------------------------------------------------------------------------------
+# Forced outages
+# ---------------------------------------------------------------------------------------------
+
+
+class Counted:
+    """A controller that counts the solves it is asked for."""
+
+    def __init__(self, inner: NMPC) -> None:
+        self.inner, self.calls = inner, 0
+
+    def solve(self, *args, **kwargs) -> MPCSolution:
+        self.calls += 1
+        return self.inner.solve(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value) -> None:
+        if name in ("inner", "calls"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.inner, name, value)
+
+
+@pytest.mark.parametrize(("start", "duration"), [(0, 2), (3, 4), (6, 0)])
+def test_an_outage_fails_exactly_its_samples_without_calling_the_solver(pillar_pair, start,
+                                                                         duration):
+    good, _ = pillar_pair
+    counted = Counted(good)
+    outage = Outage(SoftTwins(), start=start, duration=duration)
+    result = closed_loop(Supervisor(counted, outage, ShiftThenLQR(3)), PAST_A_PILLAR, t_end=1.0)
+    out = list(range(start, start + duration))
+    assert np.flatnonzero(~result.success).tolist() == out == list(outage.samples)
+    assert set(result.status[out]) <= {OUTAGE_STATUS}
+    assert np.all(result.iterations[out] == 0) and np.all(result.solve_time[out] == 0.0)
+    assert np.all(result.fallback[out]) and not result.fallback[~np.isin(
+        np.arange(len(result.law)), out)].any()
+    # Every other sample is solved (once: no failure, so no retry), the outage's never.
+    assert counted.calls == len(result.solve_t) - duration
+    # A second flight counts its samples from 0 again.
+    again = closed_loop(Supervisor(counted, outage, ShiftThenLQR(3)), PAST_A_PILLAR, t_end=1.0)
+    assert np.flatnonzero(~again.success).tolist() == out
+
+
+def test_a_seeded_outage_starts_in_its_window_the_same_for_the_same_seed():
+    starts = {Outage.seeded(None, 5, 10, 30, seed).start for seed in range(200)}
+    assert min(starts) == 10 and max(starts) == 30  # both ends can be drawn
+    assert Outage.seeded(None, 5, 10, 30, 7).start == Outage.seeded(SoftTwins(), 5, 10, 30,
+                                                                     7).start
+    rng = np.random.default_rng(7)
+    assert Outage.seeded(None, 5, 10, 30, 7).start == rng.integers(10, 31)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"start": -1}, r"Outage.start must be .*got -1"),
+    ({"duration": 1.5}, r"Outage.duration must be .*got 1.5"),
+])
+def test_an_outage_refuses_a_bad_sample(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Outage(None, **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# The barrier filter: the exponential CBF on the clearance
+# ---------------------------------------------------------------------------------------------
+
+BARRIER = Barrier()
+
+
+def near_the_pillar(rng) -> tuple[np.ndarray, np.ndarray]:
+    """A position 0.05..0.6 m from PILLAR's side at a random height on it, and a velocity."""
+    angle = rng.uniform(0, 2 * np.pi)
+    rho = PILLAR.r + rng.uniform(0.05, 0.6)
+    p = np.array([PILLAR.cx + rho * np.cos(angle), PILLAR.cy + rho * np.sin(angle),
+                  rng.uniform(0.3, 1.7)])
+    return p, rng.normal(0.0, 1.0, 3)
+
+
+def barrier_by_differences(p, v, acc, obstacle, barrier: Barrier, tau: float = 1e-3) -> float:
+    """``h'' + k1 h' + k0 (h - margin)`` along the motion ``p + v t + acc t^2 / 2``, its time
+    derivatives by central differences of the exact clearance."""
+    h = [clearance(p + v * t + 0.5 * acc * t**2, obstacle)[0] for t in (-tau, 0.0, tau)]
+    k1, k0 = barrier.gains
+    return ((h[2] - 2 * h[1] + h[0]) / tau**2 + k1 * (h[2] - h[0]) / (2 * tau)
+            + k0 * (h[1] - barrier.margin))
+
+
+def test_the_clearance_derivatives_of_a_cylinder_side_are_the_radial_ones():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        p, _ = near_the_pillar(rng)
+        h, grad, hess = clearance_derivatives(p, PILLAR)
+        r = np.hypot(p[0] - PILLAR.cx, p[1] - PILLAR.cy)
+        n = np.array([p[0] - PILLAR.cx, p[1] - PILLAR.cy, 0.0]) / r
+        assert h == pytest.approx(r - PILLAR.r, abs=1e-12)
+        np.testing.assert_allclose(grad, n, atol=1e-7)
+        curvature = (np.diag([1.0, 1.0, 0.0]) - np.outer(n, n)) / r  # of |p_xy - c|
+        np.testing.assert_allclose(hess, curvature, atol=1e-4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_filtered_acceleration_meets_the_barrier_along_the_motion(seed):
+    rng = np.random.default_rng(seed)
+    p, v = near_the_pillar(rng)
+    wanted = rng.normal(0.0, 4.0, 3)
+    G, b = barrier_rows(p, v, (PILLAR,), BARRIER, airborne=False)
+    acc = nearest_feasible(wanted, G, b)
+    # The condition, recomputed along the motion the acceleration gives.
+    # (The differences in time are good to about 1e-5 of the terms, v' hess h v the largest.)
+    tol = 1e-4 * (1 + abs(b[0]))
+    assert barrier_by_differences(p, v, acc, PILLAR, BARRIER) >= -tol
+    assert barrier_by_differences(p, v, wanted, PILLAR, BARRIER) == pytest.approx(
+        float(G[0] @ wanted - b[0]), abs=tol)
+    # And the change is the least there is: scipy's solution of the same QP.
+    from scipy.optimize import minimize
+
+    ref = minimize(lambda x: np.sum((x - wanted) ** 2), wanted, jac=lambda x: 2 * (x - wanted),
+                   constraints=[{"type": "ineq", "fun": lambda x: G @ x - b, "jac": lambda x: G}],
+                   method="SLSQP", options={"ftol": 1e-12})
+    np.testing.assert_allclose(acc, ref.x, atol=1e-5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_nearest_feasible_point_solves_the_qp_of_several_rows(seed):
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(seed)
+    G, b, x0 = rng.normal(size=(4, 3)), rng.normal(size=4), rng.normal(size=3) * 3
+    b = np.minimum(b, G @ rng.normal(size=3)) - 0.1  # some point meets every row
+    x = nearest_feasible(x0, G, b)
+    ref = minimize(lambda y: np.sum((y - x0) ** 2), x0, jac=lambda y: 2 * (y - x0),
+                   constraints=[{"type": "ineq", "fun": lambda y: G @ y - b, "jac": lambda y: G}],
+                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+    assert np.all(G @ x >= b - 1e-7)
+    np.testing.assert_allclose(x, ref.x, atol=1e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_attitude_for_an_acceleration_gives_it_on_the_model(seed):
+    rng = np.random.default_rng(seed)
+    acc, d, psi = rng.normal(0, 2.0, 3), rng.normal(0, 0.3, 3), rng.uniform(-np.pi, np.pi)
+    phi, theta, thrust = attitude_for(acc, psi, d, PARAMS, tilt_max=np.pi / 3)
+    R = np.asarray(ca.DM(rotation_matrix(phi, theta, psi)))
+    got = R[:, 2] * thrust / PARAMS.m - PARAMS.g * np.array([0, 0, 1]) + d / PARAMS.m
+    np.testing.assert_allclose(got, acc, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fallbacks that know the obstacles, in closed loop
+# ---------------------------------------------------------------------------------------------
+
+TOWARDS = Scenario("towards-a-pillar", (Cylinder(2.0, 0.0, 0.3, 0.0, 2.0),),
+                   hover_state(0.0, 0.4, 1.0), hover_state(4.0, 0.4, 1.0), 2.5)
+"""Past a pillar, 0.1 m beside the line, airborne from the start; it passes closest 1.25 s
+in. The plain loop plans without the wind's force."""
+CROSSWIND = Plant(wind=Wind(mean=(0.0, -0.5, 0.0)))  # towards the pillar
+
+
+@pytest.fixture(scope="module")
+def towards():
+    return NMPC(PARAMS, CONFIG, TOWARDS.obstacles)
+
+
+def outage_flight(nmpc: NMPC, fallback, start: int, duration: int, plant=CROSSWIND):
+    safe = Supervisor(nmpc, Outage(SoftTwins(), start, duration), fallback)
+    return closed_loop(safe, TOWARDS, plant)
+
+
+@pytest.mark.parametrize("make_fallback", [lambda: ShiftThenLQR(3), lambda: make("cbf"),
+                                           lambda: make("brake"), lambda: make("short-nmpc")],
+                         ids=["shift-then-lqr", "cbf", "brake", "short-nmpc"])
+def test_without_an_outage_every_fallback_flies_the_same_flight(towards, make_fallback):
+    plain = closed_loop(Supervisor(towards, SoftTwins(), ShiftThenLQR(3)), TOWARDS, CROSSWIND)
+    flown = outage_flight(towards, make_fallback(), 0, 0)
+    for name in ("states", "controls", "predictions", "planned_controls"):
+        np.testing.assert_array_equal(getattr(flown, name), getattr(plain, name), err_msg=name)
+    assert set(flown.law) <= {"nmpc", "nmpc-soft"}
+
+
+def test_an_outage_beside_a_pillar_that_the_old_fallback_touched_keeps_clear(towards):
+    # The solver out from 0.6 s to 1.1 s, just before the closest approach. The old
+    # fallback flies the last plan open loop for three samples, then the LQR along its nodes;
+    # the wind it does not know carries the vehicle into the pillar.
+    old = outage_flight(towards, ShiftThenLQR(3), 6, 5)
+    new = outage_flight(towards, make("short-nmpc"), 6, 5)
+    assert old.clearance().min() < 0
+    assert new.clearance().min() > 0 and new.ending == "completed"
+    assert new.law[6:11].tolist() == ["short-nmpc"] * 5
+    assert set(new.law[:6]) == set(new.law[11:]) == {"nmpc"}
+    # Each plan that flew obeys the model from the state it was made at and keeps its
+    # predicted nodes out of the pillar's buffer, within the soft NLP's tolerance.
+    F = make_rk4(make_dynamics(PARAMS), CONFIG.dt)
+    short = make("short-nmpc").horizon
+    for i in range(6, 11):
+        X, U = new.predictions[i], new.planned_controls[i]
+        np.testing.assert_array_equal(X[0], new.measured[i])
+        for k in range(len(U)):
+            np.testing.assert_allclose(X[k + 1], np.asarray(F(X[k], U[k])).ravel(), atol=1e-6)
+        grown_clearance = clearance(X[1:short + 1, POS], TOWARDS.obstacles[0]) - CONFIG.buffer_xy
+        assert grown_clearance.min() > -1e-3
+
+
+def test_the_short_nmpc_fallback_answers_from_random_states_near_a_pillar(towards):
+    fallback = make("short-nmpc")
+    rng = np.random.default_rng(3)
+    pillar = TOWARDS.obstacles[0]
+    for _ in range(5):
+        s0 = hover_state(pillar.cx + rng.uniform(-1.0, -0.5), rng.uniform(-0.8, 0.8), 1.0)
+        s0[VX] = rng.uniform(0.3, 1.2)  # heading for the pillar
+        fallback.reset()
+        plan = fallback.plan(towards, None, s0, None, TOWARDS.target)
+        assert plan.law == "short-nmpc" and plan.X.shape == (CONFIG.N + 1, 12)
+        assert np.all(clearance(plan.X[:, POS], pillar) > 0)

@@ -23,7 +23,7 @@ from ._feedback import (
     verdict,
 )
 from ._feedback import as_number as _as_number
-from ._feedback import close as _close
+from ._feedback import is_right as _is_right
 
 __all__ = [
     "BOUND_STATES",
@@ -69,8 +69,12 @@ PENALTY_TARGET = hover_state(6.0, 3.5, 1.0)
 
 # The largest obstacle multiplier of that plan with the default hard NMPC. The tests re-derive it
 # by solving, so a change of defaults cannot leave it stale.
-_PENALTY_MULTIPLIER = 575.6
-_PENALTY_RTOL = 0.1
+_PENALTY_MULTIPLIER = 575.587
+# Multipliers of that hard plan that are not the threshold: the largest of all rows of g (a
+# dynamics row), and the largest of the bounds on W (lam_x).
+_PENALTY_ALL_ROWS = 2948.65
+_PENALTY_BOUNDS = 459.966
+_PENALTIES_FLOWN = (100.0, 300.0, 1000.0, 3000.0)
 
 
 def check_mismatch_thrust(answer, params: QuadParams | None = None) -> Feedback:
@@ -93,8 +97,7 @@ def check_mismatch_thrust(answer, params: QuadParams | None = None) -> Feedback:
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     nominal = hover_thrust(params)
     right = MISMATCH_MASS * nominal
-    rtol = 5e-3
-    if _close(value, right, rtol):
+    if _is_right(value, right):
         return verdict(True, "")
     traps = [
         (nominal, "That holds the model's mass. The plant is heavier than the model thinks."),
@@ -107,12 +110,12 @@ def check_mismatch_thrust(answer, params: QuadParams | None = None) -> Feedback:
         ),
     ]
     for trap, hint in traps:
-        if _close(value, trap, rtol):
+        if _is_right(value, trap):
             return verdict(False, hint)
     return verdict(
         False,
-        "At rest the four rotors together carry the plant's weight m_plant g, with m_plant the "
-        "model's m scaled by MISMATCH_MASS.",
+        "At rest the four rotors together carry a weight: whose, the model's or the plant's? "
+        "Then share it among the rotors.",
     )
 
 
@@ -139,23 +142,23 @@ def check_wind_tilt(answer, params: QuadParams | None = None) -> Feedback:
     params = QuadParams() if params is None else instance("params", params, QuadParams)
     ratio = WIND_FORCE / (params.m * params.g)
     right = math.atan(ratio)
-    rtol = 5e-3
-    if _close(value, right, rtol):
+    if _is_right(value, right):
         return verdict(True, "")
-    if _close(value, math.degrees(right), rtol):
+    if _is_right(value, math.degrees(right)):
         return verdict(False, "Angles in quadlab are in radians.")
-    if _close(value, ratio, rtol):
+    if _is_right(value, ratio):
         return verdict(
             False,
             "Close: that is the small-angle value. Write both force balances and divide them.",
         )
-    if _close(value, math.asin(ratio), rtol):
+    if _is_right(value, math.asin(ratio)):
         return verdict(False, "The thrust is not m g when tilted. Divide the two balances.")
-    if _close(value, math.atan(1 / ratio), rtol):
+    if _is_right(value, math.atan(1 / ratio)):
         return verdict(False, "That is the angle from the horizontal; measure it from vertical.")
     return verdict(
         False,
-        "Horizontal balance: T sin(tilt) = F. Vertical balance: T cos(tilt) = m g.",
+        "Write the two balances of the tilted thrust, the horizontal one against the wind and "
+        "the vertical one against the weight, and combine them to lose the thrust.",
     )
 
 
@@ -230,7 +233,10 @@ def check_exact_penalty(answer) -> Feedback:
     """Check the smallest soft-constraint penalty that keeps the soft plan equal to the hard one.
 
     The flight is ``PENALTY_START`` to ``PENALTY_TARGET`` past ``PENALTY_PILLAR`` with the default
-    ``MPCConfig``. Answers within 10 % of the threshold pass.
+    ``MPCConfig``. The threshold is the largest multiplier of the hard plan's obstacle rows; an
+    answer within the one tolerance (:data:`~quadlab.exercises._feedback.RTOL`, 0.5 %) passes.
+    A hint names what the answer is instead (the default, another multiplier, a penalty flown
+    in the notebook), never on which side of the threshold it lies.
 
     Parameters
     ----------
@@ -244,28 +250,28 @@ def check_exact_penalty(answer) -> Feedback:
     if answer is None:
         return _FILL_IN
     value = _as_number(answer, "The penalty")
-    right = _PENALTY_MULTIPLIER
-    if _close(value, right, _PENALTY_RTOL):
+    if _is_right(value, _PENALTY_MULTIPLIER):
         return verdict(True, "")
     if value <= 0:
-        return verdict(False, "A penalty must be positive: it is the price of one unit of slack.")
-    if _close(value, MPCConfig().soft_penalty, 1e-9):
-        return verdict(
-            False,
-            "That is the default soft_penalty. The question asks where the soft plan starts to "
-            "differ from the hard plan.",
-        )
-    if value > right:
-        return verdict(
-            False,
-            "Too high: that is safe, but smaller penalties work too. Look at the hard plan's "
-            "multipliers of the obstacle rows.",
-        )
-    return verdict(
-        False,
-        "Too low: the soft plan would buy slack. The threshold is the largest multiplier of the "
-        "obstacle rows of g in the hard plan (sol.lam_g at nmpc.nlp.glayout.obstacles).",
-    )
+        return verdict(False, "A penalty must be positive: it is the price of one unit of slack, "
+                       "and a multiplier's size is what to compare it with.")
+    if _is_right(value, MPCConfig().soft_penalty):
+        return verdict(False, "That is the default soft_penalty. The question asks for this "
+                       "plan's own threshold.")
+    if _is_right(value, _PENALTY_ALL_ROWS):
+        return verdict(False, "That multiplier belongs to a row of g that is not an obstacle row "
+                       "(a dynamics row): the slack prices only the obstacle rows, "
+                       "nlp.glayout.obstacles.")
+    if _is_right(value, _PENALTY_BOUNDS):
+        return verdict(False, "That is a multiplier of a bound on W (lam_x); the slack relaxes "
+                       "the obstacle rows of g, whose multipliers are in lam_g.")
+    if any(_is_right(value, rho) for rho in _PENALTIES_FLOWN):
+        return verdict(False, "That is one of the penalties flown above, a round number. The "
+                       "threshold is read off the hard plan: its multipliers of the obstacle "
+                       "rows.")
+    return verdict(False, "That is not this plan's threshold. Take the hard plan's multipliers "
+                   "of the obstacle rows of g (reference.lam_g[pillar_hard.nlp.glayout.obstacles])"
+                   ": the threshold is the largest of them in size.")
 
 
 def _right_mismatch_thrust(params: QuadParams | None = None) -> tuple[float]:
@@ -283,3 +289,95 @@ _ANSWERS = {
     "check_wind_tilt": _right_wind_tilt,
 }
 """Check name -> the right numbers, a function of the check's arguments other than the answer."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Build it: the barrier condition of one cylinder (the fallback's safety filter)
+# ---------------------------------------------------------------------------------------------
+
+BARRIER_CYLINDER = Cylinder(2.0, 1.0, 0.3, 0.0, 2.0)
+"""The pillar of the barrier exercise."""
+_BARRIER_FORM = "one number: psi for that p, v and acc"
+
+
+def _barrier_pieces():
+    from .. import fallbacks
+
+    return fallbacks, (fallbacks.barrier_rows, fallbacks.clearance_derivatives,
+                       fallbacks.Barrier)
+
+
+def _barrier_cases(rng, trials: int):
+    """Positions 0.05..0.8 m from the pillar's side at heights along it, velocities and
+    accelerations, a rate lam and a margin."""
+    cyl = BARRIER_CYLINDER
+    for _ in range(trials):
+        angle, gap = rng.uniform(0, 2 * np.pi), rng.uniform(0.05, 0.8)
+        p = np.array([cyl.cx + (cyl.r + gap) * np.cos(angle),
+                      cyl.cy + (cyl.r + gap) * np.sin(angle), rng.uniform(0.3, 1.7)])
+        yield p, rng.normal(0, 1.0, 3), rng.normal(0, 3.0, 3), rng.uniform(1.0, 4.0), \
+            rng.uniform(0.0, 0.1)
+
+
+def _barrier_terms(p, v, acc, rate, margin) -> dict[str, float]:
+    """The condition's terms for the side of BARRIER_CYLINDER, from the package's rows."""
+    fallbacks, _ = _barrier_pieces()
+    barrier = fallbacks.Barrier(rate=rate, margin=margin)
+    h, grad, hess = fallbacks.clearance_derivatives(p, BARRIER_CYLINDER)
+    return {"h": h - margin, "h1": float(grad @ v), "h2": float(grad @ acc + v @ hess @ v),
+            "curve": float(v @ hess @ v), "k1": barrier.gains[0], "k0": barrier.gains[1],
+            "margin": margin}
+
+
+def check_cylinder_barrier(fn, trials: int = 8, seed: int = 0) -> Feedback:
+    """Build it: ``fn(p, v, acc, cylinder, rate, margin) -> psi``, the exponential control
+    barrier function's condition ``psi = h'' + 2 rate h' + rate^2 (h - margin)`` on the
+    clearance h of a cylinder's side, for a vehicle at p (3,) [m] with velocity v (3,) [m/s]
+    and acceleration acc (3,) [m/s^2]; the filter keeps psi >= 0. Checked on random states
+    beside :data:`BARRIER_CYLINDER` against :func:`quadlab.fallbacks.barrier_rows`, which
+    (with the clearance's derivatives) is unavailable to ``fn``."""
+    from ._feedback import learner_function, raised, returned, without
+
+    if not learner_function("check_cylinder_barrier", fn,
+                            "fn(p, v, acc, cylinder, rate, margin) -> psi"):
+        return _FILL_IN
+    fallbacks, pieces = _barrier_pieces()
+    rng = np.random.default_rng(seed)
+    for p, v, acc, rate, margin in _barrier_cases(rng, trials):
+        G, b = fallbacks.barrier_rows(p, v, (BARRIER_CYLINDER,),
+                                      fallbacks.Barrier(rate=rate, margin=margin), False)
+        want = float(G[0] @ acc - b[0])
+        terms = _barrier_terms(p, v, acc, rate, margin)
+        try:
+            with without(fn, *pieces):
+                out = fn(p.copy(), v.copy(), acc.copy(), BARRIER_CYLINDER, rate, margin)
+        except Exception as exc:  # the learner's code: any error becomes a hint
+            return raised(exc)
+        if out is None:
+            return _FILL_IN
+        try:
+            got = float(np.asarray(out, dtype=float).reshape(()))
+        except (TypeError, ValueError):
+            return returned(out, _BARRIER_FORM)
+        if abs(got - want) > 1e-6 * (1 + abs(want)):
+            return verdict(False, _barrier_hint(got, terms))
+    return verdict(True, "")
+
+
+def _barrier_hint(got: float, t: dict[str, float]) -> str:
+    """What differs, read from the terms (never the right number)."""
+    def near(x: float) -> bool:
+        return abs(got - x) <= 1e-6 * (1 + abs(x))
+
+    psi = t["h2"] + t["k1"] * t["h1"] + t["k0"] * t["h"]
+    if near(psi - t["curve"]):
+        return ("h'' is missing a term: the side is curved, so moving along it changes the "
+                "clearance's rate too (v' hess(h) v), not only the acceleration along grad h.")
+    if near(t["h2"] + t["k1"] / 2 * t["h1"] + t["k0"] * t["h"]):
+        return "the h' term: for a double root at -rate, the polynomial is (s + rate)^2."
+    if near(psi + t["k0"] * t["margin"]):
+        return "the margin: the barrier keeps h - margin >= 0, not h itself."
+    if near(-psi):
+        return "the sign: psi is positive where the motion is safe."
+    return ("the clearance of the side is the horizontal distance to the axis less the radius; "
+            "differentiate it twice along the motion p + v t + acc t^2 / 2.")
