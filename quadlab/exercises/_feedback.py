@@ -210,3 +210,22 @@ def unavailable(fn: Callable, pieces: Iterable = (), methods: Iterable[tuple[typ
     """``without(fn, *pieces)`` and :func:`methods_unavailable` together."""
     with without(fn, *pieces), methods_unavailable(methods):
         yield
+
+
+def as_labels(answer, labels, kind: str) -> set[str]:
+    """The set of labels in a learner's answer (``"AC"``, ``"A, C"`` or ``{"A", "C"}``), each
+    one of ``labels``; ``ValueError`` naming ``kind`` for anything else."""
+    if isinstance(answer, str):
+        items = [c for c in answer.upper() if not c.isspace() and c not in ",;"]
+    elif isinstance(answer, Iterable):
+        items = []
+        for item in answer:
+            if not isinstance(item, str):
+                raise ValueError(f"The answer must hold labels such as 'A', got {item!r}")
+            items.append(item.strip().upper())
+    else:
+        raise ValueError(f"The answer must be labels such as {{'A', 'C'}}, got {answer!r}")
+    unknown = sorted(set(items) - set(labels))
+    if unknown:
+        raise ValueError(f"Unknown labels {unknown}; the {kind} are labelled {', '.join(labels)}")
+    return set(items)

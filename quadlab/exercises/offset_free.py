@@ -10,7 +10,7 @@ unavailable to the learner's function while it runs, and say what differs.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from ..sizes import N_INPUTS, N_STATES
 from ._feedback import (
     FILL_IN,
     Feedback,
+    as_labels,
     as_number,
     is_right,
     learner_function,
@@ -133,22 +134,7 @@ def _observable_sets() -> set[str]:
 
 
 def _labels(answer) -> set[str]:
-    if isinstance(answer, str):
-        items = [c for c in answer.upper() if not c.isspace() and c not in ",;"]
-    elif isinstance(answer, Iterable):
-        items = []
-        for item in answer:
-            if not isinstance(item, str):
-                raise ValueError(f"The answer must hold labels such as 'A', got {item!r}")
-            items.append(item.strip().upper())
-    else:
-        raise ValueError(f"The answer must be labels such as {{'A', 'C'}}, got {answer!r}")
-    unknown = sorted(set(items) - set(SENSOR_SETS))
-    if unknown:
-        raise ValueError(
-            f"Unknown labels {unknown}; the sets are labelled {', '.join(SENSOR_SETS)}"
-        )
-    return set(items)
+    return as_labels(answer, SENSOR_SETS, "sets")
 
 
 def check_observable_sensors(answer) -> Feedback:

@@ -9,7 +9,6 @@ the answer; an answer of the wrong kind (a string where a number belongs, NaN) r
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 
 import numpy as np
 
@@ -20,6 +19,7 @@ from ..params import MPCConfig, QuadParams
 from ._feedback import FILL_IN as _FILL_IN
 from ._feedback import (
     Feedback,
+    as_labels,
     verdict,
 )
 from ._feedback import as_number as _as_number
@@ -163,22 +163,7 @@ def check_wind_tilt(answer, params: QuadParams | None = None) -> Feedback:
 
 
 def _labels(answer) -> set[str]:
-    if isinstance(answer, str):
-        items = [c for c in answer.upper() if not c.isspace() and c not in ",;"]
-    elif isinstance(answer, Iterable):
-        items = []
-        for item in answer:
-            if not isinstance(item, str):
-                raise ValueError(f"The answer must hold labels such as 'A', got {item!r}")
-            items.append(item.strip().upper())
-    else:
-        raise ValueError(f"The answer must be labels such as {{'A', 'C'}}, got {answer!r}")
-    unknown = sorted(set(items) - set(BOUND_STATES))
-    if unknown:
-        raise ValueError(
-            f"Unknown labels {unknown}; the states are labelled {', '.join(BOUND_STATES)}"
-        )
-    return set(items)
+    return as_labels(answer, BOUND_STATES, "states")
 
 
 def _outside_bounds(config: MPCConfig) -> set[str]:
