@@ -53,12 +53,14 @@ from .realtime import (
     check_which_is_fastest,
 )
 from .robustness import (
+    BARRIER_CYLINDER,
     BOUND_STATES,
     MISMATCH_MASS,
     PENALTY_PILLAR,
     PENALTY_START,
     PENALTY_TARGET,
     WIND_FORCE,
+    check_cylinder_barrier,
     check_exact_penalty,
     check_infeasible_states,
     check_mismatch_thrust,
@@ -75,6 +77,7 @@ from .simulation import (
 from .tuning import FOREST_MARGIN, FOREST_T_LIMIT, check_forest_weights
 
 __all__ = [
+    "BARRIER_CYLINDER",
     "BOUND_STATES",
     "DURATION_PATH",
     "EXERCISE_BOX",
@@ -99,6 +102,7 @@ __all__ = [
     "check_box_constraint",
     "check_budget_fraction",
     "check_closed_loop_sample",
+    "check_cylinder_barrier",
     "check_cylinder_constraint",
     "check_defects",
     "check_ekf_correct",

@@ -26,12 +26,14 @@ from ._feedback import as_number as _as_number
 from ._feedback import is_right as _is_right
 
 __all__ = [
+    "BARRIER_CYLINDER",
     "BOUND_STATES",
     "MISMATCH_MASS",
     "PENALTY_PILLAR",
     "PENALTY_START",
     "PENALTY_TARGET",
     "WIND_FORCE",
+    "check_cylinder_barrier",
     "check_exact_penalty",
     "check_infeasible_states",
     "check_mismatch_thrust",
