@@ -23,7 +23,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from quadlab.dynamics import (
@@ -893,6 +893,14 @@ def test_the_nearest_feasible_point_solves_the_qp_of_several_rows(seed):
 def test_the_attitude_for_an_acceleration_gives_it_on_the_model(seed):
     rng = np.random.default_rng(seed)
     acc, d, psi = rng.normal(0, 2.0, 3), rng.normal(0, 0.3, 3), rng.uniform(-np.pi, np.pi)
+    # Only an acceleration the tilt limit allows can be had: the thrust vector it needs must
+    # point up and lean less than the limit on each angle (checked in the heading's frame).
+    need = PARAMS.m * (acc + PARAMS.g * np.array([0.0, 0.0, 1.0])) - d
+    c, s = np.cos(psi), np.sin(psi)
+    tx, ty = c * need[0] + s * need[1], -s * need[0] + c * need[1]
+    assume(need[2] > 0.1)
+    assume(abs(np.arctan2(-ty, np.hypot(tx, need[2]))) < np.pi / 3 - 1e-3)
+    assume(abs(np.arctan2(tx, need[2])) < np.pi / 3 - 1e-3)
     phi, theta, thrust = attitude_for(acc, psi, d, PARAMS, tilt_max=np.pi / 3)
     R = np.asarray(ca.DM(rotation_matrix(phi, theta, psi)))
     got = R[:, 2] * thrust / PARAMS.m - PARAMS.g * np.array([0, 0, 1]) + d / PARAMS.m
