@@ -827,7 +827,7 @@ def near_the_pillar(rng) -> tuple[np.ndarray, np.ndarray]:
     return p, rng.normal(0.0, 1.0, 3)
 
 
-def barrier_by_differences(p, v, acc, obstacle, barrier: Barrier, tau: float = 1e-3) -> float:
+def barrier_by_differences(p, v, acc, obstacle, barrier: Barrier, tau: float = 1e-4) -> float:
     """``h'' + k1 h' + k0 (h - margin)`` along the motion ``p + v t + acc t^2 / 2``, its time
     derivatives by central differences of the exact clearance."""
     h = [clearance(p + v * t + 0.5 * acc * t**2, obstacle)[0] for t in (-tau, 0.0, tau)]
@@ -858,7 +858,9 @@ def test_the_filtered_acceleration_meets_the_barrier_along_the_motion(seed):
     G, b = barrier_rows(p, v, (PILLAR,), BARRIER, airborne=False)
     acc = nearest_feasible(wanted, G, b)
     # The condition, recomputed along the motion the acceleration gives.
-    # (The differences in time are good to about 1e-5 of the terms, v' hess h v the largest.)
+    # (Central differences at tau = 1e-4 s: the truncation error, tau^2 / 12 of the fourth
+    # derivative, stays below 2e-6 over 3000 seeds; at 1e-3 s it reached 2.6e-4 and beat the
+    # tolerance. The rounding error, eps h / tau^2, is about 1e-8.)
     tol = 1e-4 * (1 + abs(b[0]))
     assert barrier_by_differences(p, v, acc, PILLAR, BARRIER) >= -tol
     assert barrier_by_differences(p, v, wanted, PILLAR, BARRIER) == pytest.approx(
