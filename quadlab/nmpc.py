@@ -21,6 +21,7 @@ import numpy as np
 from . import _validate, codegen
 from .dynamics import hover_thrust
 from .lqr import hover_lqr
+from .moving import Moving
 from .obstacles import Box, Cylinder, Obstacle
 from .ocp import (
     ConstraintLayout,
@@ -33,6 +34,7 @@ from .ocp import (
     stage_rows,
 )
 from .params import TUNING_FIELDS, MPCConfig, QuadParams, Weights
+from .prediction import prediction_blocks
 from .sizes import N_INPUTS, N_STATES
 from .solvers import default_solver_options
 
@@ -154,7 +156,9 @@ class NMPC:
         Prediction model parameters. Default ``QuadParams()``.
     config : MPCConfig, optional
         Default ``MPCConfig()``.
-    obstacles : iterable of Cylinder or Box
+    obstacles : iterable of Cylinder, Box or Moving
+        A moving obstacle's predicted offsets come with each reference
+        (:class:`quadlab.prediction.ObstaclePrediction`).
     solver : str or None
         A CasADi nlpsol plugin: "ipopt" (default), "fatrop", "sqpmethod", ...; None builds the
         NLP and its parameters without a solver (for a controller that solves it its own way,
@@ -204,8 +208,8 @@ class NMPC:
         t0 = time.perf_counter()
         self.params = _validate.instance("params", params or QuadParams(), QuadParams)
         self.config = _validate.instance("config", config or MPCConfig(), MPCConfig)
-        if isinstance(obstacles, (Cylinder, Box)) or not isinstance(obstacles, Iterable):
-            raise ValueError(f"obstacles must be an iterable of Cylinder or Box, got {obstacles!r}")
+        if isinstance(obstacles, (Cylinder, Box, Moving)) or not isinstance(obstacles, Iterable):
+            raise ValueError(f"obstacles must be an iterable of obstacles, got {obstacles!r}")
         self.obstacles = tuple(obstacles)
         if solver is not None and (not isinstance(solver, str) or not ca.has_nlpsol(solver)):
             raise ValueError(f"unknown solver {solver!r}; try 'ipopt', 'fatrop' or 'sqpmethod'")
@@ -286,7 +290,7 @@ class NMPC:
             s0=_validate.state("s0", s0), s_ref=stage_rows("s_ref", ref.s, self.N + 1, N_STATES),
             q=w.q_diag, r=w.r_diag, qf=qf, a_ref=a_ref, rho=cfg.soft_penalty,
             d=0.0 if d is None else _validate.vector("d", d, 3), qf_cross=qf_cross,
-        )
+            **prediction_blocks(ref.prediction, self.nlp.playout))
 
     def terminal_weight(self, weights: Weights) -> tuple[np.ndarray, np.ndarray]:
         """The terminal weight as its diagonal (12,) and off-diagonal part (12, 12):

@@ -127,7 +127,7 @@ def smooth_step(u, beta: float):
     return 0.5 * (1 + ca.tanh(0.5 * beta * u))
 
 
-def cylinder_constraint(cyl: Cylinder, x, y, z, config: MPCConfig):
+def cylinder_constraint(cyl: Cylinder, x, y, z, config: MPCConfig, grow=0.0):
     """The seed's sigmoid-switched cylinder constraint, extended to floating cylinders.
 
     ``h = dx^2 + dy^2 - S(z) (r + buffer_xy)^2 >= 0`` with
@@ -135,23 +135,24 @@ def cylinder_constraint(cyl: Cylinder, x, y, z, config: MPCConfig):
     0 above it, which switches the constraint off over the cylinder. For a floating cylinder S also
     holds a second switch ``sigmoid(beta (z - z_bot))``, ``z_bot = z_min - buffer_z``, so that the
     space underneath is free. The seed used ``z_max`` without a vertical buffer and ignored
-    ``z_min``.
+    ``z_min``. ``grow`` [m] (a number or a CasADi symbol) adds to both buffers: the growing
+    margin of a moving obstacle's prediction (:mod:`quadlab.prediction`).
 
     Returns
     -------
     CasADi expression [m^2]
     """
     beta = config.cyl_steepness
-    s = smooth_step(cyl.z_max + config.buffer_z - z, beta)
+    s = smooth_step(cyl.z_max + config.buffer_z + grow - z, beta)
     if cyl.floating:
-        s = s * smooth_step(z - (cyl.z_min - config.buffer_z), beta)
+        s = s * smooth_step(z - (cyl.z_min - config.buffer_z - grow), beta)
     dx, dy = x - cyl.cx, y - cyl.cy
-    return dx**2 + dy**2 - s * (cyl.r + config.buffer_xy) ** 2
+    return dx**2 + dy**2 - s * (cyl.r + config.buffer_xy + grow) ** 2
 
 
-def _inside_distances(box: Box, x, y, z, config: MPCConfig):
+def _inside_distances(box: Box, x, y, z, config: MPCConfig, grow=0.0):
     """Distances from the six buffered faces, positive on the inner side of each."""
-    bxy, bz = config.buffer_xy, config.buffer_z
+    bxy, bz = config.buffer_xy + grow, config.buffer_z + grow
     return [
         x - (box.x_min - bxy),
         (box.x_max + bxy) - x,
@@ -162,7 +163,7 @@ def _inside_distances(box: Box, x, y, z, config: MPCConfig):
     ]
 
 
-def box_seed_constraint(box: Box, x, y, z, config: MPCConfig):
+def box_seed_constraint(box: Box, x, y, z, config: MPCConfig, grow=0.0):
     """The seed's smooth box: ``h = 1 - M prod_i sigmoid(beta d_i) >= 0``.
 
     ``d_i`` is the distance inside the i-th buffered face. Deep inside, every sigmoid is 1 and
@@ -171,12 +172,12 @@ def box_seed_constraint(box: Box, x, y, z, config: MPCConfig):
     *outside* a buffered face: a keep-out margin far larger than the buffer (notebook 04).
     """
     prod = 1
-    for d in _inside_distances(box, x, y, z, config):
+    for d in _inside_distances(box, x, y, z, config, grow):
         prod = prod * smooth_step(d, config.box_beta)
     return 1 - config.box_M * prod
 
 
-def box_sdf_constraint(box: Box, x, y, z, config: MPCConfig):
+def box_sdf_constraint(box: Box, x, y, z, config: MPCConfig, grow=0.0):
     """A smooth signed distance to the buffered box: a log-sum-exp maximum of face distances.
 
     ``h = (1/kappa) log sum_i exp(kappa e_i) >= 0`` with ``e_i = -d_i`` the distance outside
@@ -186,20 +187,21 @@ def box_sdf_constraint(box: Box, x, y, z, config: MPCConfig):
     is in metres and grows linearly away from the box, which keeps the NLP well scaled.
     """
     kappa = config.sdf_sharpness
-    e = ca.vertcat(*[-d for d in _inside_distances(box, x, y, z, config)])
+    e = ca.vertcat(*[-d for d in _inside_distances(box, x, y, z, config, grow)])
     # Shifting by the max keeps exp() from overflowing; the shift cancels in value and gradient.
     m = ca.mmax(e)
     return m + ca.log(ca.sum1(ca.exp(kappa * (e - m)))) / kappa
 
 
-def constraint(obstacle: Obstacle, x, y, z, config: MPCConfig):
-    """The smooth constraint ``h(x, y, z) >= 0`` of any obstacle, in the form the config asks."""
+def constraint(obstacle: Obstacle, x, y, z, config: MPCConfig, grow=0.0):
+    """The smooth constraint ``h(x, y, z) >= 0`` of any obstacle, in the form the config asks,
+    its buffers grown by ``grow`` [m]."""
     if isinstance(obstacle, Cylinder):
-        return cylinder_constraint(obstacle, x, y, z, config)
+        return cylinder_constraint(obstacle, x, y, z, config, grow)
     if isinstance(obstacle, Box):
         if config.box_form == "seed":
-            return box_seed_constraint(obstacle, x, y, z, config)
-        return box_sdf_constraint(obstacle, x, y, z, config)
+            return box_seed_constraint(obstacle, x, y, z, config, grow)
+        return box_sdf_constraint(obstacle, x, y, z, config, grow)
     raise ValueError(f"obstacle must be a Cylinder or a Box, got {type(obstacle).__name__}")
 
 

@@ -53,6 +53,7 @@ import numpy as np
 from . import _validate, dynamics
 from .dynamics import make_dynamics
 from .integrators import make_rk4
+from .moving import Moving, split
 from .obstacles import Box, Cylinder, Obstacle, constraint
 from .params import MPCConfig, QuadParams, Weights
 from .sizes import N_INPUTS, N_STATES
@@ -88,11 +89,15 @@ class StageReference:
         one row per stage; None: hover thrust.
     weights : Weights, optional
         Weights for this solve instead of the config's.
+    prediction : ObstaclePrediction, optional
+        Where the moving obstacles will be at the nodes 1..N, and their margins
+        (:mod:`quadlab.prediction`); needed when the NLP has moving obstacles.
     """
 
     s: np.ndarray
     a: np.ndarray | None = None
     weights: Weights | None = None
+    prediction: object | None = None
 
 
 def shift_rows(values: np.ndarray) -> np.ndarray:
@@ -311,7 +316,8 @@ class ConstraintLayout:
 # broadcasts a single (12,) or (4,) row to every node, which is point-to-point. A block without a
 # default must be given to ``pack``; one with a default may be left out, so a new block need not
 # change the callers that pack P.
-def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None], ...]:
+def _parameter_blocks(N: int, n_moving: int = 0) -> tuple[tuple[str, tuple[int, ...],
+                                                                 float | None], ...]:
     return (
         ("s0", (N_STATES,), None),
         ("s_ref", (N + 1, N_STATES), None),
@@ -324,6 +330,10 @@ def _parameter_blocks(N: int) -> tuple[tuple[str, tuple[int, ...], float | None]
         ("d", (3,), 0.0),
         # The off-diagonal part of a full terminal weight (the LQR's P); zero for a diagonal one.
         ("qf_cross", (N_STATES, N_STATES), 0.0),
+        # Each moving obstacle's predicted offset [m] and margin [m] at the nodes 1..N (row k for
+        # node k+1); empty without moving obstacles, so a static NLP's P is as it was.
+        ("moving_offset", (N, n_moving, 3), 0.0),
+        ("moving_margin", (N, n_moving), 0.0),
     )
 
 
@@ -352,6 +362,10 @@ class ParameterLayout:
     qf_cross : (12, 12) int ndarray
         The off-diagonal part of a full terminal weight (default 0; used by the NLP only with
         ``MPCConfig(terminal_cost="lqr")``).
+    moving_offset : (N, n_moving, 3) int ndarray
+        The predicted offset of each moving obstacle at the nodes 1..N [m] (default 0).
+    moving_margin : (N, n_moving) int ndarray
+        The margin [m] its buffers grow by at each node (default 0).
     size : int
         Length of P.
     """
@@ -366,14 +380,17 @@ class ParameterLayout:
     rho: np.ndarray
     d: np.ndarray
     qf_cross: np.ndarray
+    moving_offset: np.ndarray
+    moving_margin: np.ndarray
     size: int
     blocks: tuple = field(repr=False, default=())
 
     @classmethod
-    def build(cls, N: int) -> ParameterLayout:
-        """Lay out P for horizon N, block after block in the order of the attributes above."""
+    def build(cls, N: int, n_moving: int = 0) -> ParameterLayout:
+        """Lay out P for horizon N and n_moving moving obstacles, block after block in the
+        order of the attributes above."""
         c = _Counter()
-        table = _parameter_blocks(N)
+        table = _parameter_blocks(N, n_moving)
         blocks = {name: c.block(shape) for name, shape, _ in table}
         return cls(N, **blocks, size=c.n, blocks=table)
 
@@ -536,8 +553,9 @@ def build_nlp(
     params : QuadParams
         The prediction model's physical parameters.
     config : MPCConfig
-    obstacles : iterable of Cylinder or Box
-        Their constraints act on s_1..s_N.
+    obstacles : iterable of Cylinder, Box or Moving
+        Their constraints act on s_1..s_N; a moving obstacle's at its predicted offset and
+        margin of each node, read from P.
     transcription : {"multiple", "single"}
         Multiple shooting (states are decision variables) or single shooting (states eliminated
         by a forward rollout; kept for teaching).
@@ -556,9 +574,9 @@ def build_nlp(
         raise ValueError("single shooting has no states in W; use layout='seed'")
     # The prediction model takes the disturbance estimate d (a parameter) as an external force.
     F = make_rk4(make_dynamics(params, config.euler_rates, disturbance=True), config.dt)
-    lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
+    lay, glay, play = _layouts(config, obstacles, multiple, layout)
     traj = _decision_symbols(lay, play, F, multiple)
-    g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
+    g = _constraint_rows(glay, play, traj, F if multiple else None, obstacles, config)
     J = _objective(traj, play, config.terminal_cost == "lqr")
     penalty = _slack_penalty(traj) if config.soft_obstacles or config.soft_states else 0
     lbw, ubw = _decision_bounds(lay, config, multiple)
@@ -578,22 +596,22 @@ def build_nlp(
 def _obstacle_tuple(obstacles: Iterable[Obstacle]) -> tuple[Obstacle, ...]:
     obstacles = tuple(obstacles)
     for i, obs in enumerate(obstacles):
-        _validate.instance(f"obstacles[{i}]", obs, (Cylinder, Box))
+        _validate.instance(f"obstacles[{i}]", obs, (Cylinder, Box, Moving))
     return obstacles
 
 
 def _layouts(
-    config: MPCConfig, n_obs: int, multiple: bool, layout: LayoutName
+    config: MPCConfig, obstacles: tuple, multiple: bool, layout: LayoutName
 ) -> tuple[DecisionLayout, ConstraintLayout, ParameterLayout]:
     """The layouts of W, g and P. Soft bounds and single shooting write state bounds as rows."""
-    N, soft_states = config.N, config.soft_states
+    N, soft_states, n_obs = config.N, config.soft_states, len(obstacles)
     if multiple:
         lay = DecisionLayout.build(N, n_obs, config.soft_obstacles, layout, soft_states)
     else:
         lay = DecisionLayout.single_shooting(N, n_obs, config.soft_obstacles, soft_states)
     state_rows = soft_states or not multiple
     glay = ConstraintLayout.build(N, n_obs, multiple, state_rows, stagewise=layout == "stagewise")
-    return lay, glay, ParameterLayout.build(N)
+    return lay, glay, ParameterLayout.build(N, len(split(obstacles)[1]))
 
 
 def _decision_symbols(
@@ -615,6 +633,7 @@ def _decision_symbols(
 
 def _constraint_rows(
     glay: ConstraintLayout,
+    play: ParameterLayout,
     traj: _Trajectory,
     F: ca.Function | None,
     obstacles: tuple[Obstacle, ...],
@@ -626,7 +645,7 @@ def _constraint_rows(
     rows.put(glay.init, traj.S[0] - traj.par["s0"])
     if F is not None:
         _dynamics_rows(rows, glay, traj, F)
-    _obstacle_rows(rows, glay, traj, obstacles, config)
+    _obstacle_rows(rows, glay, play, traj, obstacles, config)
     if glay.state_lower.size:
         _state_bound_rows(rows, glay, traj, config.soft_states)
     return rows.vertcat()
@@ -642,18 +661,29 @@ def _dynamics_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, F) ->
 def _obstacle_rows(
     rows: _Rows,
     glay: ConstraintLayout,
+    play: ParameterLayout,
     traj: _Trajectory,
     obstacles: tuple[Obstacle, ...],
     config: MPCConfig,
 ) -> None:
-    """``h_j(s_{k+1}) (+ slack) >= 0`` for every obstacle j on the nodes 1..N."""
+    """``h_j(s_{k+1}) (+ slack) >= 0`` for every obstacle j on the nodes 1..N; a moving one's
+    the same form, at the node's point minus its predicted offset, buffers grown by its
+    margin."""
     if not obstacles:
         return
     lay = traj.layout
     for k in range(lay.N):
         s = traj.S[k + 1]
         x, y, z = s[dynamics.X], s[dynamics.Y], s[dynamics.Z]
-        h = [constraint(obs, x, y, z, config) for obs in obstacles]
+        h, m = [], 0
+        for obs in obstacles:
+            if not isinstance(obs, Moving):
+                h.append(constraint(obs, x, y, z, config))
+                continue
+            o = traj.P[play.moving_offset[k, m].tolist()]
+            grow = traj.P[int(play.moving_margin[k, m])]
+            h.append(constraint(obs.shape, x - o[0], y - o[1], z - o[2], config, grow))
+            m += 1
         if config.soft_obstacles:
             h = [hj + traj.W[int(lay.slack_obs[k, j])] for j, hj in enumerate(h)]
         rows.put(glay.obstacles[k], ca.vertcat(*h))

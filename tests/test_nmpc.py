@@ -807,8 +807,8 @@ def test_solve_names_bad_input(controller, call, pattern):
         ({"params": QuadParams(thrust_min=0.5)},
          r"MPCConfig thrust bounds \[0\.0, 15\.0\] exceed the vehicle's \[0\.5, 15\.0\]"),
         ({"obstacles": [(3.0, 3.0, 0.3)]},
-         r"obstacles\[0\] must be a Cylinder or Box, got tuple: \(3\.0, 3\.0, 0\.3\)"),
-        ({"obstacles": PILLAR}, r"obstacles must be an iterable of Cylinder or Box"),
+         r"obstacles\[0\] must be a Cylinder or Box or Moving, got tuple: \(3\.0, 3\.0, 0\.3\)"),
+        ({"obstacles": PILLAR}, r"obstacles must be an iterable of obstacles"),
         ({"compiled": "yes"}, r"compiled must be a bool, got 'yes'"),
     ],
 )

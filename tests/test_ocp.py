@@ -268,24 +268,27 @@ def test_layouts_reject_what_they_cannot_hold(call, pattern):
 # ---------------------------------------------------------------------------------------------
 
 
-def block_shapes(N: int) -> dict[str, tuple[int, ...]]:
-    """The shapes of P's blocks for horizon N: the references hold one row per node."""
+def block_shapes(N: int, n_moving: int = 0) -> dict[str, tuple[int, ...]]:
+    """The shapes of P's blocks for horizon N: the references hold one row per node, the
+    moving obstacles' offsets and margins one per node 1..N."""
     return {
         "s0": (N_STATES,), "s_ref": (N + 1, N_STATES), "q": (N_STATES,), "r": (N_INPUTS,),
         "qf": (N_STATES,), "a_ref": (N, N_INPUTS), "rho": (), "d": (3,),
-        "qf_cross": (N_STATES, N_STATES),
+        "qf_cross": (N_STATES, N_STATES), "moving_offset": (N, n_moving, 3),
+        "moving_margin": (N, n_moving),
     }
 
 
-@pytest.mark.parametrize("N", [1, 20])
-def test_parameter_layout_uses_every_index_once(N):
-    play = ParameterLayout.build(N)
-    assert set(play.names) == set(block_shapes(N))
-    assert play.size == sum(int(np.prod(shape)) for shape in block_shapes(N).values())
+@pytest.mark.parametrize(("N", "n_moving"), [(1, 0), (20, 0), (20, 2)])
+def test_parameter_layout_uses_every_index_once(N, n_moving):
+    play = ParameterLayout.build(N, n_moving)
+    shapes = block_shapes(N, n_moving)
+    assert set(play.names) == set(shapes)
+    assert play.size == sum(int(np.prod(shape)) for shape in shapes.values())
     np.testing.assert_array_equal(
         every_index(*(getattr(play, name) for name in play.names)), np.arange(play.size)
     )
-    for name, shape in block_shapes(N).items():
+    for name, shape in shapes.items():
         assert getattr(play, name).shape == shape
 
 
@@ -681,7 +684,7 @@ def test_stagewise_constraints_are_ordered_by_stage():
         ({"layout": "diagonal"}, r"layout must be one of 'seed', 'stagewise', got 'diagonal'"),
         ({"transcription": "single", "layout": "stagewise"}, "single shooting"),
         ({"obstacles": [(3.0, 3.0, 0.3)]},
-         r"obstacles\[0\] must be a Cylinder or Box, got tuple: \(3\.0, 3\.0, 0\.3\)"),
+         r"obstacles\[0\] must be a Cylinder or Box or Moving, got tuple: \(3\.0, 3\.0, 0\.3\)"),
         ({"config": MPCConfig(soft_states=True), "layout": "stagewise"}, "stagewise"),
     ],
 )
