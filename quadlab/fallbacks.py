@@ -45,6 +45,7 @@ from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
 from .obstacles import Obstacle, clearance, min_clearance
 from .ocp import StageReference
+from .prediction import snapshot
 from .safety import ShiftThenLQR, _hold_point, usable
 from .sizes import N_INPUTS
 
@@ -286,17 +287,20 @@ class BarrierFilter:
             previous = self._theirs  # the inner fallback goes on from its own plan
         plan = self.inner.plan(controller, previous, s0, d, reference)
         self._theirs = plan
-        self._mine = self._filter(controller, plan, np.asarray(s0, dtype=float), d)
+        self._mine = self._filter(controller, plan, np.asarray(s0, dtype=float), d,
+                                  getattr(reference, "prediction", None))
         return self._mine
 
-    def _filter(self, controller, plan: MPCSolution, s0: np.ndarray, d) -> MPCSolution:
+    def _filter(self, controller, plan: MPCSolution, s0: np.ndarray, d,
+                prediction=None) -> MPCSolution:
         if self._F is None:
             self._F, self._lqr = _model(controller), hover_lqr(controller.params,
                                                                controller.config)
         force = np.zeros(3) if d is None else np.asarray(d, dtype=float)
         s1 = np.asarray(self._F(s0, np.concatenate([plan.U[0], force]))).ravel()
         acc = (s1[VEL] - s0[VEL]) / controller.dt
-        G, b = barrier_rows(s0[POS], s0[VEL], controller.obstacles, self.barrier,
+        G, b = barrier_rows(s0[POS], s0[VEL], snapshot(controller.obstacles, prediction),
+                            self.barrier,
                             airborne=s0[Z] > self.barrier.margin)
         if G.size == 0 or np.all(G @ acc >= b):
             return plan
@@ -364,7 +368,7 @@ class BrakeToHover(ShiftThenLQR):
         for j in range(N, -1, -1):
             brake = self._braking(track.X[j], s_ref, a_ref, d, N)
             path = np.vstack([track.X[: j + 1], brake[1:]])
-            if self._clear(path[:, POS], controller.obstacles):
+            if self._clear(path[:, POS], snapshot(controller.obstacles, ref.prediction)):
                 U = np.vstack([track.U[:j], self._brake_U])[:N]
                 self._track = replace(track, X=path[: N + 1], U=U)
                 self._hold = _hold_point(brake[-1], s_ref)
@@ -464,7 +468,8 @@ class ShortNMPC:
         s = np.asarray(ref.s)
         a = None if ref.a is None else np.asarray(ref.a)
         return StageReference(s[: n + 1] if s.ndim == 2 else s,
-                              a[:n] if a is not None and a.ndim == 2 else a, ref.weights)
+                              a[:n] if a is not None and a.ndim == 2 else a, ref.weights,
+                              None if ref.prediction is None else ref.prediction.cut(n))
 
     def _extended(self, controller, sol: MPCSolution, d) -> MPCSolution:
         """The short plan over the controller's horizon: then the LQR rests at its end."""

@@ -30,11 +30,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from . import _validate
-from .moving import Moving
+from .moving import Moving, translated
+from .obstacles import grown
 
 __all__ = [
     "TRACKER_MARGIN",
@@ -42,10 +44,13 @@ __all__ = [
     "GrowingMargin",
     "KnownMotion",
     "ObstaclePrediction",
+    "PredictionName",
     "PredictionSource",
     "Sighting",
     "Tracker",
+    "make",
     "prediction_blocks",
+    "snapshot",
 ]
 
 
@@ -251,7 +256,9 @@ class Tracker(_Sighted):
     sighting : Sighting, optional
         Default: 3 cm of noise, seed 0.
     accel_std : float
-        Acceleration noise [m/s^2 per sqrt(s)], > 0 (default 1.0).
+        Acceleration noise [m/s^2 per sqrt(s)], > 0. The default 0.5 trades the velocity's
+        noise (a median error of about 0.18 m/s with 3 cm sightings at 10 Hz) against the lag
+        after a turn (about 0.4 s to within 0.3 m/s of the new velocity).
     velocity_std : float
         The first estimate's velocity uncertainty [m/s], > 0 (default 1.0).
     margin : GrowingMargin, optional
@@ -264,7 +271,7 @@ class Tracker(_Sighted):
     """
 
     def __init__(self, moving: Sequence[Moving], sighting: Sighting = Sighting(),
-                 accel_std: float = 1.0, velocity_std: float = 1.0,
+                 accel_std: float = 0.5, velocity_std: float = 1.0,
                  margin: GrowingMargin = TRACKER_MARGIN) -> None:
         self.accel_std = _validate.positive("Tracker.accel_std", accel_std)
         self.velocity_std = _validate.positive("Tracker.velocity_std", velocity_std)
@@ -340,3 +347,42 @@ def kalman_position_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, noise_st
 
 PredictionSource = KnownMotion | Tracker | Frozen
 """The prediction sources the course offers."""
+
+PredictionName = Literal["known", "tracker", "frozen"]
+"""The prediction sources by name, the ideal first."""
+
+
+def make(name: str, moving: Sequence[Moving], sighting: Sighting = Sighting()):
+    """The prediction source of this name for these moving obstacles (None for none), with
+    its default margin: none for the known motion and the frozen obstacle,
+    :data:`TRACKER_MARGIN` for the tracker."""
+    name = _validate.choice("prediction", name, PredictionName)
+    if not tuple(moving):
+        return None
+    if name == "known":
+        return KnownMotion(moving)
+    if name == "frozen":
+        return Frozen(moving, sighting)
+    return Tracker(moving, sighting)
+
+
+def snapshot(obstacles, prediction: ObstaclePrediction | None, node: int = 0) -> tuple:
+    """Static obstacles for a law that knows no prediction: the static ones as they are, each
+    moving one where the prediction puts it at row ``node`` (node ``node + 1``), grown by its
+    margin there (where it stands at t = 0 without a prediction)."""
+    out, m = [], 0
+    for obstacle in obstacles:
+        if not isinstance(obstacle, Moving):
+            out.append(obstacle)
+            continue
+        if prediction is None:
+            out.append(obstacle.shape)
+        else:
+            out.append(_grown_by(translated(obstacle.shape, prediction.offsets[node, m]),
+                                 float(prediction.margins[node, m])))
+        m += 1
+    return tuple(out)
+
+
+def _grown_by(obstacle, margin: float):
+    return grown(obstacle, margin, margin) if margin > 0 else obstacle

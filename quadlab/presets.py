@@ -42,6 +42,7 @@ from .estimation import EstimatorKind, make_estimator
 from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
+from .prediction import make as make_prediction
 from .references import Hold
 from .rti import SQP_TOLERANCE, RTIController
 from .safety import Rescue, ShiftThenLQR, SoftTwins, Supervisor
@@ -203,11 +204,13 @@ def build(
 
 @dataclass(frozen=True, eq=False)
 class Stack:
-    """The three objects a closed-loop flight is handed: controller, estimator, reference."""
+    """The objects a closed-loop flight is handed: controller, estimator, reference, and the
+    prediction source of the moving obstacles (None without any)."""
 
     controller: object
     estimator: object
     reference: object
+    predictor: object = None
 
 
 def full_stack(
@@ -218,6 +221,7 @@ def full_stack(
     estimator: EstimatorKind | None = "ekf",
     controller=None,
     fallback: str | None = None,
+    prediction: str = "tracker",
 ) -> Stack:
     """The course's full stack for a scenario.
 
@@ -240,6 +244,10 @@ def full_stack(
     fallback : str, optional
         The fallback's name (:func:`quadlab.fallbacks.names`); default
         :data:`FULL_STACK_FALLBACK`.
+    prediction : {"known", "tracker", "frozen"}
+        Where the moving obstacles' predictions come from (:func:`quadlab.prediction.make`);
+        default the tracker with its growing margin. The planner plans around the static
+        obstacles only: the NMPC avoids the moving ones about the guide's path.
 
     Returns
     -------
@@ -251,8 +259,9 @@ def full_stack(
     sc = scenarios.get(scenario)
     if fallback is not None:
         choice("fallback", fallback, fallbacks.FallbackName)
+    predictor = make_prediction(prediction, sc.moving)
     if controller is None:
-        controller = build(preset, sc.obstacles, params, config)
+        controller = build(preset, sc.all_obstacles, params, config)
         if not isinstance(controller, Supervisor):
             twins = SoftTwins() if isinstance(controller, NMPC) else None
             controller = Supervisor(controller, twins,
@@ -261,11 +270,11 @@ def full_stack(
             controller = Supervisor(controller.controller, controller.retries,
                                     fallbacks.make(fallback))
     if estimator is None:
-        return Stack(controller, None, guidance.guide(sc, controller))
+        return Stack(controller, None, guidance.guide(sc, controller), predictor)
     kind = choice("estimator", estimator, EstimatorKind)
     est = make_estimator(kind, controller.params, controller.dt,
                          euler_rates=controller.config.euler_rates)
-    return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target))
+    return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target), predictor)
 
 
 def fly(
@@ -274,9 +283,10 @@ def fly(
     t_end: float | None = None,
     preset: str = "default",
     progress: bool = False,
+    prediction: str = "tracker",
 ) -> SimResult:
     """Fly a scenario (a name or a Scenario) with the full stack (:func:`full_stack`)."""
     sc = scenarios.get(scenario)
-    stack = full_stack(sc, preset=preset)
+    stack = full_stack(sc, preset=preset, prediction=prediction)
     return closed_loop(stack.controller, sc, plant, stack.estimator, stack.reference, t_end,
-                       progress)
+                       progress, stack.predictor)

@@ -30,10 +30,11 @@ import numpy as np
 
 from ._validate import instance, integer, nonnegative, positive, state, vector
 from .dynamics import POS, hover_state
+from .moving import ConstantVelocity, Moving, Turn
 from .obstacles import Box, Cylinder, Obstacle, clearance, grown
 from .params import MPCConfig
 
-__all__ = ["TRAPS", "Scenario", "get", "names", "segment_hits"]
+__all__ = ["MOVING", "TRAPS", "Scenario", "get", "names", "segment_hits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +56,9 @@ class Scenario:
     buffer_xy, buffer_z : float
         Buffers [m] that start and target must keep from every obstacle (the default
         controller's buffers).
+    moving : tuple of Moving
+        Obstacles that move (:mod:`quadlab.moving`); the start must keep the buffers from
+        each where it is at t = 0.
     """
 
     name: str
@@ -66,6 +70,7 @@ class Scenario:
     description: str = ""
     buffer_xy: float = field(default=MPCConfig.buffer_xy)
     buffer_z: float = field(default=MPCConfig.buffer_z)
+    moving: tuple = ()
 
     def __post_init__(self) -> None:
         instance("Scenario.name", self.name, str)
@@ -82,6 +87,8 @@ class Scenario:
                     f"Scenario.obstacles must hold Cylinder or Box, got {type(obs).__name__}"
                 )
         object.__setattr__(self, "obstacles", obstacles)
+        object.__setattr__(self, "moving", tuple(
+            instance(f"Scenario.moving[{i}]", m, Moving) for i, m in enumerate(self.moving)))
         positive("Scenario.t_end", self.t_end)
         for name in ("buffer_xy", "buffer_z"):
             nonnegative(f"Scenario.{name}", getattr(self, name))
@@ -93,6 +100,15 @@ class Scenario:
                         f"Scenario {self.name!r}: {which} {point.round(3).tolist()} lies inside "
                         f"(or within the buffer of) {obs!r}"
                     )
+        for obs in self.moving:
+            if clearance(self.start[POS], grown(obs.shape, self.buffer_xy, self.buffer_z))[0] <= 0:
+                raise ValueError(f"Scenario {self.name!r}: start {self.start[POS].tolist()} lies "
+                                 f"inside (or within the buffer of) {obs.name or obs!r} at t = 0")
+
+    @property
+    def all_obstacles(self) -> tuple:
+        """The static obstacles, then the moving ones: what a controller must avoid."""
+        return self.obstacles + self.moving
 
     def with_target(self, target) -> Scenario:
         """A copy with another target state (checked like the original)."""
@@ -106,6 +122,7 @@ class Scenario:
             self.description,
             self.buffer_xy,
             self.buffer_z,
+            self.moving,
         )
 
 
@@ -219,9 +236,61 @@ _TRAPS = (
         "the walls.",
     ),
 )
-_SCENARIOS = {s.name: s for s in _BUILT_IN + _TRAPS}
+_LINE_TARGET = hover_state(7.0, 0.0, 1.5)
+_MOVING = (
+    Scenario(
+        "crossing-pillar",
+        (),
+        _ORIGIN,
+        _LINE_TARGET,
+        10.0,
+        description="A pillar crosses the straight line at 1 m/s, at x = 3.5 m, when the "
+        "vehicle gets there.",
+        moving=(Moving(Cylinder(3.5, -2.0, 0.3, 0.0, 3.0), ConstantVelocity((0.0, 1.0, 0.0)),
+                       "pillar"),),
+    ),
+    Scenario(
+        "two-crossing",
+        (),
+        _ORIGIN,
+        _LINE_TARGET,
+        10.0,
+        description="Two pillars cross the straight line in opposite directions at 0.8 m/s.",
+        moving=(
+            Moving(Cylinder(2.5, -1.6, 0.3, 0.0, 3.0), ConstantVelocity((0.0, 0.8, 0.0)),
+                   "pillar A"),
+            Moving(Cylinder(4.5, 2.0, 0.3, 0.0, 3.0), ConstantVelocity((0.0, -0.8, 0.0)),
+                   "pillar B"),
+        ),
+    ),
+    Scenario(
+        "sliding-door",
+        (Box(3.25, 3.75, -4.5, -2.0, 0.0, 3.0), Box(3.25, 3.75, 2.0, 4.5, 0.0, 3.0)),
+        _ORIGIN,
+        _LINE_TARGET,
+        12.0,
+        description="A box 0.6 m wide slides at 1 m/s across the 4 m gap between two walls, "
+        "closing it when the vehicle gets there.",
+        moving=(Moving(Box(3.3, 3.7, -2.6, -2.0, 0.0, 3.0), ConstantVelocity((0.0, 1.0, 0.0)),
+                       "door"),),
+    ),
+    Scenario(
+        "turning-pillar",
+        (),
+        _ORIGIN,
+        _LINE_TARGET,
+        10.0,
+        description="A pillar runs beside the straight line towards the vehicle, then turns "
+        "across it at t = 1.4 s: a constant-velocity prediction made before the turn errs.",
+        moving=(Moving(Cylinder(6.0, 1.2, 0.3, 0.0, 3.0),
+                       Turn((-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), 1.4), "pillar"),),
+    ),
+)
+_SCENARIOS = {s.name: s for s in _BUILT_IN + _TRAPS + _MOVING}
 TRAPS = tuple(s.name for s in _TRAPS)
 """The scenarios whose straight line ends in a local minimum of the plain NMPC."""
+MOVING = tuple(s.name for s in _MOVING)
+"""The scenarios with moving obstacles (notebook 11): flown with a prediction source."""
 
 
 def names() -> tuple[str, ...]:

@@ -21,7 +21,7 @@ crashed, and the flight ends there.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -30,20 +30,35 @@ from tqdm.auto import tqdm
 from . import scenarios
 from ._validate import choice, instance, nonnegative, positive, seed, vector
 from .disturbances import Push, Wind
-from .dynamics import POS, VEL, VX, VY, VZ, Z, hover_thrust, make_dynamics
+from .dynamics import VX, VY, VZ, Z, hover_thrust, make_dynamics
+from .flight import (
+    NMPC_LAWS,
+    REACH_POSITION_TOL,
+    REACH_SPEED_TOL,
+    SimResult,
+    Summary,
+    obstacle_table,
+)
 from .integrators import make_rk4
-from .obstacles import Box, Cylinder, min_clearance
 from .ocp import StageReference
 from .params import EulerRates, QuadParams
 from .sizes import N_INPUTS, N_STATES
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Plant", "Push", "SimResult", "Summary", "Wind", "closed_loop", "make_plant_step"]
+__all__ = [
+    "NMPC_LAWS",
+    "REACH_POSITION_TOL",
+    "REACH_SPEED_TOL",
+    "Plant",
+    "Push",
+    "SimResult",
+    "Summary",
+    "Wind",
+    "closed_loop",
+    "make_plant_step",
+]
 
-REACH_POSITION_TOL = 0.05  # m
-REACH_SPEED_TOL = 0.05  # m/s
-NMPC_LAWS = ("nmpc", "nmpc-soft")  # the laws that are a successful solve
 TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becomes an obstacle
 # On the floor its reaction holds the vehicle up, so the model cannot tell an upward or a
 # sideways disturbance from it; only a missing thrust (a heavier plant, d_z < 0) is visible.
@@ -131,193 +146,6 @@ def make_plant_step(plant: Plant) -> ca.Function:
     return _PLANT_CACHE[key]
 
 
-def _obstacle_table(obstacles) -> tuple[np.ndarray, np.ndarray]:
-    cyl = [(o.cx, o.cy, o.r, o.z_min, o.z_max) for o in obstacles if isinstance(o, Cylinder)]
-    box = [
-        (o.x_min, o.x_max, o.y_min, o.y_max, o.z_min, o.z_max)
-        for o in obstacles
-        if isinstance(o, Box)
-    ]
-    return np.array(cyl, dtype=float).reshape(-1, 5), np.array(box, dtype=float).reshape(-1, 6)
-
-
-@dataclass(frozen=True)
-class Summary:
-    """The headline numbers of a flight (see :meth:`SimResult.summary`)."""
-
-    reached: bool
-    final_error: float
-    final_speed: float
-    min_clearance: float
-    collided: bool
-    crashed: bool
-    lost: bool
-    success_rate: float
-    n_solves: int
-    n_fallbacks: int
-    solve_median: float
-    solve_p95: float
-    solve_max: float
-
-    def __str__(self) -> str:
-        lost = "LOST " if self.lost else ""
-        return (
-            f"{lost}reached={self.reached} final_error={self.final_error:.3f} m "
-            f"min_clearance={self.min_clearance:.3f} m success={100 * self.success_rate:.0f}% "
-            f"solve median={1e3 * self.solve_median:.1f} ms p95={1e3 * self.solve_p95:.1f} ms "
-            f"max={1e3 * self.solve_max:.1f} ms"
-        )
-
-
-@dataclass(frozen=True, eq=False)
-class SimResult:
-    """The log of a closed-loop flight.
-
-    Attributes
-    ----------
-    t : (K,) ndarray
-        Plant time stamps [s], ``t[k] = k dt_plant``.
-    states : (K, 12) ndarray
-        True plant states at ``t``.
-    controls : (K, 4) ndarray
-        Thrusts applied from ``t[k]`` to ``t[k+1]`` [N] (the last row repeats the one before).
-    solve_t : (M,) ndarray
-        Times of the NMPC solves [s].
-    predictions : (M, N+1, 12) ndarray
-        Predicted state trajectory of each solve (of the plan actually used).
-    planned_controls : (M, N, 4) ndarray
-        Planned thrusts of each solve.
-    measured : (M, 12) ndarray
-        The state the NMPC saw at each solve (noisy when the plant adds noise).
-    status : (M,) str ndarray
-        Solver status of each solve.
-    success, fallback : (M,) bool ndarray
-        Whether the solve succeeded, and whether the controller's fallback flew instead of it
-        (``law`` neither ``"nmpc"`` nor ``"nmpc-soft"``).
-    iterations : (M,) int ndarray
-    solve_time : (M,) ndarray
-        Wall time of each solve [s].
-    cost : (M,) ndarray
-        The objective J of each solve.
-    target : (12,) ndarray
-    cylinders : (n, 5) ndarray
-        ``cx, cy, r, z_min, z_max`` of each cylinder.
-    boxes : (n, 6) ndarray
-        Faces of each box.
-    scenario : str
-        Name of the scenario flown.
-    dt : float
-        NMPC sampling time [s].
-    max_slack : (M,) ndarray or None
-        Largest slack of each solve (soft constraints; 0 for hard ones), how far it let the
-        plan into a buffer [units of the constraint: m^2 for a cylinder]. None for a result
-        built without it.
-    law : (M,) str ndarray or None
-        The control law that flew each sample: ``"nmpc"`` (the solve, failed or not, in the
-        plain loop), ``"nmpc-soft"`` (a soft-obstacle twin's solve), ``"shifted"`` (the
-        previous plan advanced one sample) or ``"lqr"`` (the LQR at hover), which come from a
-        supervisor (:mod:`quadlab.safety`); or one of the fallbacks that know the obstacles
-        (:mod:`quadlab.fallbacks`): ``"cbf"`` (the old fallback's command changed by the
-        barrier filter), ``"brake"`` (the LQR along a backup plan that brakes to a hover) or
-        ``"short-nmpc"`` (the short soft NMPC's plan). Every law but the first two is a
-        fallback. None for a result built without it.
-    estimated : (M, 12) ndarray or None
-        The state the controller planned from: the estimator's estimate, or the measurement
-        without one. None for a result built without it.
-    disturbance : (M, 3) ndarray or None
-        The disturbance force the controller was handed at each sample [N]: the estimator's
-        estimate, 0 without one. None for a result built without it.
-    ending : str
-        Why the flight ended: ``"completed"`` (at t_end), ``"floor"`` (the plant dropped below
-        z = 0: a crash) or ``"non-finite"`` (the state blew up).
-    path : (P, 3) ndarray or None
-        The planned path flown [m] (the latest plan; a tracked trajectory, sampled), None for a
-        plain point-to-point flight.
-    references : (M, N+1, 12) ndarray or None
-        The stage references handed to the controller at each sample, None when not guided.
-    guidance : str
-        ``"off"`` (point-to-point), ``"planned"`` (a planned path), ``"no path"`` (the planner
-        found none; flown point-to-point) or ``"tracking"`` (a trajectory).
-    """
-
-    t: np.ndarray
-    states: np.ndarray
-    controls: np.ndarray
-    solve_t: np.ndarray
-    predictions: np.ndarray
-    planned_controls: np.ndarray
-    measured: np.ndarray
-    status: np.ndarray
-    success: np.ndarray
-    fallback: np.ndarray
-    iterations: np.ndarray
-    solve_time: np.ndarray
-    cost: np.ndarray
-    target: np.ndarray
-    cylinders: np.ndarray
-    boxes: np.ndarray
-    scenario: str = ""
-    dt: float = 0.1
-    max_slack: np.ndarray | None = None
-    law: np.ndarray | None = None
-    estimated: np.ndarray | None = None
-    disturbance: np.ndarray | None = None
-    ending: str = "completed"
-    path: np.ndarray | None = None
-    references: np.ndarray | None = None
-    guidance: str = "off"
-
-    @property
-    def obstacles(self) -> tuple:
-        """The obstacles flown among, rebuilt from the stored tables."""
-        return tuple(Cylinder(*row) for row in self.cylinders) + tuple(
-            Box(*row) for row in self.boxes
-        )
-
-    def clearance(self) -> np.ndarray:
-        """True clearance (K,) [m] of every plant state to the nearest obstacle (+inf if none)."""
-        return min_clearance(self.states[:, POS], self.obstacles)
-
-    def summary(self) -> Summary:
-        """Target reached (final position error < 5 cm and speed < 5 cm/s), final error, minimum
-        true clearance over every plant step, solve success rate and solve-time statistics."""
-        final = self.states[-1]
-        err = float(np.linalg.norm(final[POS] - self.target[POS]))
-        speed = float(np.linalg.norm(final[VEL]))
-        finite = bool(np.all(np.isfinite(self.states)))
-        clearance = float(np.min(self.clearance())) if finite else float("nan")
-        times = self.solve_time if len(self.solve_time) else np.zeros(1)
-        crashed = self.ending == "floor" or bool(np.min(self.states[:, Z]) < 0)
-        return Summary(
-            reached=finite and not crashed and self.ending == "completed"
-            and err < REACH_POSITION_TOL and speed < REACH_SPEED_TOL,
-            final_error=err,
-            final_speed=speed,
-            min_clearance=clearance,
-            collided=not (clearance > 0) or crashed,
-            crashed=crashed,
-            lost=crashed or self.ending != "completed" or not finite,
-            success_rate=float(np.mean(self.success)) if len(self.success) else 0.0,
-            n_solves=len(self.success),
-            n_fallbacks=int(np.sum(self.fallback)),
-            solve_median=float(np.median(times)),
-            solve_p95=float(np.percentile(times, 95)),
-            solve_max=float(np.max(times)),
-        )
-
-    def one_step_predictions(self) -> tuple[np.ndarray, np.ndarray]:
-        """The one-step-ahead predictions: times (M,) [s] and states (M, 12) that each solve
-        predicted for the next sample, ``predictions[:, 1]`` at ``solve_t + dt``."""
-        return self.solve_t + self.dt, self.predictions[:, 1]
-
-    def failures(self) -> dict[str, int]:
-        """How many solves ended in each failing status, e.g. ``{"Infeasible_Problem_Detected":
-        3}``; empty when every solve succeeded."""
-        statuses, counts = np.unique(self.status[~self.success], return_counts=True)
-        return {str(s): int(n) for s, n in zip(statuses, counts, strict=True)}
-
-
-
 class _Log:
     """The record of one flight as it goes: plant rows per step, controller rows per sample."""
 
@@ -359,11 +187,11 @@ class _Log:
         last = getattr(self, "last", len(self.t) - 1)
         t, states, controls = self.t[: last + 1], self.states[: last + 1], self.controls[: last + 1]
         controls[-1] = controls[-2] if last else a
-        times, ys, ss, ds, refs, plans = zip(*self.samples, strict=True)
+        times, ys, ss, ds, refs, plans, seen = zip(*self.samples, strict=True)
         N = controller.N
         stage_wise = any(np.ndim(r) == 2 for r in refs)
         path = getattr(reference, "path", None)
-        cylinders, boxes = _obstacle_table(scenario.obstacles)
+        cylinders, boxes = obstacle_table(scenario.obstacles)
         return SimResult(
             t=t, states=states, controls=controls, solve_t=np.array(times, dtype=float),
             predictions=np.array([p.X for p in plans]), planned_controls=np.array(
@@ -382,7 +210,8 @@ class _Log:
             path=None if path is None else np.asarray(path.points, dtype=float),
             references=np.array([np.broadcast_to(r, (N + 1, N_STATES)) for r in refs])
             if stage_wise else None,
-            guidance=getattr(reference, "status", "off"),
+            guidance=getattr(reference, "status", "off"), moving=scenario.moving,
+            obstacle_predictions=None if seen[0] is None else np.array([p.offsets for p in seen]),
         )
 
 
@@ -413,6 +242,7 @@ def closed_loop(
     reference=None,
     t_end: float | None = None,
     progress: bool = False,
+    predictor=None,
 ) -> SimResult:
     """Fly a scenario in closed loop.
 
@@ -435,6 +265,10 @@ def closed_loop(
         Flight time [s]; default ``scenario.t_end``.
     progress : bool
         Show a tqdm progress bar.
+    predictor : callable, optional
+        ``predictor(t, times) -> ObstaclePrediction``: where the moving obstacles will be at
+        the node times (:mod:`quadlab.prediction`), reset for the flight; handed to the
+        controller with the reference. None (default): no prediction.
 
     Returns
     -------
@@ -459,8 +293,9 @@ def closed_loop(
     rng, std = np.random.default_rng(plant.noise_seed), np.asarray(plant.noise_std)
     hover = np.full(N_INPUTS, hover_thrust(controller.params))
     controller.reset()
-    if estimator is not None:
-        estimator.reset()
+    for part in (estimator, predictor):
+        if part is not None:
+            part.reset()
     a, airborne = None, record.airborne
     for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
         t = record.t[k]
@@ -468,8 +303,11 @@ def closed_loop(
         s, d = (y, None) if estimator is None else _estimate(estimator, y, a, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
         ref = target if reference is None else reference(t, s, d)
+        seen = None if predictor is None else predictor(t, t + controller.dt * np.arange(
+            1, controller.N + 1))
+        ref = ref if seen is None else replace(ref, prediction=seen)
         plan = controller.step(s, ref, d)
-        record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
+        record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan, seen))
         a = _first_control(plan, a, hover)
         if not record.fly(step, forces, a, k, min(k + every, n)):
             break

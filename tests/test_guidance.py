@@ -148,7 +148,7 @@ def test_keep_out_margin_is_where_the_nlp_constraint_reaches_zero(form):
     assert guidance.keep_out_margin(Cylinder(0, 0, 1), config) == 0.0
 
 
-@pytest.mark.parametrize("name", scenarios.names())
+@pytest.mark.parametrize("name", [n for n in scenarios.names() if n not in scenarios.MOVING])
 def test_the_planned_path_is_clear_of_the_keep_out_region(name):
     sc = scenarios.get(name)
     path = plan_path(sc.start[POS], sc.target[POS], sc.obstacles)
@@ -213,7 +213,8 @@ def test_a_wall_from_bound_to_bound_leaves_no_path():
 
 def test_needs_guidance_only_when_the_line_crosses_the_keep_out_region():
     for name in scenarios.names():
-        assert guidance.needs_guidance(scenarios.get(name))
+        if name not in scenarios.MOVING:  # their straight line is blocked only for a while
+            assert guidance.needs_guidance(scenarios.get(name))
     pillar = Cylinder(3.0, 1.0, 0.3, 0.0, 2.0)
     clear = Scenario("beside", (pillar,), hover_state(0, 0, 1), hover_state(6, 0, 1), 8.0)
     assert not guidance.needs_guidance(clear)

@@ -39,8 +39,14 @@ def test_names_are_the_course_scenarios_in_order():
         "wall-across",
         "cup",
         "crossing-walls-mid",
+        "crossing-pillar",
+        "two-crossing",
+        "sliding-door",
+        "turning-pillar",
     )
     assert scenarios.TRAPS == ("wall-across", "cup", "crossing-walls-mid")
+    assert scenarios.MOVING == ("crossing-pillar", "two-crossing", "sliding-door",
+                                "turning-pillar")
 
 
 def test_crossing_walls_mid_is_the_seed_walls_with_the_mid_height_target():
@@ -77,7 +83,10 @@ def test_the_cup_is_open_towards_the_start_and_closed_behind():
     assert segment_hits(a, mouth, sc.obstacles) == []
 
 
-@pytest.mark.parametrize("name", scenarios.names())
+STATIC = [n for n in scenarios.names() if n not in scenarios.MOVING]
+
+
+@pytest.mark.parametrize("name", STATIC)
 def test_straight_line_from_start_to_target_hits_an_obstacle(name):
     scenario = scenarios.get(name)
     hits = segment_hits(scenario.start[POS], scenario.target[POS], scenario.obstacles)
