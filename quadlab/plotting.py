@@ -49,6 +49,8 @@ __all__ = [
     "GID_CYLINDER_CAP",
     "GID_HOVER",
     "GID_MEDIAN",
+    "GID_MOVING",
+    "GID_MOVING_PREDICTION",
     "GID_OUTLINE",
     "GID_PATH",
     "GID_PREDICTION",
@@ -66,12 +68,15 @@ __all__ = [
     "plot_disturbance_estimate",
     "plot_flight_3d",
     "plot_flight_views",
+    "plot_moving_clearance",
+    "plot_moving_top",
     "plot_position_error",
     "plot_solve_times",
     "plot_solver_stats",
     "plot_states",
     "plot_time_breakdown",
     "plot_top_view",
+    "plot_tracker_error",
 ]
 
 GID_CYLINDER = "cylinder"
@@ -814,6 +819,25 @@ def _animation_scene(ax, result: SimResult) -> None:
     ax.scatter(*result.target[POS], color="C3", s=90, marker="*", gid=GID_TARGET)
 
 
+def _outline_3d(shape, offset=(0.0, 0.0, 0.0), n: int = 24) -> list[np.ndarray]:
+    """The edges (P, 3) of an obstacle moved by ``offset`` [m]: a cylinder's two rims and four
+    sides, a box's twelve edges."""
+    o = np.asarray(offset, dtype=float)
+    if hasattr(shape, "r"):
+        a = np.linspace(0.0, 2 * np.pi, n)
+        rim = np.stack([shape.cx + shape.r * np.cos(a), shape.cy + shape.r * np.sin(a)], axis=1)
+        rims = [np.column_stack([rim, np.full(n, z)]) + o for z in (shape.z_min, shape.z_max)]
+        sides = [np.array([[*rim[i], shape.z_min], [*rim[i], shape.z_max]]) + o
+                 for i in range(0, n - 1, (n - 1) // 4)][:4]
+        return rims + sides
+    lo = np.array([shape.x_min, shape.y_min, shape.z_min]) + o
+    hi = np.array([shape.x_max, shape.y_max, shape.z_max]) + o
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    return [corners[[i, j]] for i in range(8) for j in range(i + 1, 8)
+            if np.sum(corners[i] != corners[j]) == 1]
+
+
 def _animation(result: SimResult, frames: int | None, dpi: int,
                view=_ANIMATION_VIEW) -> tuple[Figure, FuncAnimation]:
     fig, draw, count = _animation_frames(result, frames, dpi, view)
@@ -844,7 +868,11 @@ def _animation_frames(result: SimResult, frames: int | None, dpi: int, view):
     rotors = [ax.plot([], [], [], color=colour, lw=1.8)[0]
               for colour in ("C3", "C3", "k", "k")]  # rotors 1 and 2 in front: red
     (thrust_axis,) = ax.plot([], [], [], color="C3", lw=2.0)
+    outlines = [[ax.plot([], [], [], color="C1", lw=1.4, gid=GID_MOVING)[0]
+                 for _ in _outline_3d(obstacle.shape)] for obstacle in result.moving]
     ax.plot([], [], [], color="k", lw=3.0, label="vehicle (arms; front rotors red)")
+    if result.moving:
+        ax.plot([], [], [], color="C1", lw=1.4, label="moving obstacles, where they are")
     fig.legend(loc="upper left", fontsize="small", frameon=False)
     title = fig.suptitle("", fontsize="medium")
     size = 0.07 * float(np.max(hi - lo))  # far larger than the real arm, to be seen
@@ -865,8 +893,13 @@ def _animation_frames(result: SimResult, frames: int | None, dpi: int, view):
         for line, ring in zip(rotors, _rotor_rings(s, size), strict=True):
             line.set_data_3d(*ring.T)
         thrust_axis.set_data_3d(*axis.T)
+        for obstacle, lines in zip(result.moving, outlines, strict=True):
+            offset = obstacle.offset(result.t[k])[0]
+            for line, edge in zip(lines, _outline_3d(obstacle.shape, offset), strict=True):
+                line.set_data_3d(*edge.T)
         title.set_text(f"{result.scenario}   t = {result.t[k]:4.1f} s   z = {s[Z]:4.2f} m")
-        return [flown, predicted, drop, shadow, *arm_lines, *rotors, thrust_axis, title]
+        return [flown, predicted, drop, shadow, *arm_lines, *rotors, thrust_axis, title,
+                *(line for lines in outlines for line in lines)]
 
     return fig, draw, len(steps)
 
@@ -1498,3 +1531,161 @@ def _gif_bytes(images: list[np.ndarray], fps: float, colours: int) -> bytes:
 
 
 __all__ += ["GID_FLOWN_SAMPLE", "animation_gif", "plot_receding_horizon"]
+
+
+# -- moving obstacles ------------------------------------------------------------------------
+
+GID_MOVING = "moving-obstacle"
+"""gid of a moving obstacle's footprint or outline at one time."""
+GID_MOVING_PREDICTION = "moving-prediction"
+"""gid of a moving obstacle's predicted footprint at one node of a plan."""
+
+
+def _footprint(ax, shape, offset, **style):
+    """The obstacle's outline seen from above, moved by ``offset`` (3,) [m]."""
+    if hasattr(shape, "r"):
+        patch = plt.Circle((shape.cx + offset[0], shape.cy + offset[1]), shape.r, **style)
+    else:
+        patch = plt.Rectangle((shape.x_min + offset[0], shape.y_min + offset[1]),
+                              shape.x_max - shape.x_min, shape.y_max - shape.y_min, **style)
+    ax.add_patch(patch)
+    return patch
+
+
+def plot_moving_top(result: SimResult, times=None, plan_at: float | None = None) -> Figure:
+    """A flight among moving obstacles from above, with where each obstacle was at a few times.
+
+    Parameters
+    ----------
+    result : SimResult
+        A flight of a scenario with moving obstacles.
+    times : (T,) array_like, optional
+        When to draw the obstacles and the vehicle [s]; default 6 times over the first 4 s.
+    plan_at : float, optional
+        Also draw the plan made at the sample nearest this time [s]: its predicted path and
+        the obstacles' predicted footprints at its nodes (dashed, gid
+        ``GID_MOVING_PREDICTION``).
+
+    Returns
+    -------
+    Figure
+        The static obstacles grey; each moving obstacle's footprint at each time in that time's
+        colour (gid ``GID_MOVING``), with the vehicle's position then as a dot of the same
+        colour: a dot inside its footprint's colour is a collision.
+    """
+    if not result.moving:
+        raise ValueError("plot_moving_top needs a flight with moving obstacles")
+    times = np.linspace(0.0, min(4.0, result.t[-1]), 6) if times is None else np.atleast_1d(
+        np.asarray(times, dtype=float))
+    fig, ax = plt.subplots(figsize=(7.0, 5.5))
+    plot_top_view(result, ax=ax)
+    colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(times)))
+    for t, colour in zip(times, colours, strict=True):
+        k = int(np.argmin(np.abs(result.t - t)))
+        for obstacle in result.moving:
+            _footprint(ax, obstacle.shape, obstacle.offset(t)[0], facecolor=colour, alpha=0.35,
+                       edgecolor=colour, gid=GID_MOVING)
+        ax.plot(*result.states[k, X:Y + 1], "o", color=colour, ms=7, mec="k",
+                label=f"t = {t:.1f} s")
+    if plan_at is not None and result.obstacle_predictions is not None:
+        m = int(np.argmin(np.abs(result.solve_t - plan_at)))
+        ax.plot(result.predictions[m][:, X], result.predictions[m][:, Y], color=_PREDICTION_COLOUR,
+                lw=1.5, label=f"plan made at {result.solve_t[m]:.1f} s")
+        for node in range(0, result.obstacle_predictions.shape[1], 4):
+            for j, obstacle in enumerate(result.moving):
+                _footprint(ax, obstacle.shape, result.obstacle_predictions[m, node, j],
+                           fill=False, ls="--", edgecolor=_PREDICTION_COLOUR, lw=0.9,
+                           gid=GID_MOVING_PREDICTION)
+    ax.autoscale_view()
+    ax.legend(fontsize="x-small", loc="best", ncol=2)
+    return fig
+
+
+def plot_moving_clearance(results: Mapping[str, SimResult], horizon: float | None = None
+                          ) -> Figure:
+    """The true clearance to the moving obstacles against time, one line per flight.
+
+    Parameters
+    ----------
+    results : mapping of label to SimResult
+        Flights of the same scenario (with different prediction sources, say).
+    horizon : float, optional
+        The time axis' end [s]; default the longest flight.
+
+    Returns
+    -------
+    Figure
+        Top: the clearance to the nearest moving obstacle where it truly is [m], the zero line
+        (gid ``GID_ZERO``) marking a collision. Bottom: the same to every obstacle, the static
+        ones and the floor included.
+    """
+    if not results:
+        raise ValueError("plot_moving_clearance needs at least one SimResult")
+    from .moving import min_clearance_moving
+
+    fig, (ax_m, ax_all) = plt.subplots(2, 1, figsize=(7.5, 5.0), sharex=True)
+    for i, (label, result) in enumerate(results.items()):
+        moving = min_clearance_moving(result.states[:, POS], result.t, result.moving)
+        ax_m.plot(result.t, moving, color=f"C{i}", label=f"{label} (min {moving.min():+.2f} m)")
+        every = np.minimum(result.clearance(), result.states[:, Z])
+        ax_all.plot(result.t, every, color=f"C{i}", label=label)
+    for ax in (ax_m, ax_all):
+        ax.axhline(0.0, color="k", lw=0.8, gid=GID_ZERO)
+        ax.set_ylim(-0.4, 2.5)
+        ax.grid(alpha=0.3)
+    ax_m.set_ylabel("to the moving\nobstacles [m]")
+    ax_all.set_ylabel("to every obstacle\nand the floor [m]")
+    ax_all.set_xlabel("t [s]")
+    ax_all.set_xlim(0.0, horizon or max(r.t[-1] for r in results.values()))
+    ax_m.legend(fontsize="small", loc="upper right")
+    ax_m.set_title(next(iter(results.values())).scenario)
+    fig.tight_layout()
+    return fig
+
+
+def plot_tracker_error(log, moving, margin=None, ahead: float = 2.0, dt: float = 0.1) -> Figure:
+    """A tracker's error: its position and velocity error in time, and the error of its
+    predictions against how far they look ahead, beside a growing margin.
+
+    Parameters
+    ----------
+    log : list of (t, sighting (n, 3), estimate (n, 6))
+        :attr:`quadlab.prediction.Tracker.log` of a flight.
+    moving : sequence of Moving
+        The obstacles it tracked (their true motion is the reference).
+    margin : GrowingMargin, optional
+        Drawn over the prediction error.
+    ahead, dt : float
+        The prediction times shown, ``dt, 2 dt, ..., ahead`` [s].
+
+    Returns
+    -------
+    Figure
+    """
+    t = np.array([row[0] for row in log])
+    est = np.array([row[2] for row in log])  # (T, n, 6)
+    taus = np.arange(1, round(ahead / dt) + 1) * dt
+    fig, (ax_t, ax_p) = plt.subplots(1, 2, figsize=(10.0, 3.8))
+    for j, obstacle in enumerate(moving):
+        true_p, true_v = obstacle.offset(t), obstacle.velocity(t)
+        ax_t.plot(t, np.linalg.norm(est[:, j, :3] - true_p, axis=1), color=f"C{j}",
+                  label=f"{obstacle.name or j}: position [m]")
+        ax_t.plot(t, np.linalg.norm(est[:, j, 3:] - true_v, axis=1), color=f"C{j}", ls="--",
+                  label=f"{obstacle.name or j}: velocity [m/s]")
+        pred = est[:, j, None, :3] + taus[None, :, None] * est[:, j, None, 3:]
+        truth = obstacle.offset((t[:, None] + taus[None, :]).ravel()).reshape(pred.shape)
+        err = np.linalg.norm(pred - truth, axis=2)
+        ax_p.plot(taus, np.median(err, axis=0), color=f"C{j}", label=f"{obstacle.name or j}: "
+                  "median")
+        ax_p.plot(taus, err.max(axis=0), color=f"C{j}", ls=":", label="worst")
+    if margin is not None:
+        ax_p.plot(taus, margin(taus), color="k", lw=2.0, label="growing margin")
+    ax_t.set_xlabel("t [s]")
+    ax_t.set_ylabel("estimate's error")
+    ax_p.set_xlabel("prediction time tau [s]")
+    ax_p.set_ylabel("prediction error [m]")
+    for ax in (ax_t, ax_p):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    fig.tight_layout()
+    return fig

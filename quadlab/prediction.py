@@ -48,6 +48,9 @@ __all__ = [
     "PredictionSource",
     "Sighting",
     "Tracker",
+    "constant_velocity_prediction",
+    "kalman_cv_predict",
+    "kalman_position_update",
     "make",
     "prediction_blocks",
     "snapshot",
@@ -294,9 +297,8 @@ class Tracker(_Sighted):
                                                     self.sighting.noise_std)
         self.t = t
         self.log.append((t, seen, self.x.copy()))
-        tau = np.atleast_1d(np.asarray(times, dtype=float)) - t
-        offsets = self.x[None, :, :3] + tau[:, None, None] * self.x[None, :, 3:]
-        return _prediction(offsets, t, times, self.margin)
+        return _prediction(constant_velocity_prediction(self.x, t, times), t, times,
+                           self.margin)
 
     def _start(self, seen: np.ndarray) -> None:
         n = len(seen)
@@ -304,6 +306,14 @@ class Tracker(_Sighted):
         var = np.r_[np.full(3, max(self.sighting.noise_std, 1e-3) ** 2),
                     np.full(3, self.velocity_std**2)]
         self.P = np.tile(np.diag(var), (n, 1, 1))
+
+
+def constant_velocity_prediction(x: np.ndarray, t: float, times) -> np.ndarray:
+    """Where obstacles at [p; v] (n, 6) at the time t [s] will be at the times (N,) [s], moving
+    on at constant velocity: ``p + v (times - t)``, (N, n, 3) [m]."""
+    tau = np.atleast_1d(np.asarray(times, dtype=float)) - t
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    return x[None, :, :3] + tau[:, None, None] * x[None, :, 3:]
 
 
 def kalman_cv_predict(x: np.ndarray, P: np.ndarray, dt: float, accel_std: float):

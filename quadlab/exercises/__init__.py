@@ -14,6 +14,7 @@ from .model import (
     check_rhs,
     check_rk4_order,
 )
+from .moving import FROZEN_CASE, check_cv_predict, check_cv_prediction, check_frozen_error
 from .nmpc import (
     FLIGHT_START,
     FLIGHT_TARGET,
@@ -88,6 +89,7 @@ __all__ = [
     "FORCE_MOMENT_THRUSTS",
     "FOREST_MARGIN",
     "FOREST_T_LIMIT",
+    "FROZEN_CASE",
     "MASS_ERROR",
     "MISMATCH_MASS",
     "PENALTY_PILLAR",
@@ -102,6 +104,8 @@ __all__ = [
     "check_box_constraint",
     "check_budget_fraction",
     "check_closed_loop_sample",
+    "check_cv_predict",
+    "check_cv_prediction",
     "check_cylinder_barrier",
     "check_cylinder_constraint",
     "check_defects",
@@ -109,6 +113,7 @@ __all__ = [
     "check_exact_penalty",
     "check_force_moments",
     "check_forest_weights",
+    "check_frozen_error",
     "check_hover_control_cost",
     "check_hover_thrust",
     "check_infeasible_states",
