@@ -109,6 +109,7 @@ _TEX_NAMES = {
 }
 _OBSTACLE_COLOUR = "0.55"
 _PREDICTION_COLOUR = "C1"
+_MOVING_COLOUR = "C4"
 PLAN_TIME_LABEL = "time the plan was made [s]"
 """The label of the colour bar of the plans: each plan is coloured by the time it was made."""
 _PATH_STYLE = {"color": "k", "ls": "--", "lw": 1.2, "gid": GID_PATH, "label": "planned path"}
@@ -164,6 +165,12 @@ def _scene_limits(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     lo[Z] = min(lo[Z], 0.0)
+    # The moving obstacles' heights, and their sweep within a metre of the rest of the scene.
+    for obstacle in result.moving:
+        edges = np.concatenate(_outline_3d(obstacle.shape))
+        swept = edges[None] + obstacle.offset(result.t[::10])[:, None]
+        swept = swept.reshape(-1, 3).clip(lo - 1.0, hi + 1.0)
+        lo, hi = np.minimum(lo, swept.min(axis=0)), np.maximum(hi, swept.max(axis=0))
     pad = 0.05 * max(float(np.max(hi - lo)), 1.0)
     return lo - pad, hi + pad
 
@@ -868,11 +875,11 @@ def _animation_frames(result: SimResult, frames: int | None, dpi: int, view):
     rotors = [ax.plot([], [], [], color=colour, lw=1.8)[0]
               for colour in ("C3", "C3", "k", "k")]  # rotors 1 and 2 in front: red
     (thrust_axis,) = ax.plot([], [], [], color="C3", lw=2.0)
-    outlines = [[ax.plot([], [], [], color="C1", lw=1.4, gid=GID_MOVING)[0]
+    outlines = [[ax.plot([], [], [], color=_MOVING_COLOUR, lw=1.4, gid=GID_MOVING)[0]
                  for _ in _outline_3d(obstacle.shape)] for obstacle in result.moving]
     ax.plot([], [], [], color="k", lw=3.0, label="vehicle (arms; front rotors red)")
     if result.moving:
-        ax.plot([], [], [], color="C1", lw=1.4, label="moving obstacles, where they are")
+        ax.plot([], [], [], color=_MOVING_COLOUR, lw=1.4, label="moving obstacles, where they are")
     fig.legend(loc="upper left", fontsize="small", frameon=False)
     title = fig.suptitle("", fontsize="medium")
     size = 0.07 * float(np.max(hi - lo))  # far larger than the real arm, to be seen
@@ -1492,7 +1499,7 @@ def _gif_palette(colours: int) -> list[int]:
     greys for the shaded obstacles, ``colours`` entries in all."""
     from matplotlib.colors import to_rgb
 
-    named = ["w", "k", "C0", _PREDICTION_COLOUR, "C3", "C2"]
+    named = ["w", "k", "C0", _PREDICTION_COLOUR, "C3", _MOVING_COLOUR]  # C2 is not animated
     rgb = [np.array(to_rgb(c)) for c in named]
     rgb += [0.5 * (c + 1.0) for c in rgb[2:]]  # half-way to white
     rgb += [np.full(3, g) for g in (0.66, 0.84, 0.75, 0.3, 0.45)]  # obstacles, dots, lines
@@ -1643,7 +1650,8 @@ def plot_moving_clearance(results: Mapping[str, SimResult], horizon: float | Non
     return fig
 
 
-def plot_tracker_error(log, moving, margin=None, ahead: float = 2.0, dt: float = 0.1) -> Figure:
+def plot_tracker_error(log, moving, margin=None, ahead: float = 2.0, dt: float = 0.1,
+                       settle: float = 1.0) -> Figure:
     """A tracker's error: its position and velocity error in time, and the error of its
     predictions against how far they look ahead, beside a growing margin.
 
@@ -1657,10 +1665,15 @@ def plot_tracker_error(log, moving, margin=None, ahead: float = 2.0, dt: float =
         Drawn over the prediction error.
     ahead, dt : float
         The prediction times shown, ``dt, 2 dt, ..., ahead`` [s].
+    settle : float
+        The prediction errors are those of the samples after this time [s]: the filter's
+        start, at rest with its first sighting, is left out.
 
     Returns
     -------
     Figure
+        Left: the estimate's position and velocity error against time. Right: the median and
+        the worst prediction error against the prediction time, and the margin.
     """
     t = np.array([row[0] for row in log])
     est = np.array([row[2] for row in log])  # (T, n, 6)
@@ -1674,7 +1687,7 @@ def plot_tracker_error(log, moving, margin=None, ahead: float = 2.0, dt: float =
                   label=f"{obstacle.name or j}: velocity [m/s]")
         pred = est[:, j, None, :3] + taus[None, :, None] * est[:, j, None, 3:]
         truth = obstacle.offset((t[:, None] + taus[None, :]).ravel()).reshape(pred.shape)
-        err = np.linalg.norm(pred - truth, axis=2)
+        err = np.linalg.norm(pred - truth, axis=2)[t >= t[0] + settle]
         ax_p.plot(taus, np.median(err, axis=0), color=f"C{j}", label=f"{obstacle.name or j}: "
                   "median")
         ax_p.plot(taus, err.max(axis=0), color=f"C{j}", ls=":", label="worst")
