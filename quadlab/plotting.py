@@ -1584,7 +1584,7 @@ def plot_moving_top(result: SimResult, times=None, plan_at: float | None = None)
         raise ValueError("plot_moving_top needs a flight with moving obstacles")
     times = np.linspace(0.0, min(4.0, result.t[-1]), 6) if times is None else np.atleast_1d(
         np.asarray(times, dtype=float))
-    fig, ax = plt.subplots(figsize=(7.0, 5.5))
+    fig, ax = plt.subplots(figsize=(10.0, 4.5))
     plot_top_view(result, ax=ax)
     colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(times)))
     for t, colour in zip(times, colours, strict=True):
@@ -1604,7 +1604,8 @@ def plot_moving_top(result: SimResult, times=None, plan_at: float | None = None)
                            fill=False, ls="--", edgecolor=_PREDICTION_COLOUR, lw=0.9,
                            gid=GID_MOVING_PREDICTION)
     ax.autoscale_view()
-    ax.legend(fontsize="x-small", loc="best", ncol=2)
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
     return fig
 
 

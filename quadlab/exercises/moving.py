@@ -82,6 +82,8 @@ def check_cv_prediction(fn: Callable, trials: int = 6, seed: int = 0) -> Feedbac
                 out = fn(p.copy(), v.copy(), t, times.copy())
         except Exception as exc:  # the learner's code: any error becomes a hint
             return raised(exc)
+        if out is None:
+            return FILL_IN
         got = _array(out, (len(times), 3))
         if got is None:
             return returned(out, _PREDICTION_FORM)
@@ -115,6 +117,8 @@ def check_cv_predict(fn: Callable, trials: int = 6, seed: int = 0) -> Feedback:
                 out = fn(x.copy(), P.copy(), dt, q)
         except Exception as exc:  # the learner's code: any error becomes a hint
             return raised(exc)
+        if out is None:
+            return FILL_IN
         if not isinstance(out, tuple) or len(out) != 2:
             return returned(out, _PREDICT_FORM)
         got_x, got_P = _array(out[0], (6,)), _array(out[1], (6, 6))
