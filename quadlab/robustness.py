@@ -203,7 +203,7 @@ def run_sweep(
                                    controller=controllers.get(name))
         controllers[name] = stack.controller
         result = closed_loop(stack.controller, sc, dist.plant(), stack.estimator,
-                             stack.reference)
+                             stack.reference, predictor=stack.predictor)
         rows.append(evaluate(result, name, dist))
     return rows
 
@@ -391,7 +391,8 @@ def _fly_group(cases: Sequence[OutageCase], estimator, config: str, log_level: i
     sc = scenarios.get(cases[0].scenario)
     plant = cases[0].plant()
     stack = presets.full_stack(sc, preset=config, estimator=estimator)
-    nominal = closed_loop(stack.controller, sc, plant, stack.estimator, stack.reference)
+    nominal = closed_loop(stack.controller, sc, plant, stack.estimator, stack.reference,
+                          predictor=stack.predictor)
     safe = stack.controller
     rows = []
     for case in cases:
@@ -402,7 +403,7 @@ def _fly_group(cases: Sequence[OutageCase], estimator, config: str, log_level: i
         flown = presets.full_stack(sc, preset=config, estimator=estimator,
                                    controller=safety.Supervisor(safe.controller, outage, timed))
         result = closed_loop(flown.controller, sc, plant, flown.estimator, flown.reference,
-                             t_end=sc.t_end + case.duration)
+                             t_end=sc.t_end + case.duration, predictor=flown.predictor)
         rows.append(_outage_row(case, result, start, n_out, timed.times))
     return rows
 
