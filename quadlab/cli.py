@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _validate, fallbacks, presets, robustness, scenarios
+from .prediction import PredictionName
 
 __all__ = ["build_parser", "main"]
 
@@ -86,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", type=Path, default=None, metavar="PATH",
                      help="where to write one summary per flight (default: DIR/run.json)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--prediction", choices=_validate.choices(PredictionName), default="tracker",
+                     help="where the moving obstacles' predictions come from (default: tracker)")
 
     sub.add_parser("scenarios", help="list the scenarios")
 
@@ -162,16 +165,17 @@ def _plural(noun: str, n: int) -> str:
 
 
 def _cmd_scenarios() -> int:
-    print(f"{'name':18s} {'seed':>4s}  obstacles   description")
+    print(f"{'name':18s} {'seed':>4s}  {'obstacles':20s} description")
     for name in scenarios.names():
         sc = scenarios.get(name)
         kinds: dict[str, int] = {}
-        for obs in sc.obstacles:
-            kind = type(obs).__name__.lower()
+        for obs in sc.all_obstacles:
+            kind = type(getattr(obs, "shape", obs)).__name__.lower()
+            kind = f"moving {kind}" if obs in sc.moving else kind
             kinds[kind] = kinds.get(kind, 0) + 1
         obstacles = ", ".join(f"{n} {_plural(k, n)}" for k, n in kinds.items())
         seed = "-" if sc.seed_number is None else str(sc.seed_number)
-        print(f"{name:18s} {seed:>4s}  {obstacles:11s} {sc.description}")
+        print(f"{name:18s} {seed:>4s}  {obstacles:20s} {sc.description}")
     return 0
 
 
@@ -188,6 +192,7 @@ def _summary(result) -> dict:
         "min_clearance_floor_m": floor_clearance(result),
         "solve_median_s": s.solve_median, "solve_p95_s": s.solve_p95, "solve_max_s": s.solve_max,
         "laws": {str(k): int(n) for k, n in zip(laws, counts, strict=True)},
+        "moving_obstacles": len(result.moving),
     }
 
 
@@ -198,21 +203,29 @@ def _cmd_run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plotting import plot_controls, plot_flight_3d, plot_states, plot_top_view
+    from .plotting import (
+        plot_controls,
+        plot_flight_3d,
+        plot_moving_top,
+        plot_states,
+        plot_top_view,
+    )
 
     names = scenarios.names() if args.all else (args.scenario,)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in names:
-        result = presets.fly(name, t_end=args.t_end, progress=not args.no_progress)
+        result = presets.fly(name, t_end=args.t_end, progress=not args.no_progress,
+                             prediction=args.prediction)
         rows.append((name, result.summary(), _summary(result)))
-        for suffix, fig in (
+        figures = [
             ("3d", plot_flight_3d(result, title=name, predictions_on_top=True)),
-            ("top", plot_top_view(result)),
+            ("top", plot_moving_top(result) if result.moving else plot_top_view(result)),
             ("states", plot_states(result)),
             ("controls", plot_controls(result, zoom=1.0)),
-        ):
+        ]
+        for suffix, fig in figures:
             fig.savefig(out / f"{name}_{suffix}.png", dpi=80)
             plt.close(fig)
     print(

@@ -21,6 +21,7 @@ from quadlab.scenarios import names
 SUMMARY_KEYS = {
     "scenario", "reached", "final_error_m", "mean_error_last_2s_m", "min_clearance_obstacles_m",
     "min_clearance_floor_m", "solve_median_s", "solve_p95_s", "solve_max_s", "laws",
+    "moving_obstacles",
 }
 
 
@@ -74,7 +75,8 @@ def test_json_goes_where_it_is_told_with_one_summary_per_scenario(tmp_path, monk
 
     from quadlab import plotting
 
-    for name in ("plot_flight_3d", "plot_top_view", "plot_states", "plot_controls"):
+    for name in ("plot_flight_3d", "plot_top_view", "plot_states", "plot_controls",
+                 "plot_moving_top"):
         monkeypatch.setattr(plotting, name, lambda *a, **k: plt.figure())
     path = tmp_path / "deep" / "summaries.json"
     code = main(["run", "--all", "--t-end", "0.2", "--out", str(tmp_path / "figs"), "--json",
@@ -96,6 +98,19 @@ def test_full_flight_reaches_its_target_and_exits_0(tmp_path, capsys):
     assert summary["reached"] is True and summary["final_error_m"] < 0.05
     assert summary["min_clearance_obstacles_m"] > 0 and summary["min_clearance_floor_m"] > 0
     assert summary["mean_error_last_2s_m"] < 0.05
+
+
+@pytest.mark.parametrize(("prediction", "code"), [("tracker", 0), ("frozen", 1)])
+def test_a_moving_scenario_reports_its_true_clearance_for_each_prediction(tmp_path, prediction,
+                                                                         code):
+    # The frozen pillar is flown into: the run says so with its exit code, and its summary
+    # holds the clearance to where the pillar truly was.
+    assert main(["run", "--scenario", "crossing-pillar", "--prediction", prediction, "--out",
+                 str(tmp_path), "--no-progress"]) == code
+    (summary,) = json.loads((tmp_path / "run.json").read_text())
+    assert summary["moving_obstacles"] == 1
+    assert (summary["min_clearance_obstacles_m"] > 0) == (prediction == "tracker")
+    assert (tmp_path / "crossing-pillar_top.png").exists()
 
 
 def test_scenarios_lists_every_name(capsys):
