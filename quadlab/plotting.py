@@ -226,7 +226,9 @@ def plot_flight_3d(
         Cylinders are shaded surfaces at their true heights (gid ``GID_CYLINDER`` for the side,
         one per cylinder), boxes translucent cuboids (gid ``GID_BOX``); the axes have equal
         scale. A guided flight adds its planned path (gid ``GID_PATH``) and the reference
-        (gid ``GID_REFERENCE``). Each prediction is one line (gid ``GID_PREDICTION``).
+        (gid ``GID_REFERENCE``). Each prediction is one line (gid ``GID_PREDICTION``). A
+        moving obstacle is drawn as its outline where it was at the vehicle's closest
+        approach, with the vehicle then (gid ``GID_MOVING``).
     """
     every = integer("every", every, minimum=1)
     predictions_on_top = boolean("predictions_on_top", predictions_on_top)
@@ -249,9 +251,22 @@ def plot_flight_3d(
     ax.scatter(*result.states[0, POS], color="C2", s=40, marker="o", label="start")
     ax.scatter(*result.target[POS], color="C3", s=90, marker="*", label="target",
                gid=GID_TARGET)
+    _draw_moving_at_closest(ax, result)
     ax.set_title(result.scenario if title is None else title)
     ax.legend(loc="upper left", fontsize="small")
     return fig
+
+
+def _draw_moving_at_closest(ax, result: SimResult) -> None:
+    """Each moving obstacle's outline where it was when the vehicle came closest to it, with
+    the vehicle's position then."""
+    for j, obstacle in enumerate(result.moving):
+        k = int(np.argmin(obstacle.clearance(result.states[:, POS], result.t)))
+        label = "moving obstacles at the closest approach" if j == 0 else None
+        for edge in _outline_3d(obstacle.shape, obstacle.offset(result.t[k])[0]):
+            ax.plot(*edge.T, color=_MOVING_COLOUR, lw=1.2, gid=GID_MOVING, label=label)
+            label = None
+        ax.scatter(*result.states[k, POS], color=_MOVING_COLOUR, s=30, marker="o")
 
 
 def _draw_predictions_under(ax, result: SimResult, every: int) -> None:

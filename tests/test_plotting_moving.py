@@ -90,3 +90,15 @@ def test_the_animation_moves_the_obstacles_outline(flights):
     for centre, k in zip(centres, (steps[0], steps[-1]), strict=True):
         np.testing.assert_allclose(centre, [pillar.at(result.t[k]).cx, pillar.at(result.t[k]).cy],
                                    atol=1e-9)
+
+
+def test_the_3d_view_draws_each_moving_obstacle_at_the_closest_approach(flights):
+    result = flights["tracker"][0]
+    fig = plotting.plot_flight_3d(result)
+    outlines = with_gid(fig.axes[0], plotting.GID_MOVING)
+    assert len(outlines) == 6
+    (pillar,) = result.moving
+    k = int(np.argmin(pillar.clearance(result.states[:, 0:3], result.t)))
+    x, y, _ = outlines[0].get_data_3d()  # the bottom rim
+    np.testing.assert_allclose([np.mean(x[:-1]), np.mean(y[:-1])],
+                               [pillar.at(result.t[k]).cx, pillar.at(result.t[k]).cy], atol=1e-9)
