@@ -45,7 +45,7 @@ from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
 from .obstacles import Obstacle, clearance, min_clearance
 from .ocp import StageReference
-from .prediction import snapshot
+from .prediction import snapshot, velocities
 from .safety import ShiftThenLQR, _hold_point, usable
 from .sizes import N_INPUTS
 
@@ -181,7 +181,7 @@ class Barrier:
 
 
 def barrier_rows(p, v, obstacles, barrier: Barrier = Barrier(),
-                 airborne: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                 airborne: bool = True, velocities=None) -> tuple[np.ndarray, np.ndarray]:
     """The barrier's condition on the acceleration as rows ``G acc >= b``.
 
     Parameters
@@ -192,6 +192,10 @@ def barrier_rows(p, v, obstacles, barrier: Barrier = Barrier(),
     barrier : Barrier
     airborne : bool
         Add the floor's row (with ``barrier.floor``).
+    velocities : (n, 3) array_like, optional
+        Each obstacle's velocity [m/s] (default 0): the clearance of a moving obstacle changes
+        with the velocity relative to it, ``v - v_obstacle`` in place of ``v`` below (its
+        acceleration taken as 0).
 
     Returns
     -------
@@ -201,13 +205,16 @@ def barrier_rows(p, v, obstacles, barrier: Barrier = Barrier(),
         ``-(v' hess h v + k1 grad h . v + k0 (h - margin))`` [m/s^2].
     """
     p, v = (np.asarray(x, dtype=float) for x in (p, v))
+    obstacles = tuple(obstacles)
+    moved = np.zeros((len(obstacles), 3)) if velocities is None else np.asarray(velocities, float)
     k1, k0 = barrier.gains
     rows, rhs = [], []
-    for obstacle in obstacles:
+    for obstacle, v_obstacle in zip(obstacles, moved, strict=True):
         h, grad, hess = clearance_derivatives(p, obstacle)
+        w = v - v_obstacle
         if h - barrier.margin < barrier.reach:
             rows.append(grad)
-            rhs.append(-(v @ hess @ v + k1 * grad @ v + k0 * (h - barrier.margin)))
+            rhs.append(-(w @ hess @ w + k1 * grad @ w + k0 * (h - barrier.margin)))
     if barrier.floor and airborne:
         rows.append(GRAVITY_AXIS)
         rhs.append(-(k1 * v[2] + k0 * (p[2] - barrier.margin)))
@@ -300,7 +307,8 @@ class BarrierFilter:
         s1 = np.asarray(self._F(s0, np.concatenate([plan.U[0], force]))).ravel()
         acc = (s1[VEL] - s0[VEL]) / controller.dt
         G, b = barrier_rows(s0[POS], s0[VEL], snapshot(controller.obstacles, prediction),
-                            self.barrier,
+                            self.barrier, velocities=velocities(controller.obstacles, prediction,
+                                                                controller.dt),
                             airborne=s0[Z] > self.barrier.margin)
         if G.size == 0 or np.all(G @ acc >= b):
             return plan

@@ -54,6 +54,7 @@ __all__ = [
     "make",
     "prediction_blocks",
     "snapshot",
+    "velocities",
 ]
 
 
@@ -396,3 +397,18 @@ def snapshot(obstacles, prediction: ObstaclePrediction | None, node: int = 0) ->
 
 def _grown_by(obstacle, margin: float):
     return grown(obstacle, margin, margin) if margin > 0 else obstacle
+
+
+def velocities(obstacles, prediction: ObstaclePrediction | None, dt: float) -> np.ndarray:
+    """Each obstacle's velocity (n, 3) [m/s] by the prediction: 0 for a static one, the change
+    of a moving one's offset from node 1 to node 2 over ``dt`` [s] (0 without a prediction or
+    with one node)."""
+    obstacles = tuple(obstacles)
+    out, m = np.zeros((len(obstacles), 3)), 0
+    for i, obstacle in enumerate(obstacles):
+        if not isinstance(obstacle, Moving):
+            continue
+        if prediction is not None and len(prediction.offsets) > 1:
+            out[i] = (prediction.offsets[1, m] - prediction.offsets[0, m]) / dt
+        m += 1
+    return out

@@ -284,3 +284,46 @@ def test_a_frozen_prediction_collides_where_the_tracker_does_not():
     finally:
         logging.disable(logging.NOTSET)
     assert clearances["frozen"] < 0 < clearances["tracker"]
+
+
+@pytest.mark.parametrize("fallback", ["short-nmpc", "cbf"])
+def test_a_fallback_keeps_clear_of_a_moving_pillar_through_an_outage(fallback):
+    # The solver is out for 1.5 s from 0.8 s on, over the pillar's crossing: the fallback flies
+    # with the prediction the loop hands it.
+    from quadlab import fallbacks, safety
+
+    sc = scenarios.get("crossing-pillar")
+    nominal = presets.full_stack(sc, prediction="known")
+    outage = safety.Outage(nominal.controller.retries, start=8, duration=15)
+    safe = safety.Supervisor(nominal.controller.controller, outage, fallbacks.make(fallback))
+    stack = presets.full_stack(sc, prediction="known", controller=safe)
+    logging.disable(logging.WARNING)
+    try:
+        result = closed_loop(stack.controller, sc, None, stack.estimator, stack.reference, 6.0,
+                             predictor=stack.predictor)
+    finally:
+        logging.disable(logging.NOTSET)
+    flown = set(result.law[8:23])
+    assert "nmpc" not in flown and result.fallback[8:23].all()
+    assert result.summary().min_clearance > 0 and not result.summary().lost
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_barrier_row_of_a_moving_obstacle_is_the_condition_along_the_relative_motion(seed):
+    from quadlab.fallbacks import Barrier, barrier_rows
+
+    rng = np.random.default_rng(seed)
+    barrier = Barrier()
+    angle, rho = rng.uniform(0, 2 * np.pi), PILLAR.r + rng.uniform(0.05, 0.6)
+    p = np.array([PILLAR.cx + rho * np.cos(angle), PILLAR.cy + rho * np.sin(angle), 1.0])
+    v, v_obs, acc = rng.normal(0, 1, 3), rng.normal(0, 1, 3) * [1, 1, 0], rng.normal(0, 3, 3)
+    G, b = barrier_rows(p, v, (PILLAR,), barrier, airborne=False, velocities=[v_obs])
+    # h'' + k1 h' + k0 (h - margin) of the clearance to the pillar carried at v_obs, in time.
+    tau = 1e-4
+    h = [clearance(p + v * t + 0.5 * acc * t**2, translated(PILLAR, v_obs * t))[0]
+         for t in (-tau, 0.0, tau)]
+    k1, k0 = barrier.gains
+    by_differences = ((h[2] - 2 * h[1] + h[0]) / tau**2 + k1 * (h[2] - h[0]) / (2 * tau)
+                      + k0 * (h[1] - barrier.margin))
+    assert by_differences == pytest.approx(float(G[0] @ acc - b[0]), abs=1e-4 * (1 + abs(b[0])))
