@@ -190,7 +190,7 @@ class RecordedLoop:
     def __init__(self, result) -> None:
         self.result, self.calls = result, []
 
-    def __call__(self, controller, scenario, plant, estimator, reference):
+    def __call__(self, controller, scenario, plant, estimator, reference, predictor=None):
         self.calls.append((controller, scenario, plant, estimator, reference))
         return replace(self.result, scenario=scenario.name)
 
