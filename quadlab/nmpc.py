@@ -20,6 +20,7 @@ import numpy as np
 
 from . import _validate, codegen
 from .dynamics import hover_thrust
+from .grid import TimeGrid, control_period, time_grid
 from .lqr import hover_lqr
 from .obstacles import Box, Cylinder, Obstacle
 from .ocp import (
@@ -35,6 +36,7 @@ from .ocp import (
 from .params import TUNING_FIELDS, MPCConfig, QuadParams, Weights
 from .sizes import N_INPUTS, N_STATES
 from .solvers import default_solver_options
+from .warmshift import PlanShift
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +181,11 @@ class NMPC:
     N : int
         Horizon length.
     dt : float
-        Sampling time [s].
+        Sampling time [s] (with a grid, the nominal step of the cost).
+    grid : TimeGrid
+        The prediction's time grid (:mod:`quadlab.grid`).
+    control_period : float
+        How often the loop re-solves [s]; the warm start shifts by it (:mod:`quadlab.warmshift`).
     nlp : NLP
     warm_start : WarmStart or None
         The guess of the next :meth:`step`.
@@ -235,6 +241,7 @@ class NMPC:
         self._riccati: dict = {}
         self._slacks = self.nlp.layout.slacks
         self.N, self.dt = cfg.N, cfg.dt
+        self.grid, self.control_period, self.plan_shift = _timing(cfg, self.nlp)
         self.warm_start: WarmStart | None = None
         self.build_time = time.perf_counter() - t0
         _BUILDS += solver is not None
@@ -363,11 +370,7 @@ class NMPC:
         success = success and bool(np.all(np.isfinite(W)))
         U, X = nlp.trajectory(W, p)
         slacks = W[self._slacks]
-        # The solver's own timers of f, g, their derivatives and the Hessian (NaN without).
-        function_time = float("nan")
-        for key, value in stats.items():
-            if key.startswith("t_wall_nlp_"):
-                function_time = np.nan_to_num(function_time) + value
+        function_time = _function_time(stats)
         if not success:
             log.info("NMPC solve failed: %s", status)
         return MPCSolution(
@@ -392,5 +395,20 @@ class NMPC:
             return None
         if self.warm_start_mode == "previous":
             return WarmStart(sol.W)
-        return sol.shifted()
+        return WarmStart(*self.plan_shift.apply(sol.W, sol.lam_x, sol.lam_g))
+
+
+def _timing(config: MPCConfig, nlp) -> tuple[TimeGrid, float, PlanShift]:
+    """The config's time grid, its control period [s] and the shift of a plan by it."""
+    grid, period = time_grid(config), control_period(config)
+    return grid, period, PlanShift.build(grid, period, nlp.layout, nlp.glayout)
+
+
+def _function_time(stats: dict) -> float:
+    """The solver's own timers of f, g, their derivatives and the Hessian [s] (NaN without)."""
+    function_time = float("nan")
+    for key, value in stats.items():
+        if key.startswith("t_wall_nlp_"):
+            function_time = np.nan_to_num(function_time) + value
+    return function_time
 

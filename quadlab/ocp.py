@@ -7,6 +7,9 @@ The optimal control problem over the horizon N:
     s.t.  s_0 = s0,  s_{k+1} = F_rk4(s_k, a_k, dt),
           a_min <= a_k <= a_max,  s_lo <= s_k <= s_hi (k = 1..N),  h_j(s_k) >= 0 (k = 1..N)
 
+on the course's uniform grid. On a grid of steps h_k (:mod:`quadlab.grid`) interval k is
+integrated over h_k, and its stage cost is weighted by h_k / dt.
+
 with ``a_r = 0`` for the seed's absolute control cost and ``a_r = a_hover`` for the
 ``"hover_deviation"`` mode. The references are stage-wise (one row per node); point-to-point is
 every node given the same target.
@@ -52,6 +55,7 @@ import numpy as np
 
 from . import _validate, dynamics
 from .dynamics import make_dynamics
+from .grid import stage_weights, time_grid
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, Obstacle, constraint
 from .params import MPCConfig, QuadParams, Weights
@@ -554,12 +558,15 @@ def build_nlp(
     multiple = transcription == "multiple"
     if not multiple and layout != "seed":
         raise ValueError("single shooting has no states in W; use layout='seed'")
-    # The prediction model takes the disturbance estimate d (a parameter) as an external force.
-    F = make_rk4(make_dynamics(params, config.euler_rates, disturbance=True), config.dt)
+    # The prediction model takes the disturbance estimate d (a parameter) as an external force;
+    # F[k] integrates interval k over its own step, one RK4 map per distinct step length.
+    f, steps = make_dynamics(params, config.euler_rates, disturbance=True), time_grid(config).steps
+    maps = {h: make_rk4(f, h) for h in set(steps)}
+    F = [maps[h] for h in steps]
     lay, glay, play = _layouts(config, len(obstacles), multiple, layout)
     traj = _decision_symbols(lay, play, F, multiple)
     g = _constraint_rows(glay, traj, F if multiple else None, obstacles, config)
-    J = _objective(traj, play, config.terminal_cost == "lqr")
+    J = _objective(traj, play, config.terminal_cost == "lqr", stage_weights(config))
     penalty = _slack_penalty(traj) if config.soft_obstacles or config.soft_states else 0
     lbw, ubw = _decision_bounds(lay, config, multiple)
     lbg, ubg = _constraint_bounds(glay, config)
@@ -597,7 +604,7 @@ def _layouts(
 
 
 def _decision_symbols(
-    lay: DecisionLayout, play: ParameterLayout, F: ca.Function, multiple: bool
+    lay: DecisionLayout, play: ParameterLayout, F: list, multiple: bool
 ) -> _Trajectory:
     """W and P, and the thrusts a_k and states s_k: read from W, or rolled out from s0."""
     W = ca.SX.sym("W", lay.size)
@@ -609,14 +616,14 @@ def _decision_symbols(
     else:
         S = [par["s0"]]
         for k in range(lay.N):
-            S.append(F(S[k], ca.vertcat(A[k], par["d"])))
+            S.append(F[k](S[k], ca.vertcat(A[k], par["d"])))
     return _Trajectory(lay, W, P, par, A, S)
 
 
 def _constraint_rows(
     glay: ConstraintLayout,
     traj: _Trajectory,
-    F: ca.Function | None,
+    F: list | None,
     obstacles: tuple[Obstacle, ...],
     config: MPCConfig,
 ) -> ca.SX:
@@ -636,7 +643,7 @@ def _dynamics_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, F) ->
     """The shooting gaps ``s_{k+1} - F(s_k, a_k, d) = 0``."""
     S, A, d = traj.S, traj.A, traj.par["d"]
     for k in range(len(A)):
-        rows.put(glay.dynamics[k], S[k + 1] - F(S[k], ca.vertcat(A[k], d)))
+        rows.put(glay.dynamics[k], S[k + 1] - F[k](S[k], ca.vertcat(A[k], d)))
 
 
 def _obstacle_rows(
@@ -669,15 +676,19 @@ def _state_bound_rows(rows: _Rows, glay: ConstraintLayout, traj: _Trajectory, so
         rows.put(glay.state_upper[k], s - slack)
 
 
-def _objective(traj: _Trajectory, play: ParameterLayout, full_terminal: bool = False) -> ca.SX:
+def _objective(traj: _Trajectory, play: ParameterLayout, full_terminal: bool = False,
+               weights: tuple = ()) -> ca.SX:
     """The seed objective J: the stage costs of nodes 0..N-1 and the terminal cost, each node
     against its own reference s_ref_k (and a_ref_k); point-to-point has every row equal. A full
-    terminal weight (the LQR's P) adds its off-diagonal part ``qf_cross``."""
+    terminal weight (the LQR's P) adds its off-diagonal part ``qf_cross``. Stage k is weighted
+    by ``weights[k]`` (h_k / dt, :func:`quadlab.grid.stage_weights`; none: 1)."""
     par, S = traj.par, traj.S
     s_ref, a_ref = play.stage_symbols(traj.P, "s_ref"), play.stage_symbols(traj.P, "a_ref")
     J = 0
     for k, a in enumerate(traj.A):
-        J += stage_cost(S[k] - s_ref[k], a - a_ref[k], par["q"], par["r"])
+        cost = stage_cost(S[k] - s_ref[k], a - a_ref[k], par["q"], par["r"])
+        # A weight of 1 leaves the expression as it is: the course's grid, the course's NLP.
+        J += cost if not weights or weights[k] == 1.0 else weights[k] * cost
     eN = S[-1] - s_ref[-1]
     J += ca.dot(par["qf"] * eN, eN)
     if full_terminal:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Literal
 
 from ._validate import boolean, choice, integer, nonnegative, positive, real, vector
+from .grid import TimeGrid, check_timing
 from .sizes import N_INPUTS, N_STATES
 
 __all__ = [
@@ -161,7 +162,8 @@ class MPCConfig:
     N : int
         Horizon length [steps], >= 1. Seed: 20.
     dt : float
-        NMPC sampling time and RK4 step of the prediction model [s], > 0. Seed: 0.1.
+        NMPC sampling time and RK4 step of the prediction model [s], > 0. Seed: 0.1. With a
+        ``grid``, the nominal step: the stage cost of an interval of length h is weighted h / dt.
     q_diag : tuple of 12 float
         Diagonal of the stage state weight Q, >= 0. Default: the seed README's 20 I. (The seed
         code used (50, 50, 10, 40, 40, 40, 10, 10, 20, 1, 1, 1); see ``SEED_CODE_WEIGHTS``.)
@@ -224,6 +226,12 @@ class MPCConfig:
         the infinite-horizon cost-to-go of the linearised model, so that the finite horizon
         approximates the infinite one and the closed loop inherits the LQR's stability near
         hover. P is recomputed from Q and R (an NLP parameter); ``qf_diag`` is then unused.
+    grid : TimeGrid, optional
+        The step lengths of the N shooting intervals (:mod:`quadlab.grid`), N of them; None
+        (default): N steps of ``dt``. Build it with :func:`quadlab.grid.with_grid`.
+    control_period : float, optional
+        How often the loop re-solves [s], > 0 and at most the grid's first step; the warm start
+        shifts by it. None (default): the grid's first step (``dt``).
     """
 
     N: int = 20
@@ -249,10 +257,13 @@ class MPCConfig:
     soft_penalty: float = 1.0e4
     euler_rates: EulerRates = "full"
     terminal_cost: TerminalCost = "diagonal"
+    grid: TimeGrid | None = None
+    control_period: float | None = None
 
     def __post_init__(self) -> None:
         integer("MPCConfig.N", self.N, minimum=1)
         positive("MPCConfig.dt", self.dt)
+        check_timing(self)
         self._check_weights()
         self._check_bounds()
         for name in ("cyl_steepness", "box_beta", "sdf_sharpness", "soft_penalty"):

@@ -52,6 +52,7 @@ from .obstacles import Obstacle
 from .ocp import NLP, LayoutName, StageReference
 from .params import MPCConfig, QuadParams
 from .sizes import N_STATES
+from .warmshift import PlanShift
 
 log = logging.getLogger(__name__)
 
@@ -213,7 +214,7 @@ def rti_functions(nlp: NLP) -> tuple[ca.Function, ca.Function]:
 
 def lean_step(
     nlp: NLP, linearisation: ca.Function, qp: ca.Function, cost: ca.Function,
-    shift: np.ndarray | None = None,
+    shift: np.ndarray | PlanShift | None = None,
 ) -> ca.Function:
     """One Gauss-Newton step of the RTI as one CasADi Function: the linearisation's matrices go
     to the QP solver inside CasADi, never through Python, and with the warm-start shift and the
@@ -230,9 +231,11 @@ def lean_step(
         A :func:`casadi.conic` solver with the sparsity of H and dg/dw.
     cost : casadi.Function
         ``(w, p) -> J`` (:func:`rti_functions`).
-    shift : (n_w,) int ndarray, optional
+    shift : (n_w,) int ndarray or PlanShift, optional
         The receding-horizon shift as an index map, ``w0 = w_in[shift]``
-        (:func:`shift_index`): the input is then the last solution, shifted inside.
+        (:func:`shift_index`), or the shift by a control period on the grid
+        (:class:`quadlab.warmshift.PlanShift`): the input is then the last solution, shifted
+        inside.
 
     Returns
     -------
@@ -247,7 +250,10 @@ def lean_step(
     """
     w_in = ca.MX.sym("w", nlp.n_w)
     p = ca.MX.sym("p", linearisation.size1_in(1))
-    w = w_in if shift is None else w_in[ca.DM(shift.astype(float)).nonzeros()]
+    if isinstance(shift, PlanShift):
+        w = shift.symbolic(w_in)
+    else:
+        w = w_in if shift is None else w_in[ca.DM(shift.astype(float)).nonzeros()]
     H, grad, g, jac = linearisation(w, p)
     lbw, ubw, lbg, ubg = (ca.DM(b) for b in (nlp.lbw, nlp.ubw, nlp.lbg, nlp.ubg))
     out = qp(h=H, g=grad, a=jac, lbx=lbw - w, ubx=ubw - w, lba=lbg - g, uba=ubg - g)
@@ -394,7 +400,7 @@ class RTIController:
         )
         # The point and the parameters live in two arrays that both lean calls read in place.
         self._W, self._P = np.zeros(self.nlp.n_w), np.zeros(self.nlp.playout.size)
-        self._shift = shift_index(self.nlp.layout)
+        self._shift = self.problem.plan_shift  # by the control period, on the grid
         self._lean = BufferedCall(lean_step(self.nlp, self._lin, self._qp, self._cost),
                                   [self._W, self._P])
         self._lean_shifted = BufferedCall(
@@ -421,6 +427,7 @@ class RTIController:
     obstacles = property(lambda self: self.problem.obstacles, doc="The obstacles.")
     N = property(lambda self: self.problem.N, doc="Horizon length.")
     dt = property(lambda self: self.problem.dt, doc="Sampling time [s].")
+    control_period = property(lambda self: self.problem.control_period, doc="Loop period [s].")
     nlp = property(lambda self: self.problem.nlp, doc="The transcribed NLP.")
 
     @property
@@ -478,7 +485,7 @@ class RTIController:
                 self._reference, self._d = reference, d
             # The last plan's W is still in the input array; the call shifts it.
             self._W[:] = own.W
-            warm = (self.nlp.layout.shift, self.nlp.glayout.shift)
+            warm = (self._shift.lam_x, self._shift.lam_g)
             sol = self._iterate(self._lean_shifted, self.iterations, own.lam_x, own.lam_g, warm)
         self._warm, self._own = None, sol
         return sol
@@ -488,8 +495,9 @@ class RTIController:
         self._warm, self._own, self._reference, self._d = None, None, None, None
 
     def next_warm_start(self, sol: MPCSolution) -> WarmStart:
-        """The point after this controller's own solution: shifted, multipliers included."""
-        return sol.shifted()
+        """The point after this controller's own solution: shifted by the control period,
+        multipliers included."""
+        return WarmStart(*self._shift.apply(sol.W, sol.lam_x, sol.lam_g))
 
     def _iterate(self, first: BufferedCall, planned: int, lam_x, lam_g, shifts=None):
         """SQP steps from the point in the input array: the first by ``first``, the rest by
@@ -513,7 +521,7 @@ class RTIController:
         if shifts is not None:  # no step taken from a shifted start: shift as Python would
             lam_x, lam_g = shifts[0](lam_x), shifts[1](lam_g)
             if first is self._lean_shifted:
-                self._W[:] = self._W[self._shift]
+                self._W[:] = self._shift.W(self._W)
         W = self._W.copy()
         if cost is None:
             cost = float(self._cost(W, self._P))

@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 from . import scenarios
 from ._validate import choice, instance, nonnegative, positive, seed, vector
 from .dynamics import POS, VEL, VX, VY, VZ, Z, hover_thrust, make_dynamics
+from .forces import Push, Wind
 from .integrators import make_rk4
 from .obstacles import Box, Cylinder, min_clearance
 from .ocp import StageReference
@@ -49,77 +50,6 @@ TAKE_OFF_HEIGHT = 0.05  # m: above it the vehicle has flown, and the floor becom
 _FLOOR_D_LOWER = np.array([0.0, 0.0, -np.inf])
 _FLOOR_D_UPPER = np.zeros(3)
 _CONTROLLER = ("step", "reset", "N", "dt", "params")  # what the loop asks of a controller
-
-
-@dataclass(frozen=True)
-class Wind:
-    """A world-frame wind force on the vehicle: a constant part plus seeded random gusts.
-
-    Parameters
-    ----------
-    mean : (3,) tuple of float
-        Constant force [N].
-    gust_std : float
-        Standard deviation of each gust component [N], >= 0.
-    gust_period : float
-        How long each gust holds before the next is drawn [s], > 0.
-    seed : int
-        Seed of the gust sequence, >= 0. The same seed gives the same gusts.
-    """
-
-    mean: tuple = (0.0, 0.0, 0.0)
-    gust_std: float = 0.0
-    gust_period: float = 0.5
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        # Forces are kept as tuples: hashable, so a Plant stays usable as a cache key.
-        object.__setattr__(self, "mean", tuple(vector("Wind.mean", self.mean, 3).tolist()))
-        object.__setattr__(self, "gust_std", nonnegative("Wind.gust_std", self.gust_std))
-        object.__setattr__(self, "gust_period", positive("Wind.gust_period", self.gust_period))
-        object.__setattr__(self, "seed", seed("Wind.seed", self.seed))
-
-    def forces(self, t: np.ndarray) -> np.ndarray:
-        """The force (K, 3) [N] at the times t (K,) [s], t >= 0."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        rng = np.random.default_rng(self.seed)
-        # The small offset keeps a time stamp that is a whole number of periods in its own slot
-        # despite rounding in t = k dt_plant.
-        slot = np.floor(t / self.gust_period + 1e-9).astype(int)
-        gusts = rng.normal(0.0, self.gust_std, size=(int(slot.max()) + 1, 3))
-        return np.asarray(self.mean) + gusts[slot]
-
-
-@dataclass(frozen=True)
-class Push:
-    """A deterministic world-frame force for a while: a shove towards an obstacle, say.
-
-    Parameters
-    ----------
-    force : (3,) tuple of float
-        The force [N] while the push lasts.
-    t_start : float
-        When it begins [s], >= 0.
-    duration : float
-        How long it lasts [s], > 0. It acts on the plant steps that start in
-        ``[t_start, t_start + duration)``.
-    """
-
-    force: tuple = (0.0, 0.0, 0.0)
-    t_start: float = 0.0
-    duration: float = 0.1
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "force", tuple(vector("Push.force", self.force, 3).tolist()))
-        object.__setattr__(self, "t_start", nonnegative("Push.t_start", self.t_start))
-        object.__setattr__(self, "duration", positive("Push.duration", self.duration))
-
-    def forces(self, t: np.ndarray) -> np.ndarray:
-        """The force (K, 3) [N] at the times t (K,) [s]."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        # Half a microsecond of slack so that rounding in t = k dt_plant never drops a step.
-        on = (t >= self.t_start - 5e-7) & (t < self.t_start + self.duration - 5e-7)
-        return on[:, None] * np.asarray(self.force)[None, :]
 
 
 @dataclass(frozen=True)
@@ -168,13 +98,13 @@ class Plant:
         object.__setattr__(self, "noise_std", tuple(np.asarray(std, dtype=float).tolist()))
         object.__setattr__(self, "noise_seed", seed("Plant.noise_seed", self.noise_seed))
 
-    def steps_per_sample(self, dt: float) -> int:
+    def steps_per_sample(self, dt: float, name: str = "dt") -> int:
         """Plant steps per controller sample of ``dt`` [s]; ``ValueError`` unless dt is a
-        whole multiple of dt_plant."""
+        whole multiple of dt_plant (the message calls it the controller's ``name``)."""
         # dt / dt_plant is a float quotient: 0.3 / 0.1 is 2.9999999999999996, still whole.
-        ratio = positive("dt", dt) / self.dt_plant
+        ratio = positive(name, dt) / self.dt_plant
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
-            raise ValueError(f"the controller's dt = {dt!r} must be a whole multiple of "
+            raise ValueError(f"the controller's {name} = {dt!r} must be a whole multiple of "
                              f"Plant.dt_plant = {self.dt_plant!r}")
         return round(ratio)
 
@@ -445,7 +375,7 @@ class _Log:
             solve_time=np.array([p.solve_time for p in plans], dtype=float),
             cost=np.array([p.cost for p in plans], dtype=float),
             target=np.asarray(scenario.target, dtype=float), cylinders=cylinders, boxes=boxes,
-            scenario=scenario.name, dt=float(controller.dt),
+            scenario=scenario.name, dt=float(getattr(controller, "control_period", controller.dt)),
             max_slack=np.array([p.max_slack for p in plans], dtype=float),
             law=np.array([p.law for p in plans], dtype=str), estimated=np.array(ss),
             disturbance=np.array(ds), ending=self.ending,
@@ -483,14 +413,15 @@ def closed_loop(
     reference=None,
     t_end: float | None = None,
     progress: bool = False,
+    latency=None,
 ) -> SimResult:
-    """Fly a scenario in closed loop.
+    """Fly a scenario in closed loop, re-solving every control period of the controller.
 
     Parameters
     ----------
     controller : NMPC, RTIController or Supervisor
         Anything with ``step(s, reference, d)``, ``reset()``, ``N``, ``dt`` and ``params``,
-        built for the scenario's obstacles.
+        built for the scenario's obstacles; re-solved every ``control_period`` (else ``dt``).
     scenario : Scenario or str
         What to fly (a name is looked up with :func:`quadlab.scenarios.get`).
     plant : Plant, optional
@@ -505,6 +436,9 @@ def closed_loop(
         Flight time [s]; default ``scenario.t_end``.
     progress : bool
         Show a tqdm progress bar.
+    latency : Latency, optional
+        The solver's delay (:class:`quadlab.latency.Latency`), the previous thrusts held until
+        the new ones act. None (default): a control acts at its sample's instant.
 
     Returns
     -------
@@ -520,7 +454,9 @@ def closed_loop(
     sc = scenarios.get(scenario)
     plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
     t_end = sc.t_end if t_end is None else positive("t_end", t_end)
-    n, every = round(t_end / plant.dt_plant), plant.steps_per_sample(controller.dt)
+    period = getattr(controller, "control_period", controller.dt)
+    n, every = round(t_end / plant.dt_plant), plant.steps_per_sample(
+        period, "dt" if period == controller.dt else "control_period")
     if n < 1:
         raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step")
     target = StageReference(sc.target)
@@ -529,18 +465,22 @@ def closed_loop(
     rng, std = np.random.default_rng(plant.noise_seed), np.asarray(plant.noise_std)
     hover = np.full(N_INPUTS, hover_thrust(controller.params))
     controller.reset()
-    if estimator is not None:
-        estimator.reset()
+    for extension in (estimator, latency):
+        if extension is not None:
+            extension.reset()
     a, airborne = None, record.airborne
     for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
         t = record.t[k]
         y = record.states[k] + std * rng.standard_normal(N_STATES)
         s, d = (y, None) if estimator is None else _estimate(estimator, y, a, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
+        held = hover if a is None else a
+        s = s if latency is None else latency.predicted(s, held, d, controller)
         ref = target if reference is None else reference(t, s, d)
         plan = controller.step(s, ref, d)
         record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
-        a = _first_control(plan, a, hover)
-        if not record.fly(step, forces, a, k, min(k + every, n)):
+        a, k1 = _first_control(plan, a, hover), min(k + every, n)
+        if not (record.fly(step, forces, a, k, k1) if latency is None else latency.fly(
+                record, step, plant, forces, held, a, plan, k, k1)):
             break
     return record.result(sc, controller, reference, a)
