@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadlab import params
+from quadlab.grid import TimeGrid
 from quadlab.obstacles import Box, Cylinder
 from quadlab.ocp import build_nlp
 from quadlab.params import (
@@ -330,6 +331,7 @@ OTHER = {
     "box_beta": 5.0, "box_M": 100.0, "sdf_sharpness": 50.0, "buffer_xy": 0.1, "buffer_z": 0.1,
     "bound_s0": True, "soft_obstacles": True, "soft_states": True, "soft_penalty": 2e4,
     "euler_rates": "small_angle", "terminal_cost": "lqr",
+    "grid": TimeGrid.uniform(0.1, 20), "control_period": 0.05,
 }
 
 
