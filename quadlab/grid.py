@@ -34,6 +34,7 @@ __all__ = [
     "TimeGrid",
     "check_timing",
     "control_period",
+    "node_offsets",
     "stage_weights",
     "time_grid",
     "with_grid",
@@ -123,6 +124,16 @@ def control_period(config) -> float:
     if config.control_period is not None:
         return float(config.control_period)
     return time_grid(config).steps[0]
+
+
+def node_offsets(controller) -> tuple[np.ndarray, float | np.ndarray]:
+    """The times of a controller's nodes from the start of its horizon (N+1,) [s], and their
+    spacing for ``numpy.gradient``: ``(dt * arange(N + 1), dt)`` on the course's uniform grid
+    (exactly as ever), else the grid's node times twice."""
+    N, dt, config = controller.N, controller.dt, getattr(controller, "config", None)
+    if config is None or config.grid is None or config.grid == TimeGrid.uniform(dt, N):
+        return dt * np.arange(N + 1), dt
+    return config.grid.node_times, config.grid.node_times
 
 
 def stage_weights(config) -> tuple[float, ...]:

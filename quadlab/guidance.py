@@ -54,6 +54,7 @@ from scipy.sparse.csgraph import dijkstra
 from . import _validate
 from .dynamics import PHI, POS, PSI, THETA, VEL, P, Q, Z, hover_state
 from .estimation import steady_target
+from .grid import node_offsets
 from .obstacles import Box, Cylinder, Obstacle, grown, min_clearance
 from .ocp import StageReference
 from .params import MPCConfig, QuadParams
@@ -505,10 +506,11 @@ class TimeLaw:
 # -- stage references -----------------------------------------------------------------------------
 
 
-def _stage_rows(pos, vel, acc, psi: float, d, params: QuadParams, dt: float | None = None):
+def _stage_rows(pos, vel, acc, psi: float, d, params: QuadParams, dt=None):
     """The reference states (K, 12) and thrusts (K, 4) of nodes at positions, velocities and
     accelerations (K, 3): each node's steady tilt and thrust under the force d - m acc, so the
-    estimator's correction and the path's acceleration both enter (d None: no estimate)."""
+    estimator's correction and the path's acceleration both enter (d None: no estimate).
+    ``dt``: the nodes' spacing [s] (a step, or the K node times), for the tilt rates."""
     force = np.zeros(3) if d is None else np.asarray(d, dtype=float)
     S, A = np.zeros((len(pos), N_STATES)), np.zeros((len(pos), N_INPUTS))
     for k, (p, v, a) in enumerate(zip(pos, vel, acc, strict=True)):
@@ -576,7 +578,7 @@ class PathGuide:
         self.settings = GuidanceConfig() if settings is None else _validate.instance(
             "settings", settings, GuidanceConfig
         )
-        self._N, self._dt = controller.N, controller.dt
+        self._times, self._spacing = node_offsets(controller)  # the nodes' times on its grid
         self._params, self._config = controller.params, controller.config
         self._scenario = scenario
         self.plans = []
@@ -630,11 +632,11 @@ class PathGuide:
         behind, ahead = self._law.time_at([sigma, sigma + self.settings.lead])
         self._tau = float(np.clip(self._tau + t - self._t_last, behind, ahead))
         self._t_last = t
-        tau = self._tau + self._dt * np.arange(self._N + 1)
+        tau = self._tau + self._times
         arc, speed, accel = self._law(tau)
         pos, direction = _along(self.path.points, self._arcs, arc)
         S, A = _stage_rows(pos, speed[:, None] * direction, accel[:, None] * direction,
-                           self._scenario.target[PSI], d, self._params, self._dt)
+                           self._scenario.target[PSI], d, self._params, self._spacing)
         return StageReference(S, A[:-1])
 
 
@@ -742,7 +744,7 @@ def figure_eight_scenario(trajectory: Trajectory | None = None) -> Scenario:
 
 
 class TrackingGuide:
-    """References over the horizon from a trajectory: node k gets its state at t + k dt.
+    """References over the horizon from a trajectory: node k gets its state at t + t_k.
 
     Parameters
     ----------
@@ -757,7 +759,8 @@ class TrackingGuide:
         self.trajectory = _validate.instance("trajectory", trajectory, Trajectory)
         self.plans: list[tuple[float, PlannedPath]] = []
         self.status = "tracking"
-        self._N, self._dt, self._params = controller.N, controller.dt, controller.params
+        self._times, self._spacing = node_offsets(controller)
+        self._params = controller.params
         self._psi = float(scenario.target[PSI])
 
     @property
@@ -768,8 +771,8 @@ class TrackingGuide:
 
     def __call__(self, t: float, s, d=None) -> StageReference:
         """The stage references (N+1, 12) and thrusts (N, 4) at time t [s]."""
-        pos, vel, acc = self.trajectory(t + self._dt * np.arange(self._N + 1))
-        S, A = _stage_rows(pos, vel, acc, self._psi, d, self._params, self._dt)
+        pos, vel, acc = self.trajectory(t + self._times)
+        S, A = _stage_rows(pos, vel, acc, self._psi, d, self._params, self._spacing)
         return StageReference(S, A[:-1])
 
 
