@@ -93,10 +93,17 @@ class Latency:
         self.compensate = boolean("Latency.compensate", compensate)
         self.substep = positive("Latency.substep", substep)
         self.delays: list[float] = []
+        self._mean: np.ndarray | None = None
 
     def reset(self) -> None:
         """A new flight: forget the delays flown."""
-        self.delays = []
+        self.delays, self._mean = [], None
+
+    def applied(self, a) -> np.ndarray:
+        """The thrusts (4,) [N] to tell an estimator were applied over the last period: their
+        mean over it (a_held for the delay, then the new ones), since an estimator's model
+        holds one control per sample; ``a`` itself before the first period."""
+        return a if self._mean is None else self._mean
 
     def expected(self) -> float:
         """The delay the next control will take effect after [s]: the fixed one, or the last
@@ -124,6 +131,8 @@ class Latency:
         delay = plan.solve_time if self.delay is None else self.delay
         delay = min(delay, (k1 - k0) * dt)
         self.delays.append(delay)
+        share = delay / ((k1 - k0) * dt)  # of the period that a_held flew
+        self._mean = share * np.asarray(a_held) + (1 - share) * np.asarray(a_new)
         whole = min(math.floor(delay / dt + _SPLIT_TOL), k1 - k0)
         rest = delay - whole * dt
         k = k0 + whole

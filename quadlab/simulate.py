@@ -472,7 +472,8 @@ def closed_loop(
     for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
         t = record.t[k]
         y = record.states[k] + std * rng.standard_normal(N_STATES)
-        s, d = (y, None) if estimator is None else _estimate(estimator, y, a, airborne)
+        a_est = a if latency is None else latency.applied(a)  # what flew over the last period
+        s, d = (y, None) if estimator is None else _estimate(estimator, y, a_est, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
         held = hover if a is None else a
         s = s if latency is None else latency.predicted(s, held, d, controller)

@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from quadlab import presets
 from quadlab.dynamics import hover_state, hover_thrust, make_dynamics
+from quadlab.estimation import EKF
 from quadlab.grid import TimeGrid, with_grid
 from quadlab.latency import Latency, predict
 from quadlab.params import MPCConfig, QuadParams
@@ -99,3 +100,11 @@ def test_a_measured_latency_is_each_solves_own_time(rti):
 def test_bad_latencies_raise_naming_the_field(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
         Latency(**kwargs)
+
+
+def test_the_estimator_is_told_the_thrusts_that_flew(rti):
+    """A windless plant: with a delay of a whole period the thrusts that flew over a period are
+    the last sample's, and the disturbance estimate stays near zero (told the new ones instead,
+    the EKF would blame their effect on a force of some 0.7 N)."""
+    result = closed_loop(rti, HOP, Plant(), EKF(PARAMS, PERIOD), latency=Latency(PERIOD))
+    assert np.max(np.abs(result.disturbance)) < 0.05
