@@ -37,6 +37,7 @@ __all__ = [
     "format_loops",
     "gusty_plants",
     "latency_table",
+    "report",
 ]
 
 LOOP_LABELS = {"course": "10 Hz, course grid", "fine": "fast, uniform fine grid",
@@ -178,3 +179,13 @@ def format_latency(rows: Sequence[LoopRow]) -> str:
             f"{s['tail'] / base[loop]:10.2f} {100 * s['final']:10.2f} {s['clear']:13.3f}"
             + (f"  LOST {s['lost']}" if s["lost"] else ""))
     return "\n".join(lines)
+
+
+def report(scenario_names: Sequence[str] = ("three-pillars", "two-pillars", "floating-pillar"),
+           n_plants: int = 4, progress: bool = False) -> str:
+    """Both tables on ``n_plants`` gusty plants: the loops compared over the scenarios, and the
+    latency table on the first scenario."""
+    plants = gusty_plants(n_plants)
+    loops = format_loops(compare_loops(scenario_names, plants, progress=progress))
+    latency = format_latency(latency_table(scenario_names[0], plants, progress=progress))
+    return f"{loops}\n\n{latency}"
