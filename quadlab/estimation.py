@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import casadi as ca
@@ -277,6 +277,20 @@ class EstimatorTuning:
             object.__setattr__(self, name, tuple(float(v) for v in vec))
         for name in ("disturbance_std", "initial_disturbance_std"):
             _validate.positive(f"EstimatorTuning.{name}", getattr(self, name))
+
+    def per_period(self, period: float, tuned_for: float = 0.1) -> EstimatorTuning:
+        """This tuning, made for samples every ``tuned_for`` [s], for samples every ``period``
+        [s]: a random walk of standard deviation sigma per ``tuned_for`` has sigma
+        sqrt(period / tuned_for) per period, so the steps of the model error and of d scale
+        by that; the measurement noise is per measurement and stays. Itself when the two
+        periods are equal."""
+        period, tuned_for = _validate.positive("period", period), _validate.positive(
+            "tuned_for", tuned_for)
+        if period == tuned_for:
+            return self
+        scale = np.sqrt(period / tuned_for)
+        return replace(self, state_std=tuple(float(scale * v) for v in self.state_std),
+                       disturbance_std=float(scale * self.disturbance_std))
 
     def process_covariance(self) -> np.ndarray:
         """Q (15, 15) of the augmented random walk, per sample."""

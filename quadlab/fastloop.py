@@ -13,8 +13,8 @@ h_k / dt, so the weights of the course mean the same on every grid.
 
 The estimator's covariances are per sample (:class:`quadlab.estimation.EstimatorTuning`): a
 random walk of standard deviation sigma per 0.1 s is one of sigma sqrt(T / 0.1) per period T,
-so :func:`estimator_tuning` scales the model and disturbance steps by that factor; the
-measurement noise is per measurement and stays.
+so :meth:`~quadlab.estimation.EstimatorTuning.per_period` scales the model and disturbance
+steps by that factor; the measurement noise is per measurement and stays.
 
     stack = fast_stack("three-pillars")              # RTI at 50 Hz, refined grid, EKF, guide
     result = closed_loop(stack.controller, "three-pillars", plant, stack.estimator,
@@ -23,8 +23,6 @@ measurement noise is per measurement and stays.
 
 from __future__ import annotations
 
-import math
-from dataclasses import replace
 from typing import Literal
 
 from . import guidance, scenarios
@@ -40,7 +38,6 @@ __all__ = [
     "COURSE_PERIOD",
     "FAST_PERIOD",
     "GridKind",
-    "estimator_tuning",
     "fast_config",
     "fast_stack",
 ]
@@ -84,18 +81,6 @@ def fast_config(kind: GridKind = "refined", period: float = FAST_PERIOD,
     return with_grid(base, grid, period)
 
 
-def estimator_tuning(period: float, base: EstimatorTuning | None = None) -> EstimatorTuning:
-    """The estimator's tuning for samples every ``period`` [s]: the per-sample random-walk
-    steps of the model error and of d scaled by sqrt(period / 0.1); the base (default
-    ``EstimatorTuning()``) itself at the course's period."""
-    base = EstimatorTuning() if base is None else base
-    if positive("period", period) == COURSE_PERIOD:
-        return base
-    scale = math.sqrt(period / COURSE_PERIOD)
-    return replace(base, state_std=tuple(scale * v for v in base.state_std),
-                   disturbance_std=scale * base.disturbance_std)
-
-
 def fast_stack(
     scenario: scenarios.Scenario | str,
     kind: GridKind = "refined",
@@ -122,6 +107,6 @@ def fast_stack(
         config = fast_config(kind, period, base).with_(soft_states=False)
         controller = RTIController(params, config, sc.obstacles)
     period = control_period(controller.config)
-    est = EKF(controller.params, period, estimator_tuning(period),
+    est = EKF(controller.params, period, EstimatorTuning().per_period(period, COURSE_PERIOD),
               controller.config.euler_rates)
     return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target))

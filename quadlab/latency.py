@@ -112,13 +112,16 @@ class Latency:
             return self.delay
         return self.delays[-1] if self.delays else 0.0
 
-    def predicted(self, s, a_held, d, controller) -> np.ndarray:
-        """The state to plan from: s (12,) itself, or with ``compensate`` the state the
-        controller's model reaches over :meth:`expected` with a_held (4,) and d (3,) held."""
+    def predicted(self, t: float, s, a_held, d, controller) -> tuple[float, np.ndarray]:
+        """The time [s] and the state (12,) to plan from: t and s themselves, or with
+        ``compensate`` t + :meth:`expected` and the state the controller's model reaches by
+        then with a_held (4,) and d (3,) held, so that the references are those of the time
+        the plan starts at."""
         if not self.compensate:
-            return s
-        return predict(s, a_held, d, self.expected(), controller.params,
-                       controller.config.euler_rates, self.substep)
+            return t, s
+        delay = self.expected()
+        return t + delay, predict(s, a_held, d, delay, controller.params,
+                                  controller.config.euler_rates, self.substep)
 
     def fly(self, record, step, plant, forces, a_held, a_new, plan, k0: int, k1: int) -> bool:
         """The plant steps k0..k1-1 of one control period: a_held until the delay is over, then

@@ -23,21 +23,24 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import scenarios
-from .fastloop import FAST_PERIOD, GridKind, fast_stack
+from . import presets, scenarios
+from .fastloop import FAST_PERIOD, GridKind, fast_config, fast_stack
 from .latency import Latency
-from .robustness import NOISE_STD, floor_clearance, mean_tail_error
+from .robustness import NOISE_STD, disturbances, mean_tail_error
 from .simulate import Plant, SimResult, Wind, closed_loop
 
 __all__ = [
+    "FULL_STACKS",
     "LatencyRow",
     "LoopRow",
+    "compare_full_stacks",
     "compare_loops",
     "format_latency",
     "format_loops",
     "gusty_plants",
     "latency_table",
     "report",
+    "sweep_plants",
 ]
 
 LOOP_LABELS = {"course": "10 Hz, course grid", "fine": "fast, uniform fine grid",
@@ -58,7 +61,9 @@ def gusty_plants(n: int = 4, wind: float = 0.3, gust: float = 0.3) -> tuple[tupl
 
 @dataclass(frozen=True)
 class LoopRow:
-    """One flight: the loop, what was flown, and the headline numbers [m, s]."""
+    """One flight: the loop, what was flown, and the headline numbers [m, s]: the mean
+    distance to the target over the last 2 s, the final one, the smallest true clearance to
+    the obstacles (a crash into the floor is ``lost``) and every solve's time."""
 
     loop: str
     latency: str
@@ -87,8 +92,7 @@ def _fly(kind: GridKind, period: float, scenario: str, label: str, plant: Plant,
     delay = "none" if latency is None else (
         "measured" if latency.delay is None else f"{1e3 * latency.delay:g} ms")
     return LoopRow(LOOP_LABELS[kind], delay, bool(latency and latency.compensate), scenario,
-                   label, mean_tail_error(result), summary.final_error,
-                   min(summary.min_clearance, floor_clearance(result)),
+                   label, mean_tail_error(result), summary.final_error, summary.min_clearance,
                    tuple(result.solve_time.tolist()), summary.lost)
 
 
@@ -125,6 +129,47 @@ def latency_table(
     controllers: dict = {}
     return [_fly(kind, period, scenario_name, label, plant, lat, controllers)
             for kind, lat, (label, plant) in tqdm(cases, disable=not progress, desc="latency")]
+
+
+FULL_STACKS: tuple[tuple[str, str, GridKind], ...] = (
+    ("full stack, 10 Hz", "default", "course"),
+    ("full stack, fast, refined", "default", "refined"),
+    ("full stack, fast, RTI refined", "rti", "refined"),
+)
+"""The full stacks compared: a label, the preset and the loop (:func:`fastloop.fast_config`)."""
+
+
+def sweep_plants(n: int = 4) -> tuple[tuple[str, Plant], ...]:
+    """The first ``n`` gusty plants of the robustness sweep (1 N of wind from 8 directions,
+    0.3 N gusts, the noise of notebook 08), each with its label."""
+    return tuple((d.label, d.plant()) for d in disturbances(steady=False)[:n])
+
+
+def compare_full_stacks(
+    scenario_name: str = "three-pillars",
+    plants: Sequence[tuple[str, Plant]] | None = None,
+    stacks: Sequence[tuple[str, str, GridKind]] = FULL_STACKS,
+    period: float = FAST_PERIOD,
+    progress: bool = False,
+) -> list[LoopRow]:
+    """The full stack (:func:`quadlab.presets.full_stack`) at 10 Hz and on the fast loop,
+    against the plants (default :func:`sweep_plants`)."""
+    plants = sweep_plants() if plants is None else plants
+    rows = []
+    for label, preset, kind in stacks:
+        controller = None
+        for name, plant in tqdm(plants, disable=not progress, desc=label):
+            stack = presets.full_stack(scenario_name, config=fast_config(kind, period),
+                                       preset=preset, controller=controller)
+            controller = stack.controller
+            result = closed_loop(controller, scenario_name, plant, stack.estimator,
+                                 stack.reference)
+            summary = result.summary()
+            rows.append(LoopRow(label, "none", False, scenario_name, name,
+                                mean_tail_error(result), summary.final_error,
+                                summary.min_clearance, tuple(result.solve_time.tolist()),
+                                summary.lost))
+    return rows
 
 
 def _groups(rows: Sequence[LoopRow], key) -> dict:

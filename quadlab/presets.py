@@ -38,7 +38,7 @@ from typing import Literal
 
 from . import fallbacks, guidance, scenarios
 from ._validate import boolean, choice, choices
-from .estimation import EstimatorKind, make_estimator
+from .estimation import EstimatorKind, EstimatorTuning, make_estimator
 from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
@@ -227,6 +227,9 @@ def full_stack(
     params : QuadParams, optional
         The prediction model.
     config : MPCConfig, optional
+        The base config of the recipe. One with a control period apart from its grid
+        (:func:`quadlab.fastloop.fast_config`) makes the fast loop: the controller re-solves
+        every period, and the estimator runs at that rate.
     preset : str
         The controller's recipe; a plain controller is supervised by its soft twins (an NMPC)
         and the fallback; a preset that brings a supervisor keeps it (and its fallback, unless
@@ -263,7 +266,9 @@ def full_stack(
     if estimator is None:
         return Stack(controller, None, guidance.guide(sc, controller))
     kind = choice("estimator", estimator, EstimatorKind)
-    est = make_estimator(kind, controller.params, controller.dt,
+    # The estimator runs at the loop's rate, its per-sample covariances scaled to it.
+    period = getattr(controller, "control_period", controller.dt)
+    est = make_estimator(kind, controller.params, period, EstimatorTuning().per_period(period),
                          euler_rates=controller.config.euler_rates)
     return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target))
 
@@ -274,9 +279,11 @@ def fly(
     t_end: float | None = None,
     preset: str = "default",
     progress: bool = False,
+    config: MPCConfig | None = None,
 ) -> SimResult:
-    """Fly a scenario (a name or a Scenario) with the full stack (:func:`full_stack`)."""
+    """Fly a scenario (a name or a Scenario) with the full stack (:func:`full_stack`) of a
+    preset on a base config (``quadlab.fastloop.fast_config()``: the fast loop)."""
     sc = scenarios.get(scenario)
-    stack = full_stack(sc, preset=preset)
+    stack = full_stack(sc, preset=preset, config=config)
     return closed_loop(stack.controller, sc, plant, stack.estimator, stack.reference, t_end,
                        progress)

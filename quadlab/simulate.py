@@ -1,4 +1,5 @@
-"""The closed loop: the plant's RK4 every dt_plant, the controller every dt, its first control held.
+"""The closed loop: the plant's RK4 every dt_plant, the controller every control period, its first
+control held (the control period is the controller's ``control_period``, dt by default).
 
 One controller sample is a few named steps (:func:`closed_loop`):
 
@@ -476,8 +477,8 @@ def closed_loop(
         s, d = (y, None) if estimator is None else _estimate(estimator, y, a_est, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
         held = hover if a is None else a
-        s = s if latency is None else latency.predicted(s, held, d, controller)
-        ref = target if reference is None else reference(t, s, d)
+        t_plan, s = (t, s) if latency is None else latency.predicted(t, s, held, d, controller)
+        ref = target if reference is None else reference(t_plan, s, d)
         plan = controller.step(s, ref, d)
         record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan))
         a, k1 = _first_control(plan, a, hover), min(k + every, n)
