@@ -197,12 +197,12 @@ def format_loops(rows: Sequence[LoopRow]) -> str:
     to the first loop's."""
     groups = _groups(rows, lambda r: r.loop)
     base = _stats(next(iter(groups.values())))
-    lines = [f"{'loop':26s} {'flights':>7s} {'tail [cm]':>9s} {'ratio':>6s} {'final [cm]':>10s} "
+    lines = [f"{'loop':30s} {'flights':>7s} {'tail [cm]':>9s} {'ratio':>6s} {'final [cm]':>10s} "
              f"{'ratio':>6s} {'min clear [m]':>13s} {'solve med [ms]':>14s} {'p99 [ms]':>8s}"]
     for loop, group in groups.items():
         s = _stats(group)
         lines.append(
-            f"{loop:26s} {s['n']:7d} {100 * s['tail']:9.2f} {s['tail'] / base['tail']:6.2f} "
+            f"{loop:30s} {s['n']:7d} {100 * s['tail']:9.2f} {s['tail'] / base['tail']:6.2f} "
             f"{100 * s['final']:10.2f} {s['final'] / base['final']:6.2f} {s['clear']:13.3f} "
             f"{1e3 * s['med']:14.2f} {1e3 * s['p99']:8.2f}" + (f"  LOST {s['lost']}"
                                                               if s["lost"] else ""))
@@ -213,14 +213,14 @@ def format_latency(rows: Sequence[LoopRow]) -> str:
     """The latency table: per loop and delay, with and without compensation, the median mean
     error over the last 2 s and its ratio to the same loop without a delay."""
     groups = _groups(rows, lambda r: (r.loop, r.latency, r.compensated))
-    lines = [f"{'loop':26s} {'latency':>9s} {'compensated':>11s} {'tail [cm]':>9s} "
+    lines = [f"{'loop':30s} {'latency':>9s} {'compensated':>11s} {'tail [cm]':>9s} "
              f"{'x no delay':>10s} {'final [cm]':>10s} {'min clear [m]':>13s}"]
     base: dict = {}
     for (loop, delay, comp), group in groups.items():
         s = _stats(group)
         base.setdefault(loop, s["tail"])
         lines.append(
-            f"{loop:26s} {delay:>9s} {'yes' if comp else 'no':>11s} {100 * s['tail']:9.2f} "
+            f"{loop:30s} {delay:>9s} {'yes' if comp else 'no':>11s} {100 * s['tail']:9.2f} "
             f"{s['tail'] / base[loop]:10.2f} {100 * s['final']:10.2f} {s['clear']:13.3f}"
             + (f"  LOST {s['lost']}" if s["lost"] else ""))
     return "\n".join(lines)
