@@ -4,12 +4,15 @@
 stack of :func:`quadlab.fastloop.fast_stack` at 10 Hz on the course's grid and at the fast rate
 on the uniform fine grid and on the refined grid; :func:`latency_table` flies them with a
 solver delay (:class:`quadlab.latency.Latency`: fixed, or each solve's measured time), with and
-without its compensation, at 10 Hz and at the fast rate. Each returns named rows, and
+without its compensation, at 10 Hz and at the fast rate; :func:`compare_full_stacks` flies the
+course's full stack (:func:`quadlab.presets.full_stack`) at 10 Hz and on the fast loop against
+the robustness sweep's gusty plants. Each returns named rows, and
 :func:`format_loops` / :func:`format_latency` print the medians over the plants and their
 ratios to the baseline row:
 
     rows = loopstudy.compare_loops()
     print(loopstudy.format_loops(rows))
+    print(loopstudy.report())          # all three tables, some ten minutes
 
 The flights run one after another in this process, so that the solve times are measured
 alone; run it on an otherwise idle machine.
@@ -227,10 +230,13 @@ def format_latency(rows: Sequence[LoopRow]) -> str:
 
 
 def report(scenario_names: Sequence[str] = ("three-pillars", "two-pillars", "floating-pillar"),
-           n_plants: int = 4, progress: bool = False) -> str:
-    """Both tables on ``n_plants`` gusty plants: the loops compared over the scenarios, and the
-    latency table on the first scenario."""
+           n_plants: int = 8, progress: bool = False) -> str:
+    """The three tables: the loops compared over the scenarios on ``n_plants`` gusty plants,
+    the latency table on the first scenario, and the full stacks on the first scenario
+    against half as many of the robustness sweep's gusty plants."""
     plants = gusty_plants(n_plants)
     loops = format_loops(compare_loops(scenario_names, plants, progress=progress))
     latency = format_latency(latency_table(scenario_names[0], plants, progress=progress))
-    return f"{loops}\n\n{latency}"
+    full = format_loops(compare_full_stacks(scenario_names[0], sweep_plants(max(n_plants // 2, 1)),
+                                            progress=progress))
+    return f"{loops}\n\n{latency}\n\n{full}"
