@@ -40,6 +40,7 @@ import numpy as np
 
 from . import _validate
 from .dynamics import PHI, POS, PSI, RATE, THETA, VEL, Z, make_dynamics
+from .grid import with_steps
 from .integrators import make_rk4
 from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
@@ -424,8 +425,8 @@ class ShortNMPC:
 
     def solver(self, controller) -> NMPC:
         """The short soft NMPC of this controller, built at its first use."""
-        cfg = controller.config.with_(N=min(self.horizon, controller.N), soft_obstacles=True,
-                                      soft_states=True)
+        cfg = with_steps(controller.config, min(self.horizon, controller.N)).with_(
+            soft_obstacles=True, soft_states=True)
         key = (controller.params, cfg.structure_key(), tuple(controller.obstacles))
         if key not in _SHORT:
             _SHORT[key] = NMPC(controller.params, cfg, controller.obstacles)

@@ -38,6 +38,7 @@ __all__ = [
     "stage_weights",
     "time_grid",
     "with_grid",
+    "with_steps",
 ]
 
 # Relative slack of comparisons between times that are sums of float steps (0.02 * 5 vs 0.1).
@@ -164,3 +165,12 @@ def with_grid(config, grid: TimeGrid, control_period: float | None = None):
     ``control_period`` [s] (None: the grid's first step)."""
     return config.with_(N=instance("grid", grid, TimeGrid).N, grid=grid,
                         control_period=control_period)
+
+
+def with_steps(config, N: int):
+    """A copy of an MPCConfig with only the first N intervals of its grid (N set; a config on
+    the course's grid keeps its dt): a shorter horizon that starts as finely as the long one."""
+    N = integer("N", N, minimum=1)
+    if config.grid is None:
+        return config.with_(N=N)
+    return config.with_(N=N, grid=TimeGrid(config.grid.steps[:N]))

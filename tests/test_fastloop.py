@@ -12,6 +12,7 @@ from quadlab.fastloop import fast_config, fast_stack
 from quadlab.grid import TimeGrid, control_period, time_grid
 from quadlab.params import MPCConfig
 from quadlab.rti import RTIController
+from quadlab.safety import Outage, Supervisor
 from quadlab.scenarios import Scenario
 from quadlab.simulate import closed_loop
 
@@ -73,3 +74,17 @@ def test_the_study_tables_name_every_loop():
     table = loopstudy.format_loops(rows)
     assert "10 Hz, course grid" in table and "0.50" in table  # the ratio of the tail errors
     assert len(plants) == 1
+
+
+def test_the_fast_full_stack_flies_its_fallback_through_an_outage():
+    """The short NMPC of the fallback keeps the first steps of the fast grid, and the flight
+    goes on through samples whose solves all fail."""
+    stack = presets.full_stack(HOP, config=fast_config(), preset="rti")
+    safe = stack.controller
+    forced = Supervisor(safe.controller, Outage(safe.retries, start=10, duration=5),
+                        safe.fallback)
+    result = closed_loop(forced, HOP, None, stack.estimator, stack.reference, t_end=1.5)
+    assert list(result.law[10:15]) == ["short-nmpc"] * 5
+    assert not result.summary().lost
+    short = safe.fallback.solver(safe.controller)
+    assert short.grid.steps == fast_config().grid.steps[:short.N]

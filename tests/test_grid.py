@@ -8,7 +8,14 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from quadlab.dynamics import hover_state, hover_thrust, make_dynamics
-from quadlab.grid import TimeGrid, control_period, stage_weights, time_grid, with_grid
+from quadlab.grid import (
+    TimeGrid,
+    control_period,
+    stage_weights,
+    time_grid,
+    with_grid,
+    with_steps,
+)
 from quadlab.nmpc import NMPC
 from quadlab.ocp import build_nlp
 from quadlab.params import MPCConfig, QuadParams
@@ -148,3 +155,11 @@ def test_a_control_period_that_is_not_a_whole_number_of_plant_steps_raises():
     with pytest.raises(ValueError, match=r"control_period = 0\.025 must be a whole multiple of "
                                          r"Plant\.dt_plant = 0\.01"):
         closed_loop(nmpc, HOVER, Plant())
+
+
+def test_a_shorter_horizon_keeps_the_first_steps():
+    fast = with_grid(MPCConfig(), REFINED, control_period=0.02)
+    short = with_steps(fast, 10)
+    assert short.N == 10 and time_grid(short).steps == REFINED.steps[:10]
+    assert control_period(short) == 0.02
+    assert with_steps(MPCConfig(), 10) == MPCConfig(N=10)
