@@ -36,6 +36,7 @@ from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
 from .ocp import NLP, ConstraintLayout, DecisionLayout, StageReference
 from .sizes import N_INPUTS
+from .warmshift import advanced
 
 log = logging.getLogger(__name__)
 
@@ -384,18 +385,19 @@ class ShiftThenLQR:
         a_ref = a_ref[-1] if a_ref is not None and a_ref.ndim == 2 else a_ref
         shiftable = previous is not None and previous.law in _SHIFTABLE
         if shiftable and previous.age < self.max_shifted:
-            plan = previous.advanced()
+            plan = advanced(previous, controller.config)
             if np.min(plan.X[1:, Z]) >= 0:  # an open-loop plan must never fly into the ground
                 return plan
         if previous is None or previous.law != "lqr" or self._hold is None:
+            self._config = controller.config  # whose grid and control period it advances on
             self._enter_lqr(previous if shiftable else None, s0, s_ref)
         elif self._track is not None:
-            self._track = self._track.advanced()
+            self._track = advanced(self._track, controller.config)
         return self._lqr_plan(controller, s0, d, a_ref)
 
     def _enter_lqr(self, previous: MPCSolution | None, s0: np.ndarray, s_ref) -> None:
         """Where the LQR goes: along what is left of the last good plan, or where it is."""
-        track = None if previous is None else previous.advanced()
+        track = None if previous is None else advanced(previous, self._config)
         if track is not None and np.min(track.X[:, Z]) < 0:
             track = None
         self._track = track
@@ -496,8 +498,8 @@ class Supervisor:
         """The controller's next guess from the plan that flew, in the controller's layout."""
         ctrl = self.controller
         if plan.layout is not ctrl.nlp.layout:
-            advanced = plan if plan.law == "shifted" else plan.advanced()
-            return carried_over(advanced, ctrl.nlp, ctrl.config.soft_penalty)
+            later = plan if plan.law == "shifted" else advanced(plan, ctrl.config)
+            return carried_over(later, ctrl.nlp, ctrl.config.soft_penalty)
         if plan.law == "shifted":
             return WarmStart(plan.W, plan.lam_x, plan.lam_g)
         if plan.law in ROLLOUT_LAWS:

@@ -18,15 +18,15 @@ so it can also run inside a CasADi Function (:meth:`PlanShift.symbolic`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
-from .grid import TIME_TOL, TimeGrid
+from .grid import TIME_TOL, TimeGrid, control_period, time_grid
 from .ocp import ConstraintLayout, DecisionLayout
 
-__all__ = ["PlanShift", "locate"]
+__all__ = ["PlanShift", "advanced", "locate"]
 
 
 def locate(node_times: np.ndarray, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,3 +151,20 @@ class PlanShift:
             return w[ca.DM(self.lo.astype(float)).nonzeros()]
         lo, hi = (w[ca.DM(i.astype(float)).nonzeros()] for i in (self.lo, self.hi))
         return (1 - ca.DM(self.weight)) * lo + ca.DM(self.weight) * hi
+
+
+def advanced(plan, config):
+    """A plan (:class:`~quadlab.nmpc.MPCSolution`) one control period of ``config`` later, on
+    its grid: X interpolated and U held as in the shift of W, which shifts W and the
+    multipliers; ``law="shifted"``, ``age`` one more. On the course's grid this is
+    ``plan.advanced()``, the one-node shift."""
+    grid, period = time_grid(config), control_period(config)
+    shift = PlanShift.build(grid, period, plan.layout, plan.glayout)
+    if shift.one_node:
+        return plan.advanced()
+    t = grid.node_times
+    node, w = locate(t, t + period)
+    X = plan.X[node] + w[:, None] * (plan.X[np.minimum(node + 1, grid.N)] - plan.X[node])
+    W, lam_x, lam_g = shift.apply(plan.W, plan.lam_x, plan.lam_g)
+    return replace(plan, U=plan.U[np.minimum(node[:-1], grid.N - 1)], X=X, W=W, lam_x=lam_x,
+                   lam_g=lam_g, law="shifted", age=plan.age + 1)

@@ -9,10 +9,10 @@ import pytest
 from quadlab import presets
 from quadlab.dynamics import hover_state
 from quadlab.grid import TimeGrid, with_grid
-from quadlab.nmpc import NMPC
+from quadlab.nmpc import NMPC, MPCSolution
 from quadlab.params import MPCConfig, QuadParams
 from quadlab.sizes import N_INPUTS, N_STATES
-from quadlab.warmshift import PlanShift, locate
+from quadlab.warmshift import PlanShift, advanced, locate
 
 PARAMS = QuadParams()
 REFINED = TimeGrid.refined(fine=0.02, n_fine=5, coarse=0.1, horizon=2.0)
@@ -120,3 +120,21 @@ def test_the_rti_steps_from_its_plan_shifted_by_the_period():
     solved = rti.solve(s0 + 0.01, target, warm_start=warm)
     np.testing.assert_allclose(stepped.W, solved.W, rtol=0, atol=1e-9)
     assert rti.control_period == 0.01
+
+
+@pytest.mark.parametrize(("grid", "tau"), [(REFINED, 0.02), (REFINED, 0.01),
+                                           (TimeGrid.uniform(0.1, 20), 0.1)])
+def test_a_plan_advanced_by_the_period_is_the_old_plan_later(grid, tau):
+    """The shifted plan a fallback flies: one control period later on its grid."""
+    config = with_grid(MPCConfig(), grid, control_period=tau)
+    nlp = NMPC(PARAMS, config, solver=None).nlp
+    X, U = _random_plan(grid.N, seed=4)
+    W = nlp.layout.pack(U, X)
+    plan = MPCSolution(U, X, 0.0, "ok", True, 1, 0.0, W, np.zeros(nlp.n_w), np.zeros(nlp.n_g),
+                       nlp.layout, nlp.glayout)
+    later = advanced(plan, config)
+    X_hand, U_hand = _by_hand(X, U, grid.steps, tau)
+    np.testing.assert_allclose(later.X, X_hand, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(later.U, U_hand)
+    np.testing.assert_allclose(nlp.layout.unpack(later.W)[1], X_hand, rtol=0, atol=1e-12)
+    assert later.law == "shifted" and later.age == 1
