@@ -40,6 +40,7 @@ import numpy as np
 
 from . import _validate
 from .dynamics import PHI, POS, PSI, RATE, THETA, VEL, Z, make_dynamics
+from .grid import node_offsets, with_steps
 from .integrators import make_rk4
 from .lqr import hover_lqr
 from .nmpc import NMPC, MPCSolution, WarmStart
@@ -308,7 +309,7 @@ class BarrierFilter:
         acc = (s1[VEL] - s0[VEL]) / controller.dt
         G, b = barrier_rows(s0[POS], s0[VEL], snapshot(controller.obstacles, prediction),
                             self.barrier, velocities=velocities(controller.obstacles, prediction,
-                                                                controller.dt),
+                                                                _node_spacing(controller)),
                             airborne=s0[Z] > self.barrier.margin)
         if G.size == 0 or np.all(G @ acc >= b):
             return plan
@@ -436,8 +437,8 @@ class ShortNMPC:
 
     def solver(self, controller) -> NMPC:
         """The short soft NMPC of this controller, built at its first use."""
-        cfg = controller.config.with_(N=min(self.horizon, controller.N), soft_obstacles=True,
-                                      soft_states=True)
+        cfg = with_steps(controller.config, min(self.horizon, controller.N)).with_(
+            soft_obstacles=True, soft_states=True)
         key = (controller.params, cfg.structure_key(), tuple(controller.obstacles))
         if key not in _SHORT:
             _SHORT[key] = NMPC(controller.params, cfg, controller.obstacles)
@@ -494,3 +495,9 @@ class ShortNMPC:
             X[k + 1] = np.asarray(self._F(X[k], np.concatenate([U[k], force]))).ravel()
         plan = _as_plan(controller, U, X, "short-nmpc")
         return replace(plan, solve_time=sol.solve_time, iterations=sol.iterations)
+
+
+def _node_spacing(controller) -> float:
+    """The time from the controller's first node after now to the next [s]."""
+    times = node_offsets(controller)[0]
+    return float(times[2] - times[1]) if len(times) > 2 else float(controller.dt)

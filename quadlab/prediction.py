@@ -401,8 +401,8 @@ def _grown_by(obstacle, margin: float):
 
 def velocities(obstacles, prediction: ObstaclePrediction | None, dt: float) -> np.ndarray:
     """Each obstacle's velocity (n, 3) [m/s] by the prediction: 0 for a static one, the change
-    of a moving one's offset from node 1 to node 2 over ``dt`` [s] (0 without a prediction or
-    with one node)."""
+    of a moving one's offset from node 1 to node 2 over their spacing ``dt`` [s] (0 without a
+    prediction or with one node)."""
     obstacles = tuple(obstacles)
     out, m = np.zeros((len(obstacles), 3)), 0
     for i, obstacle in enumerate(obstacles):

@@ -24,7 +24,7 @@ it; crossing-walls-mid asks for the concave corner itself.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -112,18 +112,7 @@ class Scenario:
 
     def with_target(self, target) -> Scenario:
         """A copy with another target state (checked like the original)."""
-        return Scenario(
-            self.name,
-            self.obstacles,
-            self.start,
-            target,
-            self.t_end,
-            self.seed_number,
-            self.description,
-            self.buffer_xy,
-            self.buffer_z,
-            self.moving,
-        )
+        return replace(self, target=target)
 
 
 def segment_hits(a, b, obstacles, samples: int = 2001) -> list[Obstacle]:

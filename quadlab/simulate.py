@@ -1,4 +1,5 @@
-"""The closed loop: the plant's RK4 every dt_plant, the controller every dt, its first control held.
+"""The closed loop: the plant's RK4 every dt_plant, the controller every control period, its first
+control held (the control period is the controller's ``control_period``, dt by default).
 
 One controller sample is a few named steps (:func:`closed_loop`):
 
@@ -29,7 +30,6 @@ from tqdm.auto import tqdm
 
 from . import scenarios
 from ._validate import choice, instance, nonnegative, positive, seed, vector
-from .disturbances import Push, Wind
 from .dynamics import VX, VY, VZ, Z, hover_thrust, make_dynamics
 from .flight import (
     NMPC_LAWS,
@@ -39,6 +39,8 @@ from .flight import (
     Summary,
     obstacle_table,
 )
+from .forces import Push, Wind
+from .grid import node_offsets
 from .integrators import make_rk4
 from .ocp import StageReference
 from .params import EulerRates, QuadParams
@@ -113,13 +115,13 @@ class Plant:
         object.__setattr__(self, "noise_std", tuple(np.asarray(std, dtype=float).tolist()))
         object.__setattr__(self, "noise_seed", seed("Plant.noise_seed", self.noise_seed))
 
-    def steps_per_sample(self, dt: float) -> int:
+    def steps_per_sample(self, dt: float, name: str = "dt") -> int:
         """Plant steps per controller sample of ``dt`` [s]; ``ValueError`` unless dt is a
-        whole multiple of dt_plant."""
+        whole multiple of dt_plant (the message calls it the controller's ``name``)."""
         # dt / dt_plant is a float quotient: 0.3 / 0.1 is 2.9999999999999996, still whole.
-        ratio = positive("dt", dt) / self.dt_plant
+        ratio = positive(name, dt) / self.dt_plant
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
-            raise ValueError(f"the controller's dt = {dt!r} must be a whole multiple of "
+            raise ValueError(f"the controller's {name} = {dt!r} must be a whole multiple of "
                              f"Plant.dt_plant = {self.dt_plant!r}")
         return round(ratio)
 
@@ -203,7 +205,7 @@ class _Log:
             solve_time=np.array([p.solve_time for p in plans], dtype=float),
             cost=np.array([p.cost for p in plans], dtype=float),
             target=np.asarray(scenario.target, dtype=float), cylinders=cylinders, boxes=boxes,
-            scenario=scenario.name, dt=float(controller.dt),
+            scenario=scenario.name, dt=float(getattr(controller, "control_period", controller.dt)),
             max_slack=np.array([p.max_slack for p in plans], dtype=float),
             law=np.array([p.law for p in plans], dtype=str), estimated=np.array(ss),
             disturbance=np.array(ds), ending=self.ending,
@@ -234,6 +236,34 @@ def _first_control(plan, a_last: np.ndarray | None, hover: np.ndarray) -> np.nda
     return hover if a_last is None else a_last
 
 
+def _flight(controller, scenario, plant, t_end) -> tuple:
+    """The scenario, the plant, the plant steps of the flight and those of one period, each
+    checked."""
+    needs = _CONTROLLER if plant is None else _CONTROLLER[:-1]  # params: for the default plant
+    missing = [name for name in needs if not hasattr(controller, name)]
+    if missing:
+        raise ValueError(f"controller must provide {missing}, got {type(controller).__name__}")
+    sc = scenarios.get(scenario)
+    plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
+    t_end = sc.t_end if t_end is None else positive("t_end", t_end)
+    period = getattr(controller, "control_period", controller.dt)
+    n, every = round(t_end / plant.dt_plant), plant.steps_per_sample(
+        period, "dt" if period == controller.dt else "control_period")
+    if n < 1:
+        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step")
+    return sc, plant, n, every
+
+
+def _reference(reference, target, predictor, t: float, s, d, controller):
+    """The sample's StageReference, with the moving obstacles' prediction at the node times
+    when there is a prediction source, and that prediction (None without one)."""
+    ref = target if reference is None else reference(t, s, d)
+    if predictor is None:
+        return ref, None
+    seen = predictor(t, t + node_offsets(controller)[0][1:])
+    return replace(ref, prediction=seen), seen
+
+
 def closed_loop(
     controller,
     scenario: scenarios.Scenario | str,
@@ -242,15 +272,16 @@ def closed_loop(
     reference=None,
     t_end: float | None = None,
     progress: bool = False,
+    latency=None,
     predictor=None,
 ) -> SimResult:
-    """Fly a scenario in closed loop.
+    """Fly a scenario in closed loop, re-solving every control period of the controller.
 
     Parameters
     ----------
     controller : NMPC, RTIController or Supervisor
         Anything with ``step(s, reference, d)``, ``reset()``, ``N``, ``dt`` and ``params``,
-        built for the scenario's obstacles.
+        built for the scenario's obstacles; re-solved every ``control_period`` (else ``dt``).
     scenario : Scenario or str
         What to fly (a name is looked up with :func:`quadlab.scenarios.get`).
     plant : Plant, optional
@@ -265,6 +296,9 @@ def closed_loop(
         Flight time [s]; default ``scenario.t_end``.
     progress : bool
         Show a tqdm progress bar.
+    latency : Latency, optional
+        The solver's delay (:class:`quadlab.latency.Latency`), the previous thrusts held until
+        the new ones act. None (default): a control acts at its sample's instant.
     predictor : callable, optional
         ``predictor(t, times) -> ObstaclePrediction``: where the moving obstacles will be at
         the node times (:mod:`quadlab.prediction`), reset for the flight; handed to the
@@ -277,38 +311,30 @@ def closed_loop(
         supervisor flies a fallback instead. A crash or a non-finite state ends the flight
         early, with an error in the log.
     """
-    needs = _CONTROLLER if plant is None else _CONTROLLER[:-1]  # params: for the default plant
-    missing = [name for name in needs if not hasattr(controller, name)]
-    if missing:
-        raise ValueError(f"controller must provide {missing}, got {type(controller).__name__}")
-    sc = scenarios.get(scenario)
-    plant = Plant(params=controller.params) if plant is None else instance("plant", plant, Plant)
-    t_end = sc.t_end if t_end is None else positive("t_end", t_end)
-    n, every = round(t_end / plant.dt_plant), plant.steps_per_sample(controller.dt)
-    if n < 1:
-        raise ValueError(f"t_end = {t_end!r} s is shorter than one plant step")
+    sc, plant, n, every = _flight(controller, scenario, plant, t_end)
     target = StageReference(sc.target)
     step, forces, record = make_plant_step(plant), plant.disturbance(
         np.arange(n + 1) * plant.dt_plant), _Log(sc, n, plant.dt_plant)
     rng, std = np.random.default_rng(plant.noise_seed), np.asarray(plant.noise_std)
     hover = np.full(N_INPUTS, hover_thrust(controller.params))
     controller.reset()
-    for part in (estimator, predictor):
-        if part is not None:
-            part.reset()
+    for extension in (estimator, latency, predictor):
+        if extension is not None:
+            extension.reset()
     a, airborne = None, record.airborne
     for k in tqdm(range(0, n, every), disable=not progress, desc=sc.name, leave=False):
         t = record.t[k]
         y = record.states[k] + std * rng.standard_normal(N_STATES)
-        s, d = (y, None) if estimator is None else _estimate(estimator, y, a, airborne)
+        a_est = a if latency is None else latency.applied(a)  # what flew over the last period
+        s, d = (y, None) if estimator is None else _estimate(estimator, y, a_est, airborne)
         airborne = airborne or y[Z] > TAKE_OFF_HEIGHT
-        ref = target if reference is None else reference(t, s, d)
-        seen = None if predictor is None else predictor(t, t + controller.dt * np.arange(
-            1, controller.N + 1))
-        ref = ref if seen is None else replace(ref, prediction=seen)
+        held = hover if a is None else a
+        t_plan, s = (t, s) if latency is None else latency.predicted(t, s, held, d, controller)
+        ref, seen = _reference(reference, target, predictor, t_plan, s, d, controller)
         plan = controller.step(s, ref, d)
         record.samples.append((t, y, s, np.zeros(3) if d is None else d, ref.s, plan, seen))
-        a = _first_control(plan, a, hover)
-        if not record.fly(step, forces, a, k, min(k + every, n)):
+        a, k1 = _first_control(plan, a, hover), min(k + every, n)
+        if not (record.fly(step, forces, a, k, k1) if latency is None else latency.fly(
+                record, step, plant, forces, held, a, plan, k, k1)):
             break
     return record.result(sc, controller, reference, a)

@@ -1,7 +1,7 @@
-"""The forces of the world on the plant: a seeded, gusty wind and a deterministic push.
+"""External forces on the simulated vehicle: a seeded gusty wind and a deterministic push.
 
-Both are frozen parameters with a ``forces(t)`` method that gives the world-frame force (K, 3)
-[N] at the plant's time stamps; :class:`quadlab.simulate.Plant` adds them up.
+Both are world-frame forces [N] that :class:`quadlab.simulate.Plant` adds to its dynamics
+(re-exported from :mod:`quadlab.simulate`, where the loop uses them).
 """
 
 from __future__ import annotations
