@@ -18,8 +18,13 @@ with the solver out (:class:`quadlab.safety.Outage`: every solve of those sample
 0.5, 1, 2 or 3 s, starting at the sample of a nominal flight's smallest clearance to the
 obstacles or at a seeded random sample; each flight lasts the scenario's time plus the outage.
 A flight passes when it never touches an obstacle or the floor (true clearance > 0 at every
-plant step), is not lost, and reaches its target. The flights run in worker processes
-(joblib), with the same rows whatever their number.
+plant step), is not lost, and reaches its target.
+
+Both sets fly in worker processes (joblib, ``jobs``; one per core by default) or on a Dask
+cluster (``scheduler``), through :mod:`quadlab.parallel`. Each flight's seeds come from its
+plant, and each task builds its own controller, so the rows are the same, bit for bit, whatever
+the backend and the number of workers; ``SweepRow.states_sha256`` fingerprints each flight to
+check that. :mod:`quadlab.montecarlo` flies random plants the same way.
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -35,16 +39,16 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from joblib import Parallel, delayed
-from tqdm.auto import tqdm
+from joblib import delayed
 
-from . import _validate, fallbacks, presets, safety, scenarios
+from . import _validate, fallbacks, parallel, presets, safety, scenarios
 from .dynamics import POS, Z
 from .estimation import EstimatorKind
 from .params import QuadParams
 from .simulate import TAKE_OFF_HEIGHT, Plant, SimResult, Wind, closed_loop
 
 __all__ = [
+    "FLIGHTS_PER_TASK",
     "LEAD_TIME",
     "NOISE_STD",
     "OUTAGE_DIRECTIONS",
@@ -57,11 +61,14 @@ __all__ = [
     "OutageStart",
     "SweepRow",
     "disturbances",
+    "evaluate",
+    "fly_cases",
     "format_outage_table",
     "format_table",
     "outage_cases",
     "run_outages",
     "run_sweep",
+    "states_sha256",
     "write_json",
 ]
 
@@ -141,6 +148,13 @@ class SweepRow:
     fallback_fraction: float
     laws: str
     passed: bool
+    states_sha256: str  # of the flown states (K, 12): equal for flights equal bit for bit
+
+
+def states_sha256(result: SimResult) -> str:
+    """The SHA-256 (hex) of a flight's states (K, 12), as little-endian float64."""
+    states = np.ascontiguousarray(result.states, dtype="<f8")
+    return hashlib.sha256(states.tobytes()).hexdigest()
 
 
 def mean_tail_error(result: SimResult, window: float = SETTLE_WINDOW) -> float:
@@ -175,7 +189,76 @@ def evaluate(result: SimResult, scenario: str, disturbance: Disturbance) -> Swee
     return SweepRow(
         scenario, disturbance.label, disturbance.steady, summary.reached, summary.final_error,
         mean_error, clearance, summary.lost, summary.collided, fallback, laws, passed,
+        states_sha256(result),
     )
+
+
+FLIGHTS_PER_TASK = 4
+"""Flights of one scenario per task, all with one controller: building one costs about a
+quarter of a flight, and smaller tasks share the workers out more evenly."""
+
+
+def _check_stack(estimator: str | None, config: str, t_end: float | None) -> float | None:
+    presets.get(config)
+    if estimator is not None:
+        _validate.choice("estimator", estimator, EstimatorKind)
+    return None if t_end is None else _validate.positive("t_end", t_end)
+
+
+def _fly_sweep_group(name: str, dists: Sequence[Disturbance], estimator: str | None,
+                     config: str, t_end: float | None, log_level: int) -> list[SweepRow]:
+    """Flights of one scenario, one controller for all (the loop resets it for each flight,
+    and each flight gets its own estimator and reference). Runs in a worker process."""
+    logging.getLogger("quadlab").setLevel(log_level)
+    sc = scenarios.get(name)
+    controller, rows = None, []
+    for dist in dists:
+        stack = presets.full_stack(sc, preset=config, estimator=estimator, controller=controller)
+        controller = stack.controller
+        result = closed_loop(stack.controller, sc, dist.plant(), stack.estimator,
+                             stack.reference, t_end=t_end)
+        rows.append(evaluate(result, name, dist))
+    return rows
+
+
+def fly_cases(
+    cases: Sequence[tuple[str, Disturbance]],
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    estimator: str | None = "ekf",
+    config: str = "default",
+    t_end: float | None = None,
+    desc: str = "robustness",
+) -> list[SweepRow]:
+    """Fly (scenario name, disturbance) pairs with the full stack and score each flight.
+
+    The flights of a scenario go in tasks of up to :data:`FLIGHTS_PER_TASK`, each task with
+    one controller; the tasks run through :func:`quadlab.parallel.run` (``jobs``,
+    ``scheduler``). The disturbances must pickle, and their plants carry their own seeds.
+
+    Returns
+    -------
+    list of SweepRow
+        In the order of ``cases``, the same whatever ``jobs`` and ``scheduler``.
+    """
+    for name, _ in cases:
+        scenarios.get(name)
+    t_end = _check_stack(estimator, config, t_end)
+    by_scenario: dict[str, list[int]] = {}
+    for i, (name, _) in enumerate(cases):
+        by_scenario.setdefault(name, []).append(i)
+    chunks = [idx[k:k + FLIGHTS_PER_TASK] for idx in by_scenario.values()
+              for k in range(0, len(idx), FLIGHTS_PER_TASK)]
+    level = logging.getLogger("quadlab").getEffectiveLevel()
+    tasks = [delayed(_fly_sweep_group)(cases[chunk[0]][0], [cases[i][1] for i in chunk],
+                                       estimator, config, t_end, level) for chunk in chunks]
+    done = parallel.run(tasks, jobs, scheduler, progress, desc=desc, unit="task")
+    rows: list[SweepRow | None] = [None] * len(cases)
+    for chunk, chunk_rows in zip(chunks, done, strict=True):
+        for i, row in zip(chunk, chunk_rows, strict=True):
+            rows[i] = row
+    return rows
 
 
 def run_sweep(
@@ -184,28 +267,43 @@ def run_sweep(
     progress: bool = True,
     estimator: str | None = "ekf",
     config: str = "default",
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    t_end: float | None = None,
 ) -> list[SweepRow]:
     """Fly every scenario against every disturbance with the full stack
-    (:func:`quadlab.presets.full_stack`) around a preset's controller (``"default"``, the
-    course's NMPC, unless told otherwise)."""
+    (:func:`quadlab.presets.full_stack`) around a preset's controller.
+
+    Parameters
+    ----------
+    scenario_names : sequence of str, optional
+        Default: every scenario.
+    steady : bool, optional
+        Only the steady set (True), only the gusty and noisy one (False), or both (None).
+    progress : bool
+        A tqdm bar over the tasks.
+    estimator : {"ekf", "mhe"} or None
+    config : str
+        The controller's preset (``"default"``, the course's NMPC, unless told otherwise).
+    jobs : int, optional
+        Worker processes (None: one per core; 1: in this process).
+    scheduler : str, optional
+        A Dask scheduler's address, to fly on its cluster instead (:mod:`quadlab.parallel`).
+    t_end : float, optional
+        Flight time [s] of every flight (default: each scenario's own).
+
+    Returns
+    -------
+    list of SweepRow
+        Scenario by scenario, each in the order of :func:`disturbances`; the same, bit for
+        bit, whatever ``jobs`` and ``scheduler``.
+    """
     names = scenarios.names() if scenario_names is None else tuple(scenario_names)
     for name in names:
         scenarios.get(name)
-    presets.get(config)
-    if estimator is not None:
-        _validate.choice("estimator", estimator, EstimatorKind)
+    _check_stack(estimator, config, t_end)
     cases = [(n, d) for n in names for d in disturbances(steady)]
-    rows = []
-    controllers = {}
-    for name, dist in tqdm(cases, disable=not progress, desc="robustness", unit="flight"):
-        sc = scenarios.get(name)
-        stack = presets.full_stack(sc, preset=config, estimator=estimator,
-                                   controller=controllers.get(name))
-        controllers[name] = stack.controller
-        result = closed_loop(stack.controller, sc, dist.plant(), stack.estimator,
-                             stack.reference)
-        rows.append(evaluate(result, name, dist))
-    return rows
+    return fly_cases(cases, jobs, scheduler, progress, estimator, config, t_end)
 
 
 def format_table(rows: Sequence[SweepRow]) -> str:
@@ -430,6 +528,7 @@ def run_outages(
     progress: bool = True,
     estimator: str | None = "ekf",
     config: str = "default",
+    scheduler: str | None = None,
 ) -> list[OutageRow]:
     """Fly the outage cases (:func:`outage_cases`) with the full stack, in worker processes.
 
@@ -444,25 +543,23 @@ def run_outages(
     estimator : {"ekf", "mhe"} or None
     config : str
         The controller's preset.
+    scheduler : str, optional
+        A Dask scheduler's address, to fly on its cluster instead (:mod:`quadlab.parallel`).
 
     Returns
     -------
     list of OutageRow
         In the order of ``cases``.
     """
-    presets.get(config)
-    if estimator is not None:
-        _validate.choice("estimator", estimator, EstimatorKind)
-    jobs = (os.cpu_count() or 1) if jobs is None else _validate.integer("jobs", jobs, minimum=1)
+    _check_stack(estimator, config, None)
     groups: dict[tuple, list[OutageCase]] = {}
     for case in cases:
         groups.setdefault((case.scenario, case.wind, case.direction), []).append(case)
     level = logging.getLogger("quadlab").getEffectiveLevel()
-    tasks = (delayed(_fly_group)(g, estimator, config, level) for g in groups.values())
-    out = Parallel(n_jobs=jobs, return_as="generator")(tasks)
+    tasks = [delayed(_fly_group)(g, estimator, config, level) for g in groups.values()]
     rows = []
-    for group_rows in tqdm(out, total=len(groups), disable=not progress, desc="outages",
-                           unit="wind"):
+    for group_rows in parallel.run(tasks, jobs, scheduler, progress, desc="outages",
+                                   unit="wind"):
         rows.extend(group_rows)
     order = {case: i for i, case in enumerate(cases)}
     return sorted(rows, key=lambda r: order[OutageCase(r.scenario, r.wind, r.direction,
