@@ -11,13 +11,18 @@ and whether memory grows from one flight to the next. :func:`quadlab.plotting.pl
 draws the solve times of a run.
 
 Timings depend on the machine and its load: compare ratios within one run, not absolute times
-across runs. No test asserts on them.
+across runs. No test asserts on them. The timing runs are serial, in this process: solves timed
+side by side in parallel workers share the cores and disturb each other's times. Only the
+untimed check of the outcomes (``run_bench(jobs=...)``, ``python -m quadlab bench --flights``)
+flies its flights in worker processes or on a Dask cluster (:mod:`quadlab.parallel`); its
+report leaves the timing columns out.
 """
 
 from __future__ import annotations
 
 import gc
 import json
+import logging
 import os
 import platform
 import resource
@@ -29,9 +34,10 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from joblib import delayed
 from tqdm.auto import tqdm
 
-from . import presets, scenarios
+from . import parallel, presets, scenarios
 from ._validate import integer
 from .dynamics import hover_thrust, make_dynamics
 from .integrators import make_rk4
@@ -452,6 +458,9 @@ class BenchResult:
         Wall time of the whole run [s].
     results : dict
         ``(config, scenario) -> SimResult`` of every flight, if the run kept them.
+    timed : bool
+        Whether the flights were flown one after the other in this process, so that their
+        solve times mean something; False for flights flown in parallel workers.
     """
 
     rows: tuple
@@ -462,6 +471,7 @@ class BenchResult:
     nproc: int
     wall_time: float
     results: dict = field(default_factory=dict, repr=False, compare=False)
+    timed: bool = True
 
     def row(self, config: str, scenario: str = "all") -> BenchRow:
         """The row of one configuration on one scenario (``"all"``: pooled)."""
@@ -538,7 +548,10 @@ class BenchResult:
         return "\n".join(lines)
 
     def report(self) -> str:
-        """The table, the time breakdown, the legend, memory and the machine."""
+        """The table, the time breakdown, the legend, memory and the machine (without the
+        timing columns and the breakdown when the flights were flown in parallel)."""
+        if not self.timed:
+            return self._untimed_report()
         parts = [
             self.table(),
             "",
@@ -568,17 +581,32 @@ class BenchResult:
                     f"{name}: {100 * r.converged_rate:.1f} % of solves converged within "
                     "their step cap"
                 )
+        return "\n".join(parts + self._machine_lines())
+
+    def _untimed_report(self) -> str:
+        parts = [
+            self.table(timing=False),
+            "",
+            "The flights were flown in parallel workers: their solve times are left out, since",
+            "solves timed side by side share the cores and disturb each other. The timing runs",
+            "stay serial, in one process (python -m quadlab bench, without --flights).",
+        ]
+        parts += [f"  {name}: {Config.parse(name).describe()}" for name in self.configs]
+        return "\n".join(parts + self._machine_lines())
+
+    def _machine_lines(self) -> list[str]:
+        lines = []
         if self.memory is not None:
             m = self.memory
-            parts.append(
+            lines.append(
                 f"memory: RSS after {len(m.rss_mb)} flights of {m.config} on {m.scenario}: "
                 f"{', '.join(f'{v:.1f}' for v in m.rss_mb)} MB (growth {m.growth_mb:+.1f} MB)"
             )
-        parts.append(
+        lines.append(
             f"peak RSS {self.peak_rss_mb:.0f} MB; {self.nproc} cores; run took "
             f"{self.wall_time:.0f} s"
         )
-        return "\n".join(parts)
+        return lines
 
     def to_dict(self) -> dict:
         """A JSON-ready dictionary (NaN becomes null; per-solve times rounded to 1 us)."""
@@ -611,6 +639,7 @@ class BenchResult:
             "scenarios": list(self.scenarios),
             "budget_s": BUDGET,
             "baseline": BASELINE,
+            "timed": self.timed,
             "rows": rows,
             "memory": asdict(self.memory) if self.memory is not None else None,
             "peak_rss_mb": self.peak_rss_mb,
@@ -666,6 +695,31 @@ def _fly_all(
     return rows, results
 
 
+def _fly_untimed(preset: Config, sc: Scenario, t_end: float | None, keep_results: bool,
+                 log_level: int) -> tuple[BenchRow, SimResult | None]:
+    """One flight of :func:`_fly`, in a worker process; its SimResult only if kept."""
+    logging.getLogger("quadlab").setLevel(log_level)
+    row, flown = _fly(preset, sc, t_end)
+    return row, flown if keep_results else None
+
+
+def _fly_parallel(
+    chosen: Sequence[Config], scs: Sequence[Scenario], t_end: float | None, progress: bool,
+    keep_results: bool, jobs: int | None, scheduler: str | None,
+) -> tuple[list[BenchRow], dict]:
+    """Every (preset, scenario) flight in worker processes: the rows in order, and the kept
+    SimResults."""
+    pairs = [(preset, sc) for preset in chosen for sc in scs]
+    level = logging.getLogger("quadlab").getEffectiveLevel()
+    tasks = [delayed(_fly_untimed)(preset, sc, t_end, keep_results, level)
+             for preset, sc in pairs]
+    done = parallel.run(tasks, jobs, scheduler, progress, desc="bench", unit="flight")
+    results = {(preset.name, sc.name): flown
+               for (preset, sc), (_, flown) in zip(pairs, done, strict=True)
+               if flown is not None}
+    return [row for row, _ in done], results
+
+
 def run_bench(
     scenarios: Iterable[str] | None = None,
     configs: Iterable[str] | None = None,
@@ -673,8 +727,10 @@ def run_bench(
     memory_flights: int = 3,
     progress: bool = False,
     keep_results: bool = False,
+    jobs: int | None = 1,
+    scheduler: str | None = None,
 ) -> BenchResult:
-    """Fly every scenario with every configuration, in this process.
+    """Fly every scenario with every configuration: timed, in this process, by default.
 
     Parameters
     ----------
@@ -692,6 +748,14 @@ def run_bench(
         A tqdm bar over the flights.
     keep_results : bool
         Keep every flight's SimResult in ``BenchResult.results``.
+    jobs : int, optional
+        1 (default): the timing run, serial in this process. Otherwise the flights run in
+        worker processes (None: one per core), and the result is not ``timed``: solves timed
+        side by side disturb each other, so only the outcomes (success, reached, clearance,
+        cost, defect) mean something. The memory check stays in this process.
+    scheduler : str, optional
+        A Dask scheduler's address: the untimed flights on its cluster instead
+        (:mod:`quadlab.parallel`; not with ``jobs``).
     """
     scs = _scenarios(scenarios)
     configs = tuple(presets.COMPARED if configs is None else configs)
@@ -699,8 +763,18 @@ def run_bench(
         raise ValueError("run_bench needs at least one scenario and one configuration")
     chosen = [Config.parse(c) for c in configs]
     configs = tuple(c.name for c in chosen)
+    timed = jobs == 1 and scheduler is None
+    if scheduler is not None:
+        parallel.scheduler_address("scheduler", scheduler)
+        jobs = None if jobs == 1 else jobs  # the default 1 means the timing run, not a cap
+    elif not timed:
+        parallel.resolve_jobs(jobs)
     t0 = time.perf_counter()
-    rows, results = _fly_all(chosen, scs, t_end, progress, keep_results)
+    if timed:
+        rows, results = _fly_all(chosen, scs, t_end, progress, keep_results)
+    else:
+        rows, results = _fly_parallel(chosen, scs, t_end, progress, keep_results, jobs,
+                                      scheduler)
     pooled = [_pooled(p.name, [r for r in rows if r.config == p.name]) for p in chosen]
     memory = None
     which = chosen[1] if len(chosen) > 1 else chosen[0]
@@ -716,4 +790,5 @@ def run_bench(
         nproc=_nproc(),
         wall_time=time.perf_counter() - t0,
         results=results,
+        timed=timed,
     )

@@ -4,6 +4,10 @@
     python -m quadlab run --all --out figures      # every scenario, and figures/run.json
     python -m quadlab scenarios                    # what can be flown
     python -m quadlab bench --json b.json --plot b.png
+    python -m quadlab bench --flights --jobs 2     # the outcomes only, flights in 2 workers
+    python -m quadlab robustness --jobs 2          # the sweep in 2 worker processes
+    python -m quadlab robustness --scheduler tcp://10.0.0.5:8786   # on a Dask cluster
+    python -m quadlab robustness --monte-carlo 40 --seed 1         # 40 random plants
 
 ``run`` exits with 1 if a flight collided or missed its target, else 0. Bad arguments exit
 with argparse's code 2 and a usage message.
@@ -19,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _validate, fallbacks, presets, robustness, scenarios
+from . import _validate, fallbacks, parallel, presets, robustness, scenarios
 
 __all__ = ["build_parser", "main"]
 
@@ -54,6 +58,34 @@ _jobs = _argument("--jobs", int, "an integer",
 _memory_flights = _argument(
     "--memory-flights", int, "an integer", lambda option, n: _validate.integer(option, n, minimum=0)
 )
+_monte_carlo = _argument("--monte-carlo", int, "an integer",
+                         lambda option, n: _validate.integer(option, n, minimum=1))
+_seed = _argument("--seed", int, "an integer", _validate.seed)
+
+
+def _check_scheduler(option: str, address: str) -> str:
+    address = parallel.scheduler_address(option, address)
+    if not parallel.dask_available():
+        raise ValueError(f"{option} needs Dask's distributed scheduler, the "
+                         f"{parallel.DASK_EXTRA!r} extra: pip install -e "
+                         f"\".[{parallel.DASK_EXTRA}]\"")
+    return address
+
+
+_scheduler = _argument("--scheduler", str, "an address", _check_scheduler)
+
+
+def _where_flights_run(parser, jobs_help: str) -> None:
+    """--jobs and --scheduler, which exclude each other."""
+    where = parser.add_argument_group(
+        "where the flights run", "worker processes on this machine (joblib), or the workers of "
+        f"a running Dask cluster (the {parallel.DASK_EXTRA!r} extra); the rows are the same "
+        "either way")
+    either = where.add_mutually_exclusive_group()
+    either.add_argument("--jobs", type=_jobs, default=None, metavar="N", help=jobs_help)
+    either.add_argument("--scheduler", type=_scheduler, default=None, metavar="ADDRESS",
+                        help="fly on the Dask cluster of this scheduler, [PROTOCOL://]HOST:PORT "
+                        "(e.g. tcp://10.0.0.5:8786); every worker must import quadlab")
 
 
 def _check_config(label: str) -> str:
@@ -89,7 +121,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenarios", help="list the scenarios")
 
-    b = sub.add_parser("bench", help="benchmark solver configurations on the scenarios")
+    _bench_parser(sub)
+    _robustness_parser(sub)
+    site = sub.add_parser("site", help="build the course as a static website (the site extra)")
+    site.add_argument("--out", type=Path, default=None, metavar="DIR",
+                      help="where to write it (default: site/ at the repository root)")
+    return parser
+
+
+def _bench_parser(sub) -> None:
+    b = sub.add_parser(
+        "bench", help="benchmark solver configurations on the scenarios",
+        description="Time every configuration on every scenario. The timing runs are serial, "
+        "in one process: solves timed in parallel workers share the cores and disturb each "
+        "other's times. --flights flies the same flights in parallel for their outcomes only.")
     course = [n for n in scenarios.names() if n not in scenarios.TRAPS]
     b.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
                    metavar="NAME", help=f"default: the course's ({', '.join(course)}; the traps "
@@ -107,11 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="PATH", help="where to write the solve-time figure "
                    "(default: figures/bench_solve_times.png)")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _robustness_parser(sub)
-    site = sub.add_parser("site", help="build the course as a static website (the site extra)")
-    site.add_argument("--out", type=Path, default=None, metavar="DIR",
-                      help="where to write it (default: site/ at the repository root)")
-    return parser
+    b.add_argument("--flights", action="store_true",
+                   help="fly the flights in parallel (--jobs, --scheduler) and report their "
+                   "outcomes only (success, reached, clearance, cost, defect), without timings "
+                   "or the solve-time figure; without it the bench times its solves serially")
+    _where_flights_run(b, "worker processes for --flights (default: every core)")
 
 
 def _robustness_parser(sub) -> None:
@@ -128,8 +173,9 @@ def _robustness_parser(sub) -> None:
     r.add_argument("--config", choices=presets.names(), default="default", metavar="NAME",
                    help="the controller's preset (default: default)")
     r.add_argument("--json", type=Path, default=None, metavar="PATH",
-                   help="where to write the rows (default: figures/robustness.json, or "
-                   "figures/outages.json with --outages)")
+                   help="where to write the rows (default: figures/robustness.json, "
+                   "figures/outages.json with --outages, figures/montecarlo.json with "
+                   "--monte-carlo)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     o = r.add_argument_group(
         "the outage set", "--outages flies every scenario with the solver out for a while "
@@ -150,9 +196,19 @@ def _robustness_parser(sub) -> None:
                    help="steady wind forces [N], each from "
                    f"{len(robustness.OUTAGE_DIRECTIONS)} directions (default: "
                    f"{' '.join(f'{w:g}' for w in robustness.OUTAGE_WINDS)})")
-    o.add_argument("--jobs", type=_jobs, default=None, metavar="N",
-                   help="worker processes (default: every core; the rows are the same "
-                   "whatever N)")
+    m = r.add_argument_group(
+        "the Monte Carlo set", "--monte-carlo N draws N random plants (wind direction and "
+        "force, gusts, mass, inertia, noise) from --seed, each on a scenario drawn from "
+        "--scenarios, and reports the pass rate with its 95 % Wilson interval")
+    m.add_argument("--monte-carlo", type=_monte_carlo, default=None, metavar="N",
+                   help="fly N random plants instead of the sweep")
+    m.add_argument("--seed", type=_seed, default=None, metavar="S",
+                   help="the seed of the draws (default 0); draw i depends on (S, i) only")
+    r.add_argument("--t-end", type=_t_end, default=None, metavar="S",
+                   help="flight time [s] of every flight of the sweep or the Monte Carlo set "
+                   "(default: each scenario's own)")
+    _where_flights_run(r, "worker processes (default: every core; the rows are the same "
+                       "whatever N)")
 
 
 def _plural(noun: str, n: int) -> str:
@@ -243,17 +299,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     # Solver failures are part of what the benchmark measures; their log lines are noise here.
     logging.getLogger("quadlab").setLevel(logging.ERROR)
+    where = {"jobs": args.jobs, "scheduler": args.scheduler} if args.flights else {}
     result = bench.run_bench(
         scenarios=args.scenarios,
         configs=args.configs,
         t_end=args.t_end,
         memory_flights=args.memory_flights,
         progress=not args.no_progress,
+        **where,
     )
     print(result.report())
     if args.json is not None:
         print(f"results written to {result.save_json(args.json)}")
-    if args.plot is not None:
+    if args.plot is not None and result.timed:
         args.plot.parent.mkdir(parents=True, exist_ok=True)
         plot_solve_times(result).savefig(args.plot, dpi=80)
         print(f"figure written to {args.plot}")
@@ -266,14 +324,39 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     estimator = None if args.estimator == "none" else args.estimator
     if args.outages:
         return _cmd_outages(args, estimator)
+    if args.monte_carlo is not None:
+        return _cmd_monte_carlo(args, estimator)
+    import time
+
     steady = {"all": None, "gusty": False, "steady": True}[args.set]
+    t0 = time.perf_counter()
     rows = robustness.run_sweep(
-        args.scenarios, steady, not args.no_progress, estimator, config=args.config
+        args.scenarios, steady, not args.no_progress, estimator, config=args.config,
+        jobs=args.jobs, scheduler=args.scheduler, t_end=args.t_end,
     )
     print(robustness.format_table(rows))
+    print(f"{len(rows)} flights in {time.perf_counter() - t0:.0f} s")
     path = Path("figures/robustness.json") if args.json is None else args.json
     print(f"rows written to {robustness.write_json(rows, path)}")
     return 0 if all(r.passed for r in rows) else 1
+
+
+def _cmd_monte_carlo(args: argparse.Namespace, estimator) -> int:
+    """``robustness --monte-carlo N``: random plants; 0 if every flight met its targets."""
+    import time
+
+    from . import montecarlo
+
+    t0 = time.perf_counter()
+    result = montecarlo.run_monte_carlo(
+        args.monte_carlo, 0 if args.seed is None else args.seed, args.scenarios, args.jobs,
+        args.scheduler, not args.no_progress, estimator, args.config, args.t_end,
+    )
+    print(montecarlo.format_monte_carlo(result))
+    print(f"{result.n} flights in {time.perf_counter() - t0:.0f} s")
+    path = Path("figures/montecarlo.json") if args.json is None else args.json
+    print(f"rows written to {montecarlo.write_json(result, path)}")
+    return 0 if result.passed == result.n else 1
 
 
 def _cmd_outages(args: argparse.Namespace, estimator) -> int:
@@ -287,12 +370,23 @@ def _cmd_outages(args: argparse.Namespace, estimator) -> int:
     )
     t0 = time.perf_counter()
     rows = robustness.run_outages(cases, args.jobs, not args.no_progress, estimator,
-                                  config=args.config)
+                                  config=args.config, scheduler=args.scheduler)
     print(robustness.format_outage_table(rows))
     print(f"{len(rows)} flights in {time.perf_counter() - t0:.0f} s")
     path = Path("figures/outages.json") if args.json is None else args.json
     print(f"rows written to {robustness.write_json(rows, path)}")
     return 0 if all(r.passed for r in rows) else 1
+
+
+def _check_robustness(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse options of one set given with another (argparse's usage error, exit code 2)."""
+    if args.outages and args.monte_carlo is not None:
+        parser.error("robustness: --outages and --monte-carlo exclude each other")
+    if args.outages and args.t_end is not None:
+        parser.error("robustness: --t-end is not for --outages (each outage flight lasts its "
+                     "scenario's time plus the outage)")
+    if args.seed is not None and args.monte_carlo is None:
+        parser.error("robustness: --seed needs --monte-carlo")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -304,8 +398,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "scenarios":
         return _cmd_scenarios()
     if args.command == "bench":
+        if not args.flights and (args.jobs is not None or args.scheduler is not None):
+            parser.error("bench: --jobs and --scheduler need --flights (the timing runs stay "
+                         "serial: solves timed in parallel workers disturb each other)")
         return _cmd_bench(args)
     if args.command == "robustness":
+        _check_robustness(parser, args)
         return _cmd_robustness(args)
     if args.command == "site":
         from . import site  # imports Sphinx only when it builds
