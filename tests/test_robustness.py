@@ -188,10 +188,11 @@ class RecordedLoop:
     """Stands in for the closed loop: records its arguments, returns a given flight."""
 
     def __init__(self, result) -> None:
-        self.result, self.calls = result, []
+        self.result, self.calls, self.t_ends = result, [], []
 
-    def __call__(self, controller, scenario, plant, estimator, reference):
+    def __call__(self, controller, scenario, plant, estimator, reference, t_end=None):
         self.calls.append((controller, scenario, plant, estimator, reference))
+        self.t_ends.append(t_end)
         return replace(self.result, scenario=scenario.name)
 
 
@@ -214,7 +215,8 @@ def test_the_sweep_flies_the_full_stack_with_one_controller_per_scenario(
     loop = RecordedLoop(hovering)
     monkeypatch.setattr(robustness, "closed_loop", loop)
     names = ["two-pillars", "forest"]
-    rows = robustness.run_sweep(names, progress=False, estimator=estimator, config=config)
+    rows = robustness.run_sweep(names, progress=False, estimator=estimator, config=config,
+                                jobs=1)
     assert [(r.scenario, r.disturbance) for r in rows] == [
         (n, d.label) for n in names for d in two_disturbances
     ]
@@ -238,7 +240,7 @@ def test_the_sweep_flies_the_full_stack_with_one_controller_per_scenario(
 def test_only_the_chosen_set_is_flown(monkeypatch, hovering, two_disturbances):
     loop = RecordedLoop(hovering)
     monkeypatch.setattr(robustness, "closed_loop", loop)
-    rows = robustness.run_sweep(["cup"], steady=True, progress=False)
+    rows = robustness.run_sweep(["cup"], steady=True, progress=False, jobs=1)
     assert [r.disturbance for r in rows] == [two_disturbances[0].label]
     assert all(r.steady for r in rows)
 
@@ -247,12 +249,18 @@ def test_only_the_chosen_set_is_flown(monkeypatch, hovering, two_disturbances):
     ({"scenario_names": ["nowhere"]}, "scenario"),
     ({"config": "nope"}, r"preset must be one of .*'sqp'.*got 'nope'"),
     ({"estimator": "kalman"}, r"estimator must be one of 'ekf', 'mhe'"),
+    ({"jobs": 0}, r"jobs must be >= 1, got 0"),
+    ({"jobs": 2.0}, r"jobs must be an integer, got 2.0"),
+    ({"t_end": -1.0}, r"t_end must be > 0, got -1.0"),
+    ({"scheduler": "somewhere"}, r"scheduler must be .*HOST:PORT.*got 'somewhere'"),
+    ({"scheduler": "localhost:8786", "jobs": 2}, r"jobs and scheduler exclude each other"),
 ])
 def test_bad_arguments_are_refused_before_any_flight(monkeypatch, hovering, kwargs, match):
     loop = RecordedLoop(hovering)
     monkeypatch.setattr(robustness, "closed_loop", loop)
     with pytest.raises(ValueError, match=match):
-        robustness.run_sweep(**{"scenario_names": ["two-pillars"], "progress": False, **kwargs})
+        robustness.run_sweep(**{"scenario_names": ["two-pillars"], "progress": False, "jobs": 1,
+                                **kwargs})
     assert loop.calls == []
 
 
@@ -262,10 +270,83 @@ def test_under_a_steady_wind_the_full_stack_settles_on_the_target(monkeypatch):
     wind = robustness.Disturbance("wind 1 N along y", True,
                                   lambda: Plant(wind=Wind(mean=(0.0, robustness.WIND, 0.0))))
     monkeypatch.setattr(robustness, "disturbances", lambda steady=None: (wind,))
-    (row,) = robustness.run_sweep(["two-pillars"], progress=False)
+    (row,) = robustness.run_sweep(["two-pillars"], progress=False, jobs=1)
     assert row.passed, row
     assert row.mean_error < robustness.STEADY_ERROR_TOL and row.min_clearance > 0
     assert row.fallback_fraction == 0.0
+
+
+def test_the_sweep_flies_each_flight_for_the_time_it_is_told(monkeypatch, hovering,
+                                                             two_disturbances):
+    loop = RecordedLoop(hovering)
+    monkeypatch.setattr(robustness, "closed_loop", loop)
+    robustness.run_sweep(["cup"], progress=False, jobs=1, t_end=2.5)
+    robustness.run_sweep(["cup"], progress=False, jobs=1)
+    assert loop.t_ends == [2.5, 2.5, None, None]
+
+
+def test_a_flight_group_shares_one_controller_up_to_the_task_size(monkeypatch, hovering):
+    loop = RecordedLoop(hovering)
+    monkeypatch.setattr(robustness, "closed_loop", loop)
+    dists = robustness.disturbances(True)[:3]
+    cases = [("cup", d) for d in dists] + [("forest", dists[0])] + [("cup", dists[-1])]
+    monkeypatch.setattr(robustness, "FLIGHTS_PER_TASK", 2)
+    rows = robustness.fly_cases(cases, jobs=1, progress=False)
+    # In the order asked, though the tasks group the flights by scenario.
+    assert [(r.scenario, r.disturbance) for r in rows] == [(n, d.label) for n, d in cases]
+    by_flight = [(call[1].name, id(call[0])) for call in loop.calls]
+    cup = [c for name, c in by_flight if name == "cup"]
+    assert cup[0] == cup[1] != cup[2] == cup[3]  # four cup flights in two tasks of two
+    assert len({c for _, c in by_flight}) == 3
+
+
+def test_a_rows_fingerprint_is_the_hash_of_its_states(hovering):
+    row = robustness.evaluate(hovering, "hover", STEADY)
+    assert row.states_sha256 == robustness.states_sha256(hovering)
+    assert len(row.states_sha256) == 64
+    moved = by_distance(hovering, lambda t: np.full_like(t, 1e-12))
+    assert robustness.evaluate(moved, "hover", STEADY).states_sha256 != row.states_sha256
+
+
+# ---------------------------------------------------------------------------------------------
+# The same rows on every backend
+# ---------------------------------------------------------------------------------------------
+
+SHORT = 2.0  # s: long enough for the gusts, the noise and the mismatch to act
+
+
+@pytest.fixture(scope="module")
+def four_flights():
+    """Two scenarios, each under seeded gusts and noise and under a mismatch with noise."""
+    gusty = robustness.disturbances(False)
+    chosen = (gusty[2], gusty[-1])
+    return [(name, d) for name in ("two-pillars", "forest") for d in chosen]
+
+
+@pytest.fixture(scope="module")
+def serial_rows(four_flights):
+    return robustness.fly_cases(four_flights, jobs=1, progress=False, t_end=SHORT)
+
+
+def test_worker_processes_fly_the_serial_rows_bit_for_bit(four_flights, serial_rows,
+                                                          monkeypatch):
+    # One flight per task: every flight with a controller of its own, on two workers.
+    monkeypatch.setattr(robustness, "FLIGHTS_PER_TASK", 1)
+    rows = robustness.fly_cases(four_flights, jobs=2, progress=False, t_end=SHORT)
+    assert rows == serial_rows  # every field, the states' hash included
+    assert len({r.states_sha256 for r in rows}) == len(rows)
+    assert [(r.scenario, r.disturbance) for r in rows] == [(n, d.label) for n, d in four_flights]
+
+
+def test_a_dask_cluster_flies_the_serial_rows_bit_for_bit(four_flights, serial_rows,
+                                                          monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(robustness, "FLIGHTS_PER_TASK", 1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        rows = robustness.fly_cases(four_flights, scheduler=cluster.scheduler_address,
+                                    progress=False, t_end=SHORT)
+    assert [asdict(r) for r in rows] == [asdict(r) for r in serial_rows]
 
 
 # ---------------------------------------------------------------------------------------------
