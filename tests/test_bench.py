@@ -286,3 +286,39 @@ def test_the_report_has_the_table_breakdown_legend_and_memory(run):
     assert "peak RSS" in report
     lines = run.breakdown().splitlines()
     assert [line.split()[0] for line in lines[2:]] == list(CONFIGS)
+
+
+# ---------------------------------------------------------------------------------------------
+# Untimed flights in parallel
+# ---------------------------------------------------------------------------------------------
+
+OUTCOMES = ("n_solves", "success_rate", "iterations_median", "reached", "min_clearance",
+            "final_error", "closed_loop_cost", "max_defect", "note")
+
+
+def test_flights_in_worker_processes_have_the_serial_outcomes_and_no_timings(run):
+    flown = bench.run_bench(SCENARIOS, CONFIGS, t_end=T_END, memory_flights=0, jobs=2,
+                            keep_results=True)
+    assert run.timed and not flown.timed
+    assert [(r.config, r.scenario) for r in flown.rows] == [(r.config, r.scenario)
+                                                            for r in run.rows]
+    for mine, serial in zip(flown.rows, run.rows, strict=True):
+        assert {f: getattr(mine, f) for f in OUTCOMES} == {f: getattr(serial, f)
+                                                           for f in OUTCOMES}
+    for key, result in flown.results.items():
+        assert np.array_equal(result.states, run.results[key].states), key
+    report = flown.report()
+    assert report.splitlines()[0] == flown.table(timing=False).splitlines()[0]
+    assert "med ms" not in report and "serial" in report
+    assert flown.to_dict()["timed"] is False and run.to_dict()["timed"] is True
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"jobs": 0}, r"jobs must be >= 1, got 0"),
+    ({"scheduler": "nowhere"}, r"scheduler must be .*got 'nowhere'"),
+    ({"scheduler": "localhost:8786", "jobs": 2}, "jobs and scheduler exclude each other"),
+])
+def test_bad_parallel_options_are_refused_before_flying(monkeypatch, kwargs, match):
+    monkeypatch.setattr(bench, "_fly", lambda *a: pytest.fail("flew"))
+    with pytest.raises(ValueError, match=match):
+        bench.run_bench(("two-pillars",), ("default",), memory_flights=0, **kwargs)

@@ -157,9 +157,17 @@ def test_robustness_flies_the_preset_it_is_told(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr(robustness, "run_sweep", lambda *a, **k: calls.append((a, k)) or [])
     out = ["--json", str(tmp_path / "rows.json"), "--no-progress"]
     assert main(["robustness", "--config", "sqp", "--scenarios", "cup", *out]) == 0
-    assert calls[0][1] == {"config": "sqp"} and calls[0][0][0] == ["cup"]
+    assert calls[0][1]["config"] == "sqp" and calls[0][0][0] == ["cup"]
     main(["robustness", "--scenarios", "cup", *out])
-    assert calls[1][1] == {"config": "default"}
+    assert calls[1][1]["config"] == "default"
+    # By default on every core, for each scenario's own time.
+    assert {k: calls[1][1][k] for k in ("jobs", "scheduler", "t_end")} == {
+        "jobs": None, "scheduler": None, "t_end": None}
+    main(["robustness", "--scenarios", "cup", "--jobs", "3", "--t-end", "2.5", *out])
+    assert {k: calls[2][1][k] for k in ("jobs", "scheduler", "t_end")} == {
+        "jobs": 3, "scheduler": None, "t_end": 2.5}
+    main(["robustness", "--scenarios", "cup", "--scheduler", "tcp://10.0.0.5:8786", *out])
+    assert (calls[3][1]["jobs"], calls[3][1]["scheduler"]) == (None, "tcp://10.0.0.5:8786")
     with pytest.raises(SystemExit):
         main(["robustness", "--config", "nope"])
     assert "sqp" in capsys.readouterr().err
@@ -209,7 +217,7 @@ def test_robustness_outages_flies_the_chosen_outage_set(monkeypatch, capsys, tmp
 
     calls = []
 
-    def run_outages(cases, jobs, progress, estimator, config):
+    def run_outages(cases, jobs, progress, estimator, config, scheduler):
         calls.append((cases, jobs, progress, estimator, config))
         return []
 
@@ -239,3 +247,94 @@ def test_robustness_outages_refuses_bad_options(option, value, capsys):
         main(["robustness", "--outages", option, value])
     assert exc.value.code == 2
     assert option in capsys.readouterr().err
+
+
+def test_robustness_monte_carlo_draws_from_the_seed_it_is_told(monkeypatch, capsys, tmp_path):
+    from quadlab import montecarlo
+
+    calls = []
+
+    def run_monte_carlo(*args):
+        calls.append(args)
+        draws = montecarlo.draws(args[0], args[1], args[2])
+        rows = [robustness_row(d) for d in draws]
+        return montecarlo.MonteCarloResult(args[1], draws, tuple(rows), 0.95,
+                                           montecarlo.pass_rate_interval(len(rows), len(rows)))
+
+    monkeypatch.setattr(montecarlo, "run_monte_carlo", run_monte_carlo)
+    path = tmp_path / "mc.json"
+    argv = ["robustness", "--monte-carlo", "5", "--seed", "7", "--scenarios", "cup", "--jobs",
+            "2", "--t-end", "3", "--json", str(path), "--no-progress"]
+    assert main(argv) == 0
+    n, seed, names, jobs, scheduler, progress, estimator, config, t_end = calls[0]
+    assert (n, seed, names, jobs, scheduler, progress) == (5, 7, ["cup"], 2, None, False)
+    assert (estimator, config, t_end) == ("ekf", "default", 3.0)
+    out = capsys.readouterr().out
+    assert "5 of 5 random plants (seed 7)" in out and "Wilson" in out
+    assert json.loads(path.read_text())["n"] == 5
+    main(["robustness", "--monte-carlo", "2", "--json", str(path), "--no-progress"])
+    assert calls[1][:3] == (2, 0, None)  # seed 0 and every scenario unless told
+
+
+def robustness_row(draw):
+    from quadlab import robustness
+
+    return robustness.SweepRow(draw.scenario, draw.label(), False, True, 0.0, 0.0, 1.0, False,
+                               False, 0.0, "nmpc 1", True, "0" * 64)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["robustness", "--jobs", "0"], "--jobs must be >= 1, got 0"),
+    (["robustness", "--jobs", "two"], "--jobs must be an integer, got 'two'"),
+    (["robustness", "--monte-carlo", "-1"], "--monte-carlo must be >= 1, got -1"),
+    (["robustness", "--monte-carlo", "0"], "--monte-carlo must be >= 1, got 0"),
+    (["robustness", "--monte-carlo", "many"], "--monte-carlo must be an integer, got 'many'"),
+    (["robustness", "--monte-carlo", "3", "--seed", "-2"],
+     "--seed must be an integer >= 0, got -2"),
+    (["robustness", "--scheduler", "somewhere"], "--scheduler must be a Dask scheduler address"),
+    (["robustness", "--scheduler", "http://host:8786"], "got 'http://host:8786'"),
+    (["robustness", "--t-end", "0"], "--t-end must be > 0, got 0.0"),
+    (["robustness", "--jobs", "2", "--scheduler", "localhost:8786"], "not allowed with"),
+    (["robustness", "--seed", "3"], "--seed needs --monte-carlo"),
+    (["robustness", "--outages", "--monte-carlo", "3"], "exclude each other"),
+    (["robustness", "--outages", "--t-end", "3"], "--t-end is not for --outages"),
+    (["bench", "--jobs", "2"], "--jobs and --scheduler need --flights"),
+    (["bench", "--flights", "--jobs", "0"], "--jobs must be >= 1, got 0"),
+])
+def test_bad_parallel_options_exit_with_code_2_naming_the_option(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_without_dask_the_scheduler_option_names_the_extra(monkeypatch, capsys):
+    from quadlab import parallel
+
+    monkeypatch.setattr(parallel, "dask_available", lambda: False)
+    with pytest.raises(SystemExit) as info:
+        main(["robustness", "--scheduler", "localhost:8786"])
+    assert info.value.code == 2
+    assert f".[{parallel.DASK_EXTRA}]" in capsys.readouterr().err
+
+
+def test_bench_flights_flies_in_parallel_and_leaves_the_timings_out(monkeypatch, capsys,
+                                                                     tmp_path):
+    from quadlab import bench
+
+    calls = []
+    real = bench.run_bench
+    monkeypatch.setattr(bench, "run_bench", lambda **k: calls.append(k) or real(**k))
+    js, png = tmp_path / "b.json", tmp_path / "b.png"
+    argv = ["bench", "--scenarios", "two-pillars", "--configs", "default", "--t-end", "0.2",
+            "--memory-flights", "0", "--json", str(js), "--plot", str(png), "--no-progress"]
+    assert main([*argv, "--flights", "--jobs", "2"]) == 0
+    assert (calls[0]["jobs"], calls[0]["scheduler"]) == (2, None)
+    out = capsys.readouterr().out
+    assert "med ms" not in out and "serial" in out
+    assert json.loads(js.read_text())["timed"] is False and not png.exists()
+    main([*argv, "--flights"])
+    assert (calls[1]["jobs"], calls[1]["scheduler"]) == (None, None)  # every core
+    main(argv)
+    assert "jobs" not in calls[2]  # the timing run: the bench's serial default
