@@ -30,7 +30,6 @@ from ._validate import choice, positive
 from .estimation import EKF, EstimatorTuning
 from .grid import TimeGrid, control_period, with_grid
 from .params import MPCConfig, QuadParams
-from .presets import Stack
 from .references import Hold
 from .rti import RTIController
 
@@ -88,7 +87,7 @@ def fast_stack(
     params: QuadParams | None = None,
     base: MPCConfig | None = None,
     controller=None,
-) -> Stack:
+) -> object:
     """The RTI, an EKF at its control period and the guided, corrected reference with the hold
     weights: the full stack's estimator and reference around the fast solver, unsupervised.
 
@@ -102,6 +101,8 @@ def fast_stack(
     controller : RTIController, optional
         One built earlier for the same obstacles and loop, flown again.
     """
+    from .presets import Stack  # the recipes build on this module's config
+
     sc = scenarios.get(scenario)
     if controller is None:
         config = fast_config(kind, period, base).with_(soft_states=False)

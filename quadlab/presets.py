@@ -39,6 +39,7 @@ from typing import Literal
 from . import fallbacks, guidance, scenarios
 from ._validate import boolean, choice, choices
 from .estimation import EstimatorKind, EstimatorTuning, make_estimator
+from .fastloop import fast_config
 from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
@@ -65,7 +66,7 @@ __all__ = [
     "names",
 ]
 
-PresetName = Literal["seed-like", "seed-free-s0", "default", "fatrop", "rti", "sqp"]
+PresetName = Literal["seed-like", "seed-free-s0", "default", "fatrop", "rti", "sqp", "fast"]
 """The presets' names, in the order the tables list them: from the seed to the course's."""
 
 COMPARED: tuple[str, ...] = ("seed-like", "default", "fatrop", "rti", "sqp")
@@ -128,6 +129,12 @@ def _rti(obstacles, params, config, compiled) -> RTIController:
     return RTIController(params, config.with_(soft_states=False), obstacles, compiled=compiled)
 
 
+def _fast(obstacles, params, config, compiled) -> RTIController:
+    # The RTI re-solved every 20 ms on the refined grid: its p99 solve time fits half the
+    # period, which the converged solvers' does not (notebook 12).
+    return _rti(obstacles, params, fast_config(base=config), compiled)
+
+
 def _sqp(obstacles, params, config, compiled) -> Supervisor:
     sqp = RTIController(
         params, config.with_(soft_states=False), obstacles, compiled=compiled,
@@ -154,6 +161,8 @@ _PRESETS: dict[str, Preset] = {
                _rti),
         Preset("sqp", "a converged SQP: the RTI's Gauss-Newton step with hpipm, repeated each "
                "sample until max |dw| <= 1e-4; a failed QP is handed to default's NMPC", _sqp),
+        Preset("fast", "the fast loop: the RTI re-solved every 20 ms on a refined grid (five "
+               "20 ms steps, then 0.1 s steps, to the same 2 s horizon)", _fast),
     )
 }
 
