@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from quadlab import presets
-from quadlab.cli import main
+from quadlab.cli import LOOP_PRESET, main
 from quadlab.dynamics import POS, Z
 from quadlab.nmpc import ControlLaw
 from quadlab.scenarios import names
@@ -50,7 +50,7 @@ def test_run_writes_one_summary_of_the_full_stacks_flight(short_run):
     (summary,) = json.loads((out / "run.json").read_text())
     assert set(summary) == SUMMARY_KEYS and summary["scenario"] == "two-pillars"
     # The same flight again, measured here: run flies presets.fly.
-    result = presets.fly("two-pillars", t_end=1.0)
+    result = presets.fly("two-pillars", t_end=1.0, preset=LOOP_PRESET)
     pos, target = result.states[:, POS], result.target[POS]
     error = np.linalg.norm(pos - target, axis=1)
     assert summary["reached"] is False
@@ -85,7 +85,7 @@ def test_json_goes_where_it_is_told_with_one_summary_per_scenario(tmp_path, monk
     rows = json.loads(path.read_text())
     assert [r["scenario"] for r in rows] == list(names())
     assert all(set(r) == SUMMARY_KEYS for r in rows)
-    assert all(sum(r["laws"].values()) == 2 for r in rows)  # two samples of 0.1 s each
+    assert all(sum(r["laws"].values()) == 10 for r in rows)  # ten of the fast loop's 20 ms
     assert not (tmp_path / "figs" / "run.json").exists()
 
 
@@ -174,7 +174,7 @@ def test_robustness_flies_the_preset_it_is_told(monkeypatch, capsys, tmp_path):
     assert main(["robustness", "--config", "sqp", "--scenarios", "cup", *out]) == 0
     assert calls[0][1]["config"] == "sqp" and calls[0][0][0] == ["cup"]
     main(["robustness", "--scenarios", "cup", *out])
-    assert calls[1][1]["config"] == "default"
+    assert calls[1][1]["config"] == LOOP_PRESET
     # By default on every core, for each scenario's own time.
     assert {k: calls[1][1][k] for k in ("jobs", "scheduler", "t_end")} == {
         "jobs": None, "scheduler": None, "t_end": None}
@@ -243,7 +243,7 @@ def test_robustness_outages_flies_the_chosen_outage_set(monkeypatch, capsys, tmp
             "short-nmpc", "--jobs", "2", *out]
     assert main(argv) == 0
     cases, jobs, progress, estimator, config = calls[0]
-    assert (jobs, progress, estimator, config) == (2, False, "ekf", "default")
+    assert (jobs, progress, estimator, config) == (2, False, "ekf", LOOP_PRESET)
     assert cases == robustness.outage_cases(
         ["forest"], winds=(0.5,), durations=(1.0, 3.0), starts=("closest",),
         fallback_names=("shift-then-lqr", "short-nmpc"))
@@ -283,7 +283,7 @@ def test_robustness_monte_carlo_draws_from_the_seed_it_is_told(monkeypatch, caps
     assert main(argv) == 0
     n, seed, names, jobs, scheduler, progress, estimator, config, t_end = calls[0]
     assert (n, seed, names, jobs, scheduler, progress) == (5, 7, ["cup"], 2, None, False)
-    assert (estimator, config, t_end) == ("ekf", "default", 3.0)
+    assert (estimator, config, t_end) == ("ekf", LOOP_PRESET, 3.0)
     out = capsys.readouterr().out
     assert "5 of 5 random plants (seed 7)" in out and "Wilson" in out
     assert json.loads(path.read_text())["n"] == 5

@@ -21,6 +21,8 @@ from quadlab import codegen, fallbacks, guidance, presets, scenarios
 from quadlab._validate import choices
 from quadlab.dynamics import POS, VX, Z, hover_state, hover_thrust
 from quadlab.estimation import EKF, MHE, steady_target
+from quadlab.fastloop import fast_config
+from quadlab.grid import control_period, time_grid
 from quadlab.guidance import PathGuide
 from quadlab.nmpc import NMPC, build_count
 from quadlab.obstacles import Cylinder
@@ -98,9 +100,11 @@ def test_every_preset_flies_the_hop_to_its_target_clear_of_the_pillar(hop):
     s = result.summary()
     assert s.reached and not s.lost, (name, s)
     assert s.min_clearance > 0 and np.min(result.states[:, Z]) > 0, (name, s)
-    # The controller samples every dt over the horizon of the default config.
-    assert result.predictions.shape[1:] == (MPCConfig().N + 1, 12)
-    np.testing.assert_allclose(np.diff(result.solve_t), MPCConfig().dt)
+    # The controller samples every control period over the horizon of the default config
+    # (the fast loop on its refined grid of the same 2 s).
+    config = fast_config() if name == "fast" else MPCConfig()
+    assert result.predictions.shape[1:] == (config.N + 1, 12)
+    np.testing.assert_allclose(np.diff(result.solve_t), control_period(config))
     # Its solves plan from where the vehicle was measured.
     solved = result.success
     assert solved.mean() > 0.9, name
@@ -119,15 +123,18 @@ def test_a_supervised_preset_flies_its_fallback_whenever_a_solve_fails(hop):
 def test_the_base_config_and_vehicle_reach_the_controller(name):
     light = QuadParams(m=0.6)
     controller = presets.build(name, (), light, MPCConfig(N=8))
-    assert controller.params == light and (controller.N, controller.config.N) == (8, 8)
+    # The fast loop keeps the base's 0.8 s horizon on its refined grid: 5 + 7 nodes.
+    N = 12 if name == "fast" else 8
+    assert controller.params == light and (controller.N, controller.config.N) == (N, N)
+    assert time_grid(controller.config).horizon == pytest.approx(0.8)
     at_rest = hover_state(1.0, -1.0, 1.5)
     sol = controller.solve(at_rest, at_rest)
-    assert sol.success and sol.U.shape == (8, 4) and sol.X.shape == (9, 12)
+    assert sol.success and sol.U.shape == (N, 4) and sol.X.shape == (N + 1, 12)
     if controller.config.control_cost == "hover_deviation":
         # At rest on its target the plan is to hover: a quarter of this vehicle's weight
         # (fatrop's tolerance is looser than IPOPT's).
         np.testing.assert_allclose(sol.U, light.m * light.g / 4, atol=1e-3)
-        np.testing.assert_allclose(sol.X, np.tile(at_rest, (9, 1)), atol=1e-3)
+        np.testing.assert_allclose(sol.X, np.tile(at_rest, (N + 1, 1)), atol=1e-3)
 
 
 # ---------------------------------------------------------------------------------------------
