@@ -6,6 +6,7 @@ notebook; all checks are re-exported here.
 """
 
 from ._feedback import Feedback
+from .fastloop import REFINED_CASE, check_fractional_shift, check_refined_nodes
 from .guidance import DURATION_PATH, check_path_duration, check_shortcut, check_time_law
 from .model import (
     FORCE_MOMENT_THRUSTS,
@@ -95,6 +96,7 @@ __all__ = [
     "PENALTY_PILLAR",
     "PENALTY_START",
     "PENALTY_TARGET",
+    "REFINED_CASE",
     "SENSOR_NAMES",
     "SENSOR_SETS",
     "WIND_FORCE",
@@ -113,6 +115,7 @@ __all__ = [
     "check_exact_penalty",
     "check_force_moments",
     "check_forest_weights",
+    "check_fractional_shift",
     "check_frozen_error",
     "check_hover_control_cost",
     "check_hover_thrust",
@@ -125,6 +128,7 @@ __all__ = [
     "check_path_duration",
     "check_plant_steps_per_solve",
     "check_problem_size",
+    "check_refined_nodes",
     "check_rhs",
     "check_riccati_step",
     "check_rim_radius",
