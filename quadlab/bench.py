@@ -215,6 +215,7 @@ class BenchRow:
     success_rate: float = float("nan")
     solve_median: float = float("nan")
     solve_p95: float = float("nan")
+    solve_p99: float = float("nan")
     solve_max: float = float("nan")
     solve_total: float = float("nan")
     solve_max_warm: float = float("nan")
@@ -254,6 +255,7 @@ def _stats(times: np.ndarray, warm: np.ndarray) -> dict:
     return {
         "solve_median": float(np.median(times)),
         "solve_p95": float(np.percentile(times, 95)),
+        "solve_p99": float(np.percentile(times, 99)),
         "solve_max": float(np.max(times)),
         "solve_total": float(np.sum(times)),
         "solve_max_warm": float(np.max(warm)) if warm.size else float("nan"),
