@@ -15,6 +15,8 @@ fatrop         the same NLP on the stage-wise layout, solved by fatrop
 rti            the real-time iteration: one Gauss-Newton SQP step per sample, QP by hpipm
 sqp            a converged SQP: the RTI's step repeated until it is below 1e-4, supervised:
                default's NMPC (with its soft twins) rescues a sample whose QP fails
+fast           the fast loop: the RTI re-solved every 20 ms on a refined grid of the same
+               2 s horizon (:func:`quadlab.fastloop.fast_config`)
 =============  ================================================================================
 
 ``compiled=True`` runs each recipe's functions from C compiled once per structure and cached on
