@@ -216,7 +216,7 @@ def _fly_sweep_group(name: str, dists: Sequence[Disturbance], estimator: str | N
         stack = presets.full_stack(sc, preset=config, estimator=estimator, controller=controller)
         controller = stack.controller
         result = closed_loop(stack.controller, sc, dist.plant(), stack.estimator,
-                             stack.reference, t_end=t_end)
+                             stack.reference, t_end=t_end, predictor=stack.predictor)
         rows.append(evaluate(result, name, dist))
     return rows
 

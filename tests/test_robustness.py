@@ -473,3 +473,10 @@ def test_the_outage_set_in_worker_processes_is_the_serial_one_bit_for_bit(two_wi
                                                           for c in two_winds]
     for row in serial:
         assert row.samples == 5 and row.fallback_samples == 5 and row.passed, row
+
+
+def test_the_sweep_flies_a_moving_scenario_with_its_prediction_source():
+    rows = robustness.run_sweep(["crossing-pillar"], steady=True, progress=False, jobs=1,
+                                t_end=0.6)
+    assert len(rows) == len(robustness.disturbances(True))
+    assert all(not r.lost and r.min_clearance > 0 for r in rows)
