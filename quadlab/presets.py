@@ -131,10 +131,16 @@ def _rti(obstacles, params, config, compiled) -> RTIController:
     return RTIController(params, config.with_(soft_states=False), obstacles, compiled=compiled)
 
 
-def _fast(obstacles, params, config, compiled) -> RTIController:
+def _fast(obstacles, params, config, compiled) -> Supervisor:
     # The RTI re-solved every 20 ms on the refined grid: its p99 solve time fits half the
-    # period, which the converged solvers' does not (notebook 12).
-    return _rti(obstacles, params, fast_config(base=config), compiled)
+    # period, which the converged solvers' does not (notebook 12). A sample whose QP fails
+    # (a moving obstacle's prediction sweeping onto the plan, say) goes to the course's NMPC
+    # on the same grid with soft obstacles and bounds (its exact penalty gives the hard plan
+    # whenever there is one, without first failing the hard NLP), before any fallback.
+    config = fast_config(base=config)
+    rescue = NMPC(params, config.with_(soft_obstacles=True, soft_states=True), obstacles)
+    return Supervisor(_rti(obstacles, params, config, compiled), Rescue(rescue),
+                      fallbacks.make(FULL_STACK_FALLBACK))
 
 
 def _sqp(obstacles, params, config, compiled) -> Supervisor:

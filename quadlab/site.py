@@ -394,7 +394,8 @@ def _home_page(notebooks: list[Path]) -> str:
     else:
         parts += [
             "## Set up and run", "", "```bash",
-            'python -m pip install -e ".[dev,site,dask]" && python -m quadlab run', "pytest --nbval",
+            'python -m pip install -e ".[dev,site,dask]" && python -m quadlab run',
+            "pytest --nbval",
             "```", "",
         ]
     parts += ["## The course", ""]

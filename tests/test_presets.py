@@ -40,7 +40,7 @@ PILLAR = Cylinder(1.0, 0.55, 0.25, 0.0, 2.0)
 START, TARGET = hover_state(0.0, 0.0, 1.0), hover_state(2.0, 0.6, 1.2)
 HOP = Scenario("hop", (PILLAR,), START, TARGET, 5.0)
 HOLD_STILL = Scenario("hold", (), START, START, 3.0)
-SUPERVISED = ("seed-like", "seed-free-s0", "sqp")  # the recipes that bring their supervisor
+SUPERVISED = ("seed-like", "seed-free-s0", "sqp", "fast")  # the recipes that bring their supervisor
 
 
 @pytest.fixture(scope="module")
