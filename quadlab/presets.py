@@ -46,7 +46,7 @@ from .nmpc import NMPC
 from .obstacles import Obstacle
 from .params import SEED_CODE_WEIGHTS, MPCConfig, QuadParams
 from .prediction import make as make_prediction
-from .references import Hold
+from .references import Hold, hold_weights
 from .rti import SQP_TOLERANCE, RTIController
 from .safety import Rescue, ShiftThenLQR, SoftTwins, Supervisor
 from .simulate import Plant, SimResult, closed_loop
@@ -296,7 +296,8 @@ def full_stack(
     period = getattr(controller, "control_period", controller.dt)
     est = make_estimator(kind, controller.params, period, EstimatorTuning().per_period(period),
                          euler_rates=controller.config.euler_rates)
-    return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target), predictor)
+    hold = hold_weights(period)  # stiffer on the fast loop, which holds them
+    return Stack(controller, est, Hold(guidance.guide(sc, controller), sc.target, hold), predictor)
 
 
 def fly(

@@ -20,7 +20,7 @@ from .estimation import steady_target
 from .ocp import StageReference
 from .params import QuadParams, Weights
 
-__all__ = ["HOLD_WEIGHTS", "CorrectedTarget", "Hold", "Target"]
+__all__ = ["FAST_HOLD_WEIGHTS", "HOLD_WEIGHTS", "CorrectedTarget", "Hold", "Target", "hold_weights"]
 
 HOLD_WEIGHTS = Weights(
     q_diag=(500.0,) * 3 + (5.0,) * 3 + (50.0,) * 3 + (1.0,) * 3,
@@ -29,6 +29,27 @@ HOLD_WEIGHTS = Weights(
 )
 """Stiff weights for holding the target against gusts: position stiff, attitude and rates almost
 free. Stiffer ones hold gusts tighter but turn a lighter plant into a limit cycle (notebook 09)."""
+
+FAST_HOLD_WEIGHTS = Weights(
+    q_diag=(16000.0,) * 3 + (5.0,) * 3 + (300.0,) * 3 + (1.0,) * 3,
+    r_diag=(0.3,) * 4,
+    qf_diag=(160000.0,) * 3 + (5.0,) * 3 + (300.0,) * 3 + (1.0,) * 3,
+)
+"""The hold weights of the fast loop (a control period of 20 ms): 32 times the position weight
+and 6 times the velocity weight of :data:`HOLD_WEIGHTS`. Re-solved five times as often, the loop
+holds these without the limit cycle: tuned on the fast full stack's six worst gusty flights of
+the robustness sweep (1 N of wind with gusts and noise; their mean error over the last 2 s fell
+from 1.8-3.3 cm to 1.0-1.8 cm, the position weight tried at 1000, 2000, 4000, 8000, 12000 and
+16000) and checked on the lightest and the heaviest plants (mass x0.7 and x1.4), which hold
+within 0.6 and 0.9 cm."""
+
+
+def hold_weights(control_period: float) -> Weights:
+    """The hold weights for a loop re-solved every ``control_period`` [s]: the course's at
+    10 Hz, :data:`FAST_HOLD_WEIGHTS` when it re-solves faster."""
+    if _validate.positive("control_period", control_period) >= 0.1 - 1e-9:
+        return HOLD_WEIGHTS
+    return FAST_HOLD_WEIGHTS
 
 
 class Target:

@@ -194,3 +194,14 @@ def test_the_hold_names_bad_input(kwargs, pattern):
     args = {"inner": Target(TARGET), "target": TARGET, **kwargs}
     with pytest.raises(ValueError, match=pattern):
         Hold(**args)
+
+
+def test_the_fast_loop_holds_with_its_own_stiffer_weights_and_10_hz_with_the_courses():
+    from quadlab import presets
+    from quadlab.references import FAST_HOLD_WEIGHTS, HOLD_WEIGHTS, hold_weights
+
+    assert presets.full_stack("two-pillars").reference.weights is HOLD_WEIGHTS
+    assert presets.full_stack("two-pillars", preset="fast").reference.weights is FAST_HOLD_WEIGHTS
+    assert hold_weights(0.1) is HOLD_WEIGHTS and hold_weights(0.02) is FAST_HOLD_WEIGHTS
+    with pytest.raises(ValueError, match="control_period must be > 0"):
+        hold_weights(0.0)
