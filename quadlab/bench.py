@@ -671,9 +671,10 @@ def _nproc() -> int:
 
 def _scenarios(names: Iterable[str] | None) -> list[Scenario]:
     """The scenarios of these names (None: the course's, every built-in one but the traps,
-    which the bench's plain point-to-point flights could not reach by design)."""
+    which the bench's plain point-to-point flights could not reach by design, and the moving
+    ones, which need a prediction source)."""
     if names is None:
-        names = [n for n in scenarios.names() if n not in scenarios.TRAPS]
+        names = [n for n in scenarios.names() if n not in scenarios.TRAPS + scenarios.MOVING]
     return [scenarios.get(n) for n in names]
 
 

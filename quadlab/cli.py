@@ -146,10 +146,10 @@ def _bench_parser(sub) -> None:
         description="Time every configuration on every scenario. The timing runs are serial, "
         "in one process: solves timed in parallel workers share the cores and disturb each "
         "other's times. --flights flies the same flights in parallel for their outcomes only.")
-    course = [n for n in scenarios.names() if n not in scenarios.TRAPS]
+    course = [n for n in scenarios.names() if n not in scenarios.TRAPS + scenarios.MOVING]
     b.add_argument("--scenarios", nargs="+", choices=scenarios.names(), default=None,
                    metavar="NAME", help=f"default: the course's ({', '.join(course)}; the traps "
-                   "are left to guidance)")
+                   "are left to guidance, the moving ones to their prediction)")
     b.add_argument("--configs", nargs="+", type=_config, default=None,
                    metavar="NAME", help=f"default: {' '.join(presets.COMPARED)} (all: "
                    f"{', '.join(presets.names())}; NAME:compiled compiles its functions)")

@@ -322,3 +322,10 @@ def test_bad_parallel_options_are_refused_before_flying(monkeypatch, kwargs, mat
     monkeypatch.setattr(bench, "_fly", lambda *a: pytest.fail("flew"))
     with pytest.raises(ValueError, match=match):
         bench.run_bench(("two-pillars",), ("default",), memory_flights=0, **kwargs)
+
+
+def test_the_bench_flies_the_course_scenarios_without_the_traps_and_the_moving_ones():
+    from quadlab import bench, scenarios
+
+    flown = [sc.name for sc in bench._scenarios(None)]
+    assert flown and not set(flown) & set(scenarios.TRAPS + scenarios.MOVING)
