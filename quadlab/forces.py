@@ -43,6 +43,14 @@ class Wind:
         object.__setattr__(self, "gust_period", positive("Wind.gust_period", self.gust_period))
         object.__setattr__(self, "seed", seed("Wind.seed", self.seed))
 
+    @classmethod
+    def blowing(cls, force: float, direction: float, gust_std: float = 0.0,
+                gust_period: float = 0.5, seed: int = 0) -> Wind:
+        """A horizontal wind of ``force`` [N] blowing towards ``direction`` [deg from +x,
+        counter-clockwise], with the gusts as in the class."""
+        a = np.deg2rad(direction)
+        return cls((force * np.cos(a), force * np.sin(a), 0.0), gust_std, gust_period, seed)
+
     def forces(self, t: np.ndarray) -> np.ndarray:
         """The force (K, 3) [N] at the times t (K,) [s], t >= 0."""
         t = np.atleast_1d(np.asarray(t, dtype=float))

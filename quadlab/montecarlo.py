@@ -107,9 +107,8 @@ class Draw:
 
     def plant(self) -> Plant:
         """The simulated vehicle of this draw."""
-        a = np.deg2rad(self.wind_direction)
-        wind = Wind(mean=(self.wind_force * np.cos(a), self.wind_force * np.sin(a), 0.0),
-                    gust_std=self.gust_std, seed=self.gust_seed)
+        wind = Wind.blowing(self.wind_force, self.wind_direction, gust_std=self.gust_std,
+                            seed=self.gust_seed)
         return Plant(params=QuadParams().scaled(mass=self.mass, inertia=self.inertia), wind=wind,
                      noise_std=tuple(self.noise_scale * np.asarray(robustness.NOISE_STD)),
                      noise_seed=self.noise_seed)

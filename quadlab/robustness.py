@@ -94,12 +94,10 @@ class Disturbance:
 
 
 def _wind(angle_deg: float, steady: bool, seed: int) -> Plant:
-    a = np.deg2rad(angle_deg)
-    mean = (WIND * np.cos(a), WIND * np.sin(a), 0.0)
     if steady:
-        return Plant(wind=Wind(mean=mean))
-    return Plant(wind=Wind(mean=mean, gust_std=GUST, seed=seed), noise_std=NOISE_STD,
-                 noise_seed=seed)
+        return Plant(wind=Wind.blowing(WIND, angle_deg))
+    return Plant(wind=Wind.blowing(WIND, angle_deg, gust_std=GUST, seed=seed),
+                 noise_std=NOISE_STD, noise_seed=seed)
 
 
 def _mismatch(mass: float, inertia: float, steady: bool, seed: int) -> Plant:
@@ -382,8 +380,7 @@ class OutageCase:
 
     def plant(self) -> Plant:
         """The plant: the steady wind, no gusts, no noise, no mismatch."""
-        a = np.deg2rad(self.direction)
-        return Plant(wind=Wind(mean=(self.wind * np.cos(a), self.wind * np.sin(a), 0.0)))
+        return Plant(wind=Wind.blowing(self.wind, self.direction))
 
     def seed(self) -> int:
         """The seed of the random start, the same for every fallback of this outage."""

@@ -638,3 +638,11 @@ NAN = float("nan")
 def test_the_plant_and_its_disturbances_name_bad_fields(call, pattern):
     with pytest.raises(ValueError, match=pattern):
         call()
+
+
+@pytest.mark.parametrize("direction", [0.0, 90.0, 135.0, 270.0])
+def test_a_wind_blowing_towards_a_direction_pushes_that_way_with_its_force(direction):
+    wind = Wind.blowing(0.7, direction)
+    mean = np.asarray(wind.mean)
+    assert np.linalg.norm(mean) == pytest.approx(0.7) and mean[2] == 0.0
+    assert np.degrees(np.arctan2(mean[1], mean[0])) % 360 == pytest.approx(direction % 360)
